@@ -1,0 +1,47 @@
+# Generates dsr/default_description.hpp from the robot description JSON, so that the C++ library
+# and its tests read the same single source as the Python side, without a JSON library in C++.
+function(dsr_json_get out json)
+  string(JSON value GET "${json}" ${ARGN})
+  set(${out} "${value}" PARENT_SCOPE)
+endfunction()
+
+function(dsr_generate_description json_path out_header)
+  file(READ "${json_path}" json)
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${json_path}")
+
+  # --- arm ---
+  string(JSON num_joints LENGTH "${json}" arm joints)
+  if(NOT num_joints EQUAL 7)
+    message(FATAL_ERROR "${json_path}: arm.joints has ${num_joints} entries, expected 7")
+  endif()
+  set(arm_body "")
+  math(EXPR last "${num_joints} - 1")
+  foreach(i RANGE ${last})
+    foreach(key a d alpha)
+      dsr_json_get(v "${json}" arm joints ${i} ${key})
+      string(APPEND arm_body "  arm.joints[${i}].${key} = ${v};\n")
+    endforeach()
+    foreach(key q_min q_max dq_max ddq_max dddq_max tau_max)
+      dsr_json_get(v "${json}" arm joints ${i} ${key})
+      string(APPEND arm_body "  arm.limits[${i}].${key} = ${v};\n")
+    endforeach()
+    dsr_json_get(v "${json}" arm q_home ${i})
+    string(APPEND arm_body "  arm.q_home[${i}] = ${v};\n")
+  endforeach()
+  foreach(key a d alpha)
+    dsr_json_get(v "${json}" arm flange ${key})
+    string(APPEND arm_body "  arm.flange.${key} = ${v};\n")
+  endforeach()
+
+  # --- hand (optional until the hand section exists) ---
+  set(hand_body "")
+  string(JSON hand_type ERROR_VARIABLE hand_err TYPE "${json}" hand)
+  if(hand_type STREQUAL "OBJECT")
+    include("${CMAKE_CURRENT_FUNCTION_LIST_DIR}/DsrHandDescription.cmake" OPTIONAL RESULT_VARIABLE hand_cmake)
+    if(hand_cmake)
+      dsr_generate_hand_body(hand_body "${json}")
+    endif()
+  endif()
+
+  configure_file("${CMAKE_CURRENT_FUNCTION_LIST_DIR}/default_description.hpp.in" "${out_header}" @ONLY)
+endfunction()

@@ -1,0 +1,1 @@
+// arm_kinematics kernels: see dsr/arm_kinematics.hpp

@@ -1,0 +1,1 @@
+// hand_kinematics kernels: see dsr/hand_kinematics.hpp

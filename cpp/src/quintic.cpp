@@ -1,0 +1,1 @@
+// quintic kernels: see dsr/quintic.hpp

@@ -1,0 +1,1 @@
+// residual kernels: see dsr/residual.hpp

@@ -1,0 +1,1 @@
+// reward kernels: see dsr/reward.hpp

@@ -1,0 +1,2 @@
+"""NumPy reference implementations of every C++ kernel, for parity tests and benchmark baselines."""
+from dsr.reference import rotation  # noqa: F401
