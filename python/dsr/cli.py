@@ -20,6 +20,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     demo.add_argument("--num-envs", type=int, default=1024, help="batch size N for the kernel tour (default 1024)")
     demo.set_defaults(func=_demo)
+
+    from dsr.data import calibrate_commands, commands
+
+    data = sub.add_parser("data", help="HOI data: demonstrations, augmentation, validation, plots, calibration")
+    data_sub = data.add_subparsers(dest="data_command", required=True)
+    commands.register(data_sub)
+    calibrate_commands.register(data_sub)
     return parser
 
 

@@ -1,0 +1,1 @@
+"""HOI trajectory data: schema, validated storage, importers, demonstrations, augmentation, calibration."""
