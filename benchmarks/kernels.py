@@ -1,0 +1,130 @@
+"""Kernel benchmarks: C++ (dsr._core through dsr.kernels, preallocated outputs) against the batched NumPy
+reference (dsr.reference), measured in the same run, for N = 1, 64 and 4096.
+
+    python benchmarks/kernels.py [--sizes 1 64 4096] [--min-time 0.2] [--only arm_ik]
+
+Prints, for each kernel and N, the time per row of each implementation and their ratio (NumPy / C++). The
+machines are shared and noisy: read the ratios, not the absolute times. Single-threaded (the kernels are).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from dsr import kernels  # noqa: E402
+from dsr.reference import rotation as ref_rotation  # noqa: E402
+
+
+@dataclass
+class Case:
+    name: str
+    setup: Callable[[int, np.random.Generator], tuple[Callable[[], object], Callable[[], object]]]
+
+
+def timeit(fn: Callable[[], object], min_time: float) -> float:
+    """Best-of-5 mean seconds per call, each round running for about min_time / 5."""
+    fn()
+    t0 = time.perf_counter()
+    fn()
+    once = max(time.perf_counter() - t0, 1e-7)
+    reps = max(1, int(min_time / 5 / once))
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / reps)
+    return best
+
+
+def rotations(n, rng):
+    return ref_rotation.quat_to_matrix(rng.normal(size=(n, 4)))
+
+
+def case_rot6d(n, rng):
+    x = rng.normal(size=(n, 6))
+    out = np.empty((n, 3, 3))
+    return (lambda: kernels.rot6d_to_matrix(x, out=out)), (lambda: ref_rotation.rot6d_to_matrix(x))
+
+
+def case_quat_to_matrix(n, rng):
+    q = rng.normal(size=(n, 4))
+    out = np.empty((n, 3, 3))
+    return (lambda: kernels.quat_to_matrix(q, out=out)), (lambda: ref_rotation.quat_to_matrix(q))
+
+
+def case_matrix_to_quat(n, rng):
+    R = rotations(n, rng)
+    out = np.empty((n, 4))
+    return (lambda: kernels.matrix_to_quat(R, out=out)), (lambda: ref_rotation.matrix_to_quat(R))
+
+
+def case_exp(n, rng):
+    v = rng.normal(size=(n, 3))
+    out = np.empty((n, 3, 3))
+    return (lambda: kernels.axis_angle_to_matrix(v, out=out)), (lambda: ref_rotation.axis_angle_to_matrix(v))
+
+
+def case_log(n, rng):
+    R = rotations(n, rng)
+    out = np.empty((n, 3))
+    return (lambda: kernels.matrix_to_axis_angle(R, out=out)), (lambda: ref_rotation.matrix_to_axis_angle(R))
+
+
+def case_slerp(n, rng):
+    q0, q1, t = rng.normal(size=(n, 4)), rng.normal(size=(n, 4)), rng.uniform(size=n)
+    out = np.empty((n, 4))
+    return (lambda: kernels.quat_slerp(q0, q1, t, out=out)), (lambda: ref_rotation.quat_slerp(q0, q1, t))
+
+
+def case_geodesic(n, rng):
+    R0, R1 = rotations(n, rng), rotations(n, rng)
+    out = np.empty(n)
+    return (lambda: kernels.geodesic_angle(R0, R1, out=out)), (lambda: ref_rotation.geodesic_angle(R0, R1))
+
+
+CASES = [
+    Case("rot6d_to_matrix", case_rot6d),
+    Case("quat_to_matrix", case_quat_to_matrix),
+    Case("matrix_to_quat", case_matrix_to_quat),
+    Case("axis_angle_to_matrix", case_exp),
+    Case("matrix_to_axis_angle", case_log),
+    Case("quat_slerp", case_slerp),
+    Case("geodesic_angle", case_geodesic),
+]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 4096])
+    parser.add_argument("--min-time", type=float, default=0.2, help="seconds spent per measurement (default 0.2)")
+    parser.add_argument("--only", nargs="*", default=None, help="run only these kernels")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if any(n < 1 for n in args.sizes):
+        parser.error("--sizes must be >= 1")
+    cases = [c for c in CASES if not args.only or c.name in args.only]
+    if not cases:
+        parser.error(f"--only matched no kernel; known: {', '.join(c.name for c in CASES)}")
+    print(f"{'kernel':<24}{'N':>6}{'C++ us/row':>14}{'NumPy us/row':>15}{'NumPy/C++':>11}")
+    for case in cases:
+        for n in args.sizes:
+            rng = np.random.default_rng(args.seed)
+            cpp, ref = case.setup(n, rng)
+            t_cpp, t_ref = timeit(cpp, args.min_time), timeit(ref, args.min_time)
+            print(f"{case.name:<24}{n:>6}{t_cpp / n * 1e6:>14.4f}{t_ref / n * 1e6:>15.4f}{t_ref / t_cpp:>10.1f}x")
+        sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
