@@ -92,6 +92,33 @@ def case_geodesic(n, rng):
     return (lambda: kernels.geodesic_angle(R0, R1, out=out)), (lambda: ref_rotation.geodesic_angle(R0, R1))
 
 
+def reward_inputs(n, rng):
+    q = lambda: rng.normal(size=(n, 4))  # noqa: E731
+    return dict(
+        object_pos=rng.normal(size=(n, 3)), object_quat_wxyz=q(), ref_object_pos=rng.normal(size=(n, 3)),
+        ref_object_quat_wxyz=q(), fingertip_pos=rng.normal(size=(n, 4, 3)), ref_fingertip_pos=rng.normal(size=(n, 4, 3)),
+        wrist_pos=rng.normal(size=(n, 3)), wrist_quat_wxyz=q(), ref_wrist_pos=rng.normal(size=(n, 3)),
+        ref_wrist_quat_wxyz=q(), palm_pos=rng.normal(size=(n, 3)) * 0.2, object_center=rng.normal(size=(n, 3)) * 0.2,
+        object_radius=rng.uniform(0.03, 0.1, size=n), contact=(rng.uniform(size=(n, 11)) > 0.5).astype(float),
+        hand_contact_forces=rng.normal(size=(n, 3, 3)), arm_contact_forces=rng.normal(size=(n, 8, 3)),
+        joint_vel=rng.normal(size=(n, 23)),
+    )
+
+
+def case_reward(n, rng):
+    from dsr.reference import reward as ref_reward
+
+    inputs = reward_inputs(n, rng)
+    reward = kernels.TeacherReward()
+    latch = np.zeros(n, np.uint8)
+    total, terms = np.empty(n), np.empty((n, 6))
+    params = kernels.RewardParams()
+    return (
+        (lambda: reward.compute(**inputs, latch=latch, out_total=total, out_terms=terms)),
+        (lambda: ref_reward.teacher_reward(params, **inputs, latch=latch)),
+    )
+
+
 CASES = [
     Case("rot6d_to_matrix", case_rot6d),
     Case("quat_to_matrix", case_quat_to_matrix),
@@ -100,6 +127,7 @@ CASES = [
     Case("matrix_to_axis_angle", case_log),
     Case("quat_slerp", case_slerp),
     Case("geodesic_angle", case_geodesic),
+    Case("teacher_reward", case_reward),
 ]
 
 
