@@ -204,7 +204,7 @@ def fuse_object_poses(
             if ok.any():
                 quats[cam, ok] = matrix_to_quat(np.ascontiguousarray(T_O_to_world_k[cam, multi[ok], :3, :3]))
         w_multi = w[:, multi]
-        positions = np.where(valid[:, multi, None], T_O_to_world_k[:, multi, :3, 3], 0.0)
+        positions = np.where(valid[:, multi, None], T_O_to_world_k[:, multi][..., :3, 3], 0.0)
         pos = np.einsum("km,kmi->mi", w_multi, positions) / w_multi.sum(axis=0)[:, None]
         q = np.stack([_quat_average(quats[:, m], w_multi[:, m]) for m in range(multi.size)])
         out[multi] = make_transform(quat_to_matrix(q), pos)
