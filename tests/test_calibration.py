@@ -107,6 +107,7 @@ def test_robust_beats_huber_only_and_svd_only_with_20_percent_outliers(capsys):
         for m, e in err.items():
             print(f"\n  {m:6s} rot mean {e[:, 0].mean():.3f} max {e[:, 0].max():.3f} deg, "
                   f"trans mean {e[:, 1].mean():.3f} max {e[:, 1].max():.3f} mm", end="")
+        print()
     assert err["robust"][:, 0].max() < 0.5 and err["robust"][:, 1].max() < 2.0
     # Huber alone keeps a bounded but nonzero pull from each outlier; SVD alone is pulled freely.
     assert err["robust"].mean(axis=0)[0] < 0.7 * err["huber"].mean(axis=0)[0]
