@@ -1,1 +1,157 @@
-// arm_kinematics kernels: see dsr/arm_kinematics.hpp
+#include "dsr/arm_kinematics.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
+
+#include "dsr/rotation.hpp"
+
+namespace dsr {
+namespace {
+
+/// Right-multiplies (R, p) by RotX(alpha) TransX(a) RotZ(q) TransZ(d). Working on columns costs a few dozen
+/// flops instead of a 3x3 product; the operation order is the one the NumPy reference uses.
+inline void dh_step(Mat3& R, Vec3& p, double a, double d, double cos_alpha, double sin_alpha, double cos_q,
+                    double sin_q) {
+  const Vec3 c0 = R.col(0);
+  p += a * c0;
+  const Vec3 y = cos_alpha * R.col(1) + sin_alpha * R.col(2);
+  const Vec3 z = cos_alpha * R.col(2) - sin_alpha * R.col(1);
+  R.col(0) = cos_q * c0 + sin_q * y;
+  R.col(1) = cos_q * y - sin_q * c0;
+  R.col(2) = z;
+  p += d * z;
+}
+
+}  // namespace
+
+ArmModel::ArmModel(const ArmDescription& description, const Pose& T_base_to_world, const Pose& T_tool_to_flange)
+    : T_base_to_world_(T_base_to_world), T_tool_to_flange_(T_tool_to_flange) {
+  for (int i = 0; i < kArmJoints; ++i) {
+    const DHParameters& dh = description.joints[i];
+    a_[i] = dh.a;
+    d_[i] = dh.d;
+    cos_alpha_[i] = std::cos(dh.alpha);
+    sin_alpha_[i] = std::sin(dh.alpha);
+    q_min_[i] = description.limits[i].q_min;
+    q_max_[i] = description.limits[i].q_max;
+  }
+  flange_a_ = description.flange.a;
+  flange_d_ = description.flange.d;
+  flange_cos_alpha_ = std::cos(description.flange.alpha);
+  flange_sin_alpha_ = std::sin(description.flange.alpha);
+}
+
+void ArmModel::forward_kinematics(const ArmVector& q, ArmData& data) const {
+  Mat3 R = T_base_to_world_.R;
+  Vec3 p = T_base_to_world_.t;
+  for (int i = 0; i < kArmJoints; ++i) {
+    dh_step(R, p, a_[i], d_[i], cos_alpha_[i], sin_alpha_[i], std::cos(q[i]), std::sin(q[i]));
+    data.joint_axes.col(i) = R.col(2);
+    data.joint_origins.col(i) = p;
+  }
+  dh_step(R, p, flange_a_, flange_d_, flange_cos_alpha_, flange_sin_alpha_, 1.0, 0.0);
+  data.T_flange_to_world.R = R;
+  data.T_flange_to_world.t = p;
+  data.T_tool_to_world.R = R * T_tool_to_flange_.R;
+  data.T_tool_to_world.t = p + R * T_tool_to_flange_.t;
+}
+
+void ArmModel::jacobian(const ArmData& data, ArmJacobian& J) const {
+  const Vec3& p_tool = data.T_tool_to_world.t;
+  for (int i = 0; i < kArmJoints; ++i) {
+    const Vec3 axis = data.joint_axes.col(i);
+    J.block<3, 1>(0, i) = axis.cross(p_tool - data.joint_origins.col(i));
+    J.block<3, 1>(3, i) = axis;
+  }
+}
+
+ArmIkResult ArmModel::solve_ik(const Mat3& R_target_to_world, const Vec3& p_target_in_world, ArmVector& q,
+                               ArmData& data, const ArmIkSettings& settings) const {
+  using Mat6 = Eigen::Matrix<double, 6, 6>;
+  ArmIkResult result;
+  q = q.cwiseMax(q_min_).cwiseMin(q_max_);
+  ArmJacobian J, J_free;
+  Eigen::LLT<Mat6> llt;
+  for (int it = 0;; ++it) {
+    forward_kinematics(q, data);
+    const Vec3 e_pos = p_target_in_world - data.T_tool_to_world.t;
+    const Vec3 e_rot = matrix_to_axis_angle(R_target_to_world * data.T_tool_to_world.R.transpose());
+    result.position_error = e_pos.norm();
+    result.rotation_error = e_rot.norm();
+    if (result.position_error < settings.tol_position && result.rotation_error < settings.tol_rotation) {
+      result.converged = true;
+      break;
+    }
+    if (it == settings.max_iterations) break;
+
+    jacobian(data, J);
+    Vec6 e;
+    e << e_pos, e_rot;
+    const double lambda2 = settings.damping * settings.damping + settings.error_damping * 0.5 * e.squaredNorm();
+    // Lock the joints that sit on a limit and that the step would push further out, then re-solve without them.
+    Eigen::Matrix<bool, kArmJoints, 1> locked = Eigen::Matrix<bool, kArmJoints, 1>::Constant(false);
+    ArmVector dq;
+    J_free = J;
+    for (int pass = 0; pass < kArmJoints; ++pass) {
+      Mat6 A = J_free * J_free.transpose();
+      A.diagonal().array() += lambda2;
+      llt.compute(A);
+      dq = J_free.transpose() * llt.solve(e);
+      bool any_new = false;
+      for (int j = 0; j < kArmJoints; ++j) {
+        if (!locked[j] && ((q[j] <= q_min_[j] && dq[j] < 0.0) || (q[j] >= q_max_[j] && dq[j] > 0.0))) {
+          locked[j] = true;
+          J_free.col(j).setZero();
+          any_new = true;
+        }
+      }
+      if (!any_new) break;
+    }
+    const double largest = dq.cwiseAbs().maxCoeff();
+    if (largest > settings.max_step) dq *= settings.max_step / largest;
+    q = (q + dq).cwiseMax(q_min_).cwiseMin(q_max_);
+    ++result.iterations;
+  }
+  return result;
+}
+
+void ArmModel::fk(const double* q, double* tool_pos, double* tool_quat, double* flange_pos, double* flange_quat,
+                  Index n) const {
+  ArmData data;
+  for (Index i = 0; i < n; ++i) {
+    forward_kinematics(Eigen::Map<const ArmVector>(q + kArmJoints * i), data);
+    Eigen::Map<Vec3>(tool_pos + 3 * i) = data.T_tool_to_world.t;
+    Eigen::Map<Vec4>(tool_quat + 4 * i) = matrix_to_quat(data.T_tool_to_world.R);
+    if (flange_pos) Eigen::Map<Vec3>(flange_pos + 3 * i) = data.T_flange_to_world.t;
+    if (flange_quat) Eigen::Map<Vec4>(flange_quat + 4 * i) = matrix_to_quat(data.T_flange_to_world.R);
+  }
+}
+
+void ArmModel::jacobian(const double* q, double* J, Index n) const {
+  ArmData data;
+  ArmJacobian Ji;
+  for (Index i = 0; i < n; ++i) {
+    forward_kinematics(Eigen::Map<const ArmVector>(q + kArmJoints * i), data);
+    jacobian(data, Ji);
+    Eigen::Map<Eigen::Matrix<double, 6, kArmJoints, Eigen::RowMajor>>(J + 6 * kArmJoints * i) = Ji;
+  }
+}
+
+void ArmModel::ik(const double* target_pos, const double* target_quat, const double* q_init,
+                  const ArmIkSettings& settings, double* q, double* pos_err, double* rot_err,
+                  std::int32_t* iterations, std::uint8_t* converged, Index n) const {
+  ArmData data;
+  for (Index i = 0; i < n; ++i) {
+    ArmVector qi = Eigen::Map<const ArmVector>(q_init + kArmJoints * i);
+    const ArmIkResult r = solve_ik(quat_to_matrix(Vec4(Eigen::Map<const Vec4>(target_quat + 4 * i))),
+                                   Eigen::Map<const Vec3>(target_pos + 3 * i), qi, data, settings);
+    Eigen::Map<ArmVector>(q + kArmJoints * i) = qi;
+    pos_err[i] = r.position_error;
+    rot_err[i] = r.rotation_error;
+    iterations[i] = r.iterations;
+    converged[i] = r.converged ? 1 : 0;
+  }
+}
+
+}  // namespace dsr
