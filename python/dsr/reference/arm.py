@@ -14,7 +14,7 @@ import numpy as np
 
 from dsr.reference.rotation import matrix_to_axis_angle, matrix_to_quat, quat_to_matrix
 
-__all__ = ["NUM_JOINTS", "ArmIkSettings", "ArmGeometry", "IkResult", "as_pose", "forward_kinematics", "fk",
+__all__ = ["NUM_JOINTS", "ArmIkSettings", "ArmGeometry", "ArmIkResult", "as_pose", "forward_kinematics", "fk",
            "jacobian", "ik"]
 
 NUM_JOINTS = 7
@@ -69,6 +69,7 @@ class ArmGeometry:
 
     a: np.ndarray
     d: np.ndarray
+    alpha: np.ndarray
     cos_alpha: np.ndarray
     sin_alpha: np.ndarray
     q_min: np.ndarray
@@ -85,7 +86,7 @@ class ArmGeometry:
         R_t, t_t = as_pose(T_tool_to_flange, "T_tool_to_flange")
         f = lambda x: np.array(x, dtype=np.float64)  # noqa: E731
         alpha = f(alpha)
-        return cls(a=f(a), d=f(d), cos_alpha=np.cos(alpha), sin_alpha=np.sin(alpha), q_min=f(q_min),
+        return cls(a=f(a), d=f(d), alpha=alpha, cos_alpha=np.cos(alpha), sin_alpha=np.sin(alpha), q_min=f(q_min),
                    q_max=f(q_max), flange_dh=f(flange_dh), R_base_to_world=R_b, t_base_to_world=t_b,
                    R_tool_to_flange=R_t, t_tool_to_flange=t_t)
 
@@ -162,7 +163,7 @@ def jacobian(geom: ArmGeometry, q: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class IkResult:
+class ArmIkResult:
     """q (N, 7); pos_err (N,) [m]; rot_err (N,) [rad]; iterations (N,) int32; converged (N,) uint8."""
 
     q: np.ndarray
@@ -172,7 +173,7 @@ class IkResult:
     converged: np.ndarray
 
 
-def ik(geom: ArmGeometry, target_pos, target_quat, q_init, settings: ArmIkSettings | None = None) -> IkResult:
+def ik(geom: ArmGeometry, target_pos, target_quat, q_init, settings: ArmIkSettings | None = None) -> ArmIkResult:
     """Damped-least-squares IK of the tool frame to (target_pos (N, 3), target_quat wxyz (N, 4)) in the world,
     from the warm start q_init (N, 7) (clamped to the limits first). Every update is clamped to the joint limits.
 
@@ -221,4 +222,4 @@ def ik(geom: ArmGeometry, target_pos, target_quat, q_init, settings: ArmIkSettin
         scale = np.where(largest > s.max_step, s.max_step / np.maximum(largest, 1e-300), 1.0)
         q[active] = np.clip(qa + scale[:, None] * dq, geom.q_min, geom.q_max)
         iterations[active] += 1
-    return IkResult(q=q, pos_err=pos_err, rot_err=rot_err, iterations=iterations, converged=converged)
+    return ArmIkResult(q=q, pos_err=pos_err, rot_err=rot_err, iterations=iterations, converged=converged)
