@@ -2,3 +2,4 @@
 accept ``out=``. NumPy reference implementations of the same kernels live in ``dsr.reference``."""
 from dsr.kernels.rotation import *  # noqa: F401,F403
 from dsr.kernels.reward import *  # noqa: F401,F403
+from dsr.kernels.arm import *  # noqa: F401,F403
