@@ -1,2 +1,4 @@
 """NumPy reference implementations of every C++ kernel, for parity tests and benchmark baselines."""
 from dsr.reference import rotation  # noqa: F401
+from dsr.reference import residual  # noqa: F401
+from dsr.reference import quintic  # noqa: F401
