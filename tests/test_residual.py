@@ -95,7 +95,7 @@ def test_clipping_keeps_residuals_bounded_for_any_input(us, action_clip, alpha, 
 def test_nan_rows_count_as_zero_and_reset_is_selective(u, mask, nan_rows):
     integ = ResidualIntegrator(6)
     integ.step(u)
-    before_f, before_d = integ.u_filtered.copy(), integ.delta.copy()
+    before_f = integ.u_filtered.copy()
     u2 = u.copy()
     u2[nan_rows, 0] = np.nan
     _, flags = integ.step(u2)
@@ -109,7 +109,6 @@ def test_nan_rows_count_as_zero_and_reset_is_selective(u, mask, nan_rows):
     np.testing.assert_array_equal(integ.delta[~mask], kept_d[~mask])
     integ.reset(np.flatnonzero(~mask))
     assert np.all(integ.u_filtered == 0) and np.all(integ.delta == 0)
-    del before_d
 
 
 def test_apply_composition_identities(rng):
