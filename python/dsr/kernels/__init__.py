@@ -3,3 +3,5 @@ accept ``out=``. NumPy reference implementations of the same kernels live in ``d
 from dsr.kernels.rotation import *  # noqa: F401,F403
 from dsr.kernels.reward import *  # noqa: F401,F403
 from dsr.kernels.arm import *  # noqa: F401,F403
+from dsr.kernels.residual import *  # noqa: F401,F403
+from dsr.kernels.quintic import *  # noqa: F401,F403

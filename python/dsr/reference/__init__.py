@@ -2,3 +2,5 @@
 from dsr.reference import rotation  # noqa: F401
 from dsr.reference import reward  # noqa: F401
 from dsr.reference import arm  # noqa: F401
+from dsr.reference import residual  # noqa: F401
+from dsr.reference import quintic  # noqa: F401
