@@ -1,5 +1,141 @@
 """``dsr data demos|augment|validate|plot``."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+
+def _demos(args) -> int:
+    from dsr.data.config import load_config
+    from dsr.data.demos import TASK_NAMES, make_task_demos
+    from dsr.data.io import save_trajectory
+
+    cfg = load_config(args.config).demos
+    seed = cfg.seed if args.seed is None else args.seed
+    t0 = time.perf_counter()
+    tasks = TASK_NAMES if args.task == "all" else (args.task,)
+    for task in tasks:
+        for i, tr in enumerate(make_task_demos(task, cfg.num_per_task, seed, cfg.yaw_range_deg)):
+            save_trajectory(Path(args.out) / "demos" / task / f"demo_{i:02d}.npz", tr)
+    print(f"wrote {cfg.num_per_task} synthetic demonstrations x {len(tasks)} tasks to {Path(args.out) / 'demos'} "
+          f"in {time.perf_counter() - t0:.2f} s")
+    return 0
+
+
+def _augment(args) -> int:
+    from dsr.data.augment import augment_demos
+    from dsr.data.config import load_config
+    from dsr.data.demos import TASK_NAMES
+    from dsr.data.features import compute_norm_stats, to_features
+    from dsr.data.io import load_trajectory, save_shard
+    from dsr.io_utils import atomic_write_json
+
+    cfg = load_config(args.config).augment
+    if args.num_per_task is not None:
+        cfg.num_per_task = args.num_per_task
+    seed = cfg.seed if args.seed is None else args.seed
+    t0 = time.perf_counter()
+    tasks = TASK_NAMES if args.task == "all" else (args.task,)
+    out = Path(args.out) / "augmented"
+    import numpy as np
+
+    feats = []
+    for k, task in enumerate(tasks):
+        files = sorted((Path(args.out) / "demos" / task).glob("*.npz"))
+        if not files:
+            print(f"error: no demonstrations in {Path(args.out) / 'demos' / task}; run `dsr data demos` first", file=sys.stderr)
+            return 2
+        demos = [load_trajectory(f) for f in files]
+        trajs, params = augment_demos(demos, cfg, seed=seed + 1000 * (TASK_NAMES.index(task) + 1))
+        feats.append(np.stack([to_features(t) for t in trajs]))
+        for s in range(0, len(trajs), cfg.shard_size):
+            meta = {"task": task, "augmentation": cfg.to_dict(), "seed": seed, "demos": [str(f) for f in files],
+                    "params": params[s:s + cfg.shard_size], "synthetic": True}
+            save_shard(out / f"{task}_{s // cfg.shard_size:03d}.npz", trajs[s:s + cfg.shard_size], meta)
+    compute_norm_stats(np.concatenate(feats)).save(out / "norm_stats.npz")
+    atomic_write_json(out / "dataset.json", {"tasks": list(tasks), "augmentation": cfg.to_dict(), "seed": seed,
+                                             "synthetic": True, "norm_stats": "norm_stats.npz"})
+    print(f"wrote {cfg.num_per_task} augmented trajectories x {len(tasks)} tasks to {out} in {time.perf_counter() - t0:.2f} s")
+    return 0
+
+
+def _validate(args) -> int:
+    from dsr.data.io import DataValidationError, load_shard, load_trajectory
+
+    paths = []
+    for p in map(Path, args.paths):
+        paths += sorted(p.rglob("*.npz")) if p.is_dir() else [p]
+    bad = 0
+    for p in paths:
+        if p.name == "norm_stats.npz":
+            continue
+        try:
+            import numpy as np
+
+            with np.load(p, allow_pickle=False) as z:
+                is_shard = "meta_json" in z.files
+        except Exception:
+            is_shard = False
+        try:
+            n = len(load_shard(p)[0]) if is_shard else (load_trajectory(p), 1)[1]
+            if args.verbose:
+                print(f"ok  {p} ({n} trajectories)")
+        except DataValidationError as e:
+            bad += 1
+            print(f"BAD {e}")
+    print(f"{len(paths) - bad} valid, {bad} invalid")
+    return 1 if bad else 0
+
+
+def _plot(args) -> int:
+    from dsr.data.io import load_shard, load_trajectory
+    from dsr.data.plot import plot_trajectories
+
+    trajs = []
+    for p in map(Path, args.paths):
+        files = sorted(p.rglob("*.npz")) if p.is_dir() else [p]
+        for f in files:
+            if f.name == "norm_stats.npz":
+                continue
+            try:
+                trajs.append(load_trajectory(f))
+            except Exception:
+                trajs += load_shard(f)[0]
+    if not trajs:
+        print("error: no trajectories found", file=sys.stderr)
+        return 2
+    plot_trajectories(trajs[: args.num], args.out, title=args.title or "")
+    print(f"wrote {args.out}")
+    return 0
 
 
 def register(data_subparsers) -> None:
     """Add the data subcommands to the ``dsr data`` subparser group."""
+    from dsr.data.demos import TASK_NAMES
+
+    tasks = ["all", *TASK_NAMES]
+    p = data_subparsers.add_parser("demos", help="write the SYNTHETIC scripted demonstrations (7 per task)")
+    p.add_argument("--out", default="data", help="output folder (default data/); files go to OUT/demos/TASK/")
+    p.add_argument("--task", choices=tasks, default="all")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--config", default=None, help="YAML with demos:/augment: sections (unknown keys rejected)")
+    p.set_defaults(func=_demos)
+    p = data_subparsers.add_parser("augment", help="object-centric augmentation (App. A) into npz shards")
+    p.add_argument("--out", default="data", help="folder holding demos/ (default data/); writes OUT/augmented/")
+    p.add_argument("--task", choices=tasks, default="all")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--num-per-task", type=int, default=None)
+    p.add_argument("--config", default=None)
+    p.set_defaults(func=_augment)
+    p = data_subparsers.add_parser("validate", help="validate trajectory files and shards (files or folders)")
+    p.add_argument("paths", nargs="+")
+    p.add_argument("-v", "--verbose", action="store_true")
+    p.set_defaults(func=_validate)
+    p = data_subparsers.add_parser("plot", help="PNG of wrist/object paths and keypoints (Fig. 3(a) style)")
+    p.add_argument("paths", nargs="+", help="trajectory files, shards or folders")
+    p.add_argument("--out", required=True, help="PNG path")
+    p.add_argument("--num", type=int, default=4, help="how many trajectories (default 4)")
+    p.add_argument("--title", default=None)
+    p.set_defaults(func=_plot)

@@ -10,11 +10,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["NUM_KEYPOINTS", "FINGERS", "Trajectory", "TrajectoryMeta"]
+__all__ = ["NUM_KEYPOINTS", "FINGERS", "KEYPOINT_LAYOUT", "FEATURE_DIM", "Trajectory", "TrajectoryMeta"]
 
 #: Five fingers x five points each, base to tip: keypoint index = 5 * finger + point.
 FINGERS = ("thumb", "index", "middle", "ring", "little")
 NUM_KEYPOINTS = 25
+#: Name of the 25-point layout above, stored in every file so that a file in another layout is rejected.
+KEYPOINT_LAYOUT = "dsr25"
+#: Feature vector: wrist pos 3, wrist rot6d 6, object pos 3, object rot6d 6, keypoints 75.
+FEATURE_DIM = 93
 
 
 @dataclass
@@ -51,3 +55,13 @@ class Trajectory:
     @property
     def num_frames(self) -> int:
         return int(self.wrist_pos.shape[0])
+
+    def keypoints_world(self) -> np.ndarray:
+        """(T, 25, 3) keypoints in the world: x_tk = R(w_t) h_tk + p(w_t)."""
+        return np.einsum("tij,tkj->tki", self.wrist_rot, self.keypoints) + self.wrist_pos[:, None, :]
+
+    def slice(self, start: int, stop: int | None = None) -> "Trajectory":
+        """Frames [start, stop) as a new trajectory (copies; same metadata)."""
+        sl = np.s_[start:stop]
+        return Trajectory(self.wrist_pos[sl].copy(), self.wrist_rot[sl].copy(), self.object_pos[sl].copy(),
+                          self.object_rot[sl].copy(), self.keypoints[sl].copy(), self.meta)

@@ -1,0 +1,71 @@
+"""Typed configuration of the data pipeline; YAML files may set any field, unknown keys are rejected."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+__all__ = ["AugmentConfig", "DemoConfig", "load_config"]
+
+
+@dataclass
+class DemoConfig:
+    num_per_task: int = 7          #: demonstrations per task
+    seed: int = 0
+    yaw_range_deg: float = 30.0    #: initial object yaws spread over +/- this
+
+
+@dataclass
+class AugmentConfig:
+    num_per_task: int = 300        #: augmented trajectories per task
+    seed: int = 0
+    delta_c: float = 0.22          #: first interaction: wrist-object distance below this [m]
+    d_range_m: float = 0.20        #: d_x, d_y ~ U(-d, d) [m] (the prior's evaluation sweep: +/- 20 cm)
+    theta_range_deg: float = 30.0  #: theta ~ U(-a, a) [deg] (the sweep: +/- 30 degrees)
+    num_frames: int = 220          #: resampled length T
+    reach_frames: int | None = None  #: frames of the regenerated reach at the demo's rate; None: the dropped count
+    shard_size: int = 100          #: trajectories per npz shard
+    symmetric_rotation: bool = True  #: random rotation about the symmetry axis for symmetric objects
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class DataConfig:
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+
+
+def _build(cls, d: dict, where: str):
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: expected a mapping, got {type(d).__name__}")
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(d) - set(known))
+    if unknown:
+        raise ValueError(f"{where}: unknown keys {unknown}; known: {sorted(known)}")
+    kw = {}
+    for k, v in d.items():
+        default = getattr(cls(), k)
+        if hasattr(default, "__dataclass_fields__"):
+            kw[k] = _build(type(default), v, f"{where}.{k}")
+        elif isinstance(default, bool) and not isinstance(v, bool):
+            raise ValueError(f"{where}.{k}: expected a bool, got {v!r}")
+        elif isinstance(default, (int, float)) and not isinstance(default, bool):
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or (isinstance(default, int) and not isinstance(v, int)):
+                raise ValueError(f"{where}.{k}: expected {type(default).__name__}, got {v!r}")
+            kw[k] = type(default)(v)
+        else:
+            kw[k] = v
+        kw.setdefault(k, v)
+    return cls(**kw)
+
+
+def load_config(path: str | Path | None = None) -> DataConfig:
+    """The defaults, overridden by a YAML file's ``demos:`` and ``augment:`` sections."""
+    if path is None:
+        return DataConfig()
+    import yaml
+
+    with open(path) as f:
+        d = yaml.safe_load(f) or {}
+    return _build(DataConfig, d, str(path))

@@ -1,0 +1,237 @@
+"""A scripted, human-like demonstrator for the five tasks (SYNTHETIC data: no motion capture exists).
+
+Each demonstration: a reach from the canonical hand start pose to a pre-grasp above the object, a descent with
+the fingers closing, the task motion, the release and a retreat. Keyframes of the wrist are joined by minimum-jerk
+segments (positions lerped, rotations slerped with the minimum-jerk time scaling); the fingers follow closure
+profiles on the parametric hand (``dsr.data.hand``). While grasped, the object moves rigidly with the wrist
+(o_t = w_t T_ow^-1, with the grasp relation T_ow = o^-1 w fixed at the grasp); otherwise it rests on the table.
+
+World frame: z up, the table top is z = 0, the person/robot sits on the -x side, objects lie near ``OBJECT_XY``.
+Each task is scripted in a canonical frame (object at ``OBJECT_XY``, yaw 0); a demonstration is that script moved
+by a planar transform (the initial yaw, a few cm of offset) plus seeded noise in timing, via points and keypoints.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dsr.data.hand import hand_keypoints
+from dsr.data.poses import compose, interp_poses, invert, minimum_jerk, rot_z
+from dsr.data.schema import Trajectory, TrajectoryMeta
+
+__all__ = ["TASKS", "TASK_NAMES", "OBJECT_XY", "FPS", "canonical_start_pose", "make_demo", "make_task_demos",
+           "OBJECT_SHAPES"]
+
+FPS = 30.0
+OBJECT_XY = np.array([0.55, 0.0])
+
+
+def _frame(fingers, palm_normal) -> np.ndarray:
+    """Wrist rotation from the finger direction (+z) and the palm normal (-x), in the world."""
+    x = -np.asarray(palm_normal, float)
+    x /= np.linalg.norm(x)
+    z = np.asarray(fingers, float)
+    z = z - np.dot(z, x) * x
+    z /= np.linalg.norm(z)
+    return np.stack([x, np.cross(z, x), z], axis=-1)
+
+
+def _axis_rot(axis, angle) -> np.ndarray:
+    from dsr import kernels
+
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    return kernels.axis_angle_to_matrix(a * angle)
+
+
+def canonical_start_pose() -> tuple[np.ndarray, np.ndarray]:
+    """The fixed hand start pose (p (3,), R (3, 3)): 30 cm above the table, palm down, fingers forward (+x)."""
+    return np.array([0.30, -0.20, 0.30]), _frame([1.0, 0.0, -0.15], [0.0, 0.0, -1.0])
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    name: str
+    text: str
+    object_name: str
+    symmetry_axis: tuple | None
+
+
+TASKS = {
+    "bottle": TaskSpec("bottle", "reorient the Pringles bottle upright", "pringles_bottle", (0.0, 0.0, 1.0)),
+    "hammer": TaskSpec("hammer", "pick up the hammer and strike", "hammer", None),
+    "watering_can": TaskSpec("watering_can", "pick up the watering can and pour", "watering_can", None),
+    "book": TaskSpec("book", "pick and place the book", "book", None),
+    "bowl": TaskSpec("bowl", "pick and place the bowl", "bowl", (0.0, 0.0, 1.0)),
+}
+TASK_NAMES = tuple(TASKS)
+
+#: Outline points of each object in its own frame [m], for plots.
+OBJECT_SHAPES = {}
+
+
+def _cyl_outline(r, z0, z1, axis=2, n=16):
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    ring = np.stack([r * np.cos(a), r * np.sin(a)], -1)
+    pts = []
+    for z in (z0, z1):
+        p = np.insert(ring, axis if axis < 2 else 2, z, axis=1)
+        pts.append(p)
+    return np.concatenate(pts)
+
+
+def _box_outline(hx, hy, hz, c=(0, 0, 0)):
+    g = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
+    return g * np.array([hx, hy, hz]) + np.asarray(c)
+
+
+OBJECT_SHAPES["pringles_bottle"] = _cyl_outline(0.0375, -0.115, 0.115)
+OBJECT_SHAPES["hammer"] = np.concatenate([_box_outline(0.15, 0.013, 0.013), _box_outline(0.015, 0.055, 0.018, (0.135, 0, 0))])
+OBJECT_SHAPES["watering_can"] = np.concatenate([_cyl_outline(0.07, -0.08, 0.08), _box_outline(0.06, 0.01, 0.012, (0, 0, 0.12)),
+                                                np.array([[0.07, 0, 0.0], [0.20, 0, 0.09]])])
+OBJECT_SHAPES["book"] = _box_outline(0.12, 0.085, 0.015)
+OBJECT_SHAPES["bowl"] = np.concatenate([_cyl_outline(0.08, 0.0, 0.03), _cyl_outline(0.045, -0.03, -0.029)])
+
+
+def _script(task: str, rng: np.random.Generator):
+    """The task in the canonical frame: object rest pose, grasp wrist pose, object keyframes while grasped.
+
+    Returns (o_rest (p, R), w_grasp (p, R), closure at grasp (5,), grasped_keys: list of (duration, p, R) object
+    poses after the grasp, the last one resting on the table), approach offset (3,) world).
+    """
+    j = lambda s: rng.uniform(-s, s)  # noqa: E731  (via-point jitter)
+    x0, y0 = OBJECT_XY
+    I = np.eye(3)
+    if task == "bottle":
+        R0 = _axis_rot([0, 1, 0], np.pi / 2)  # lying on its side, axis along +x
+        o = (np.array([x0, y0, 0.0375]), R0)
+        w = (np.array([x0, y0 - 0.062, 0.093]), _frame([0, 1, -0.35], [0, 0.25, -1]))
+        closure = np.array([0.55, 0.6, 0.62, 0.64, 0.66])
+        lift = np.array([x0 - 0.04 + j(0.01), y0 + j(0.01), 0.21 + j(0.015)])
+        place = np.array([x0 - 0.02 + j(0.01), y0 - 0.03 + j(0.01), 0.115])
+        keys = [(0.9, lift, R0), (1.1, lift + [0, 0, 0.02], I), (0.8, place + [0, 0, 0.03], I), (0.5, place, I)]
+        return o, w, closure, keys, np.array([0, 0, 0.10])
+    if task == "hammer":
+        o = (np.array([x0, y0, 0.018]), I)  # handle along +x, head at +x, head axis along y
+        w = (np.array([x0 - 0.09, y0 - 0.05, 0.062]), _frame([0, 1, -0.4], [0, 0.3, -1]))
+        closure = np.array([0.6, 0.72, 0.75, 0.77, 0.78])
+        grip = w[0] - o[0]
+        keys = [(0.8, o[0] + [-0.02, 0.0, 0.16 + j(0.01)], I)]
+        roll = _axis_rot([1, 0, 0], -np.pi / 2)
+        pivot = np.array([x0 - 0.11, y0 + 0.02, 0.0])
+
+        def about_grip(angle, z):  # object pose for a hammer rolled upright, pitched by angle about the grip
+            R = _axis_rot([0, 1, 0], angle) @ roll
+            g = pivot + [0, 0, z]
+            return g - R @ (roll @ np.array([-0.09, 0, 0]) * 0 + np.array([-0.09, 0, 0])), R
+
+        p, R = about_grip(0.0, 0.20)
+        keys.append((0.7, p, R))
+        for k in range(3):
+            up = about_grip(np.deg2rad(-45 + j(5)), 0.21 + j(0.01))
+            down = about_grip(np.deg2rad(18 + j(3)), 0.125 + j(0.005))
+            keys += [(0.45 + j(0.05), *up), (0.22 + j(0.02), *down)]
+        keys += [(0.7, *about_grip(0.0, 0.18)), (0.8, o[0] + [0, 0, 0.05], I), (0.5, o[0], I)]
+        del grip
+        return o, w, closure, keys, np.array([0, 0, 0.10])
+    if task == "watering_can":
+        o = (np.array([x0, y0, 0.08]), I)
+        w = (np.array([x0 - 0.005, y0 - 0.052, 0.235]), _frame([0, 1, -0.45], [0, 0.3, -1]))
+        closure = np.array([0.6, 0.7, 0.72, 0.74, 0.75])
+        lift = o[0] + [-0.03 + j(0.01), j(0.01), 0.13 + j(0.01)]
+        handle = np.array([0, 0, 0.12])
+        tilt = _axis_rot([0, 1, 0], np.deg2rad(38 + j(4)))
+        pour = lift + handle - tilt @ handle
+        keys = [(1.0, lift, I), (0.9, pour, tilt), (1.0, pour + [0, 0, j(0.005)], tilt), (0.9, lift, I),
+                (0.8, o[0] + [0, 0, 0.03], I), (0.5, o[0] + [j(0.01), j(0.01), 0], I)]
+        return o, w, closure, keys, np.array([0, 0, 0.10])
+    if task == "book":
+        o = (np.array([x0, y0, 0.015]), I)
+        w = (np.array([x0 - 0.175, y0 + 0.01, 0.06]), _frame([1, 0, -0.55], [0.35, 0, -1]))
+        closure = np.array([0.75, 0.45, 0.45, 0.47, 0.5])
+        yaw = rot_z(np.deg2rad(25 + j(5)))[0]
+        place = o[0] + [-0.05 + j(0.01), 0.26 + j(0.01), 0]
+        keys = [(0.9, o[0] + [-0.03, 0.05, 0.15 + j(0.01)], I), (1.1, place + [0, 0, 0.08], yaw), (0.6, place, yaw)]
+        return o, w, closure, keys, np.array([-0.05, 0, 0.10])
+    if task == "bowl":
+        o = (np.array([x0, y0, 0.03]), I)
+        w = (np.array([x0 - 0.135, y0 + 0.0, 0.115]), _frame([1, 0, -0.8], [0.55, 0, -1]))
+        closure = np.array([0.62, 0.55, 0.57, 0.6, 0.62])
+        place = o[0] + [-0.04 + j(0.01), 0.25 + j(0.01), 0]
+        keys = [(0.9, o[0] + [-0.03, 0.04, 0.14 + j(0.01)], I), (1.1, place + [0, 0, 0.06], I), (0.6, place, I)]
+        return o, w, closure, keys, np.array([-0.04, 0, 0.10])
+    raise ValueError(f"task: expected one of {TASK_NAMES}, got {task!r}")
+
+
+def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float = FPS) -> Trajectory:
+    """One synthetic demonstration of ``task`` with initial object yaw ``yaw`` [rad], deterministic in ``seed``."""
+    rng = np.random.default_rng(seed)
+    spec = TASKS[task]
+    (op, oR), (wp, wR), closure, keys, approach = _script(task, rng)
+    # the planar transform placing the canonical script: yaw about the object's vertical axis, then offset
+    Rg = rot_z(yaw)[0]
+    pivot = np.array([*OBJECT_XY, 0.0])
+    bg = pivot + np.array([*offset_xy, 0.0]) - Rg @ pivot
+    G = lambda p, R: (Rg @ p + bg, Rg @ R)  # noqa: E731
+    op, oR = G(op, oR)
+    wp, wR = G(wp, wR)
+    T_ow_p, T_ow_R = compose(*invert(op, oR), wp, wR)  # wrist in the object frame, fixed while grasped
+    tscale = rng.uniform(0.9, 1.1)
+    sp, sR = canonical_start_pose()
+    sp = sp + rng.normal(0, 0.01, 3)
+    open_c = np.zeros(5)
+    pre = wp + Rg @ approach + rng.normal(0, 0.01, 3)
+    # wrist keyframes: (duration of the segment ending here [s], p, R, closure, grasped during the segment)
+    kf = [(0.0, sp, sR, open_c, False), (1.3 * tscale, pre, wR, 0.15 * closure, False),
+          (0.7 * tscale, wp, wR, 0.5 * closure, False), (0.35 * tscale, wp, wR, closure, False)]
+    for dur, p, R in keys:
+        p, R = G(np.asarray(p, float), R)
+        kp, kR = compose(p, R, T_ow_p, T_ow_R)
+        kf.append((dur * tscale, kp, kR, closure, True))
+    rel_p, rel_R = kf[-1][1], kf[-1][2]
+    kf.append((0.35 * tscale, rel_p, rel_R, 0.2 * closure, False))  # release in place
+    back = rel_p + rel_R @ np.array([0.07, 0.0, -0.05]) + [0, 0, 0.06]
+    kf.append((0.8 * tscale, back, rel_R, open_c, False))
+
+    times = np.cumsum([k[0] for k in kf])
+    T = int(np.floor(times[-1] * fps)) + 1
+    t = np.arange(T) / fps
+    seg = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(kf) - 2)
+    tau = (t - times[seg]) / (times[seg + 1] - times[seg])
+    s = minimum_jerk(tau)
+    P = np.stack([k[1] for k in kf]); Rk = np.stack([k[2] for k in kf]); C = np.stack([k[3] for k in kf])
+    w_p, w_R = interp_poses(P[seg], Rk[seg], P[seg + 1], Rk[seg + 1], s)
+    clo = C[seg] + s[:, None] * (C[seg + 1] - C[seg])
+    # a little physiological tremor on the free reach only (zero at its ends, so the grasp stays exact)
+    reach = seg == 0
+    env = np.where(reach, np.sin(np.pi * np.clip(tau, 0, 1)) ** 2, 0.0)
+    freq, phase, amp = rng.uniform(0.4, 1.2, 3), rng.uniform(0, 2 * np.pi, 3), rng.uniform(0.002, 0.006, 3)
+    w_p = w_p + env[:, None] * amp * np.sin(2 * np.pi * freq * t[:, None] + phase)
+
+    grasped = np.array([k[4] for k in kf])[seg + 1] | ((seg == 3) & (tau >= 1.0))
+    g_idx = np.flatnonzero(grasped)
+    o_p = np.repeat(op[None], T, 0)
+    o_R = np.repeat(oR[None], T, 0)
+    Tinv_p, Tinv_R = invert(T_ow_p, T_ow_R)
+    carried_p, carried_R = compose(w_p, w_R, Tinv_p, Tinv_R)
+    o_p[g_idx], o_R[g_idx] = carried_p[g_idx], carried_R[g_idx]
+    after = np.arange(T) > g_idx[-1]
+    o_p[after], o_R[after] = carried_p[g_idx[-1]], carried_R[g_idx[-1]]
+
+    kp = hand_keypoints(clo) + rng.normal(0.0, 0.0005, (T, 25, 3))
+    meta = TrajectoryMeta(task_text=spec.text, object_name=spec.object_name, fps=fps,
+                          symmetry_axis=None if spec.symmetry_axis is None else np.array(spec.symmetry_axis, float),
+                          source="scripted-demonstrator", synthetic=True,
+                          extra={"task": task, "initial_yaw_rad": float(yaw), "seed": int(seed),
+                                 "offset_xy": [float(v) for v in offset_xy],
+                                 "grasp_frames": [int(g_idx[0]), int(g_idx[-1])]})
+    return Trajectory(w_p, w_R, o_p, o_R, kp, meta)
+
+
+def make_task_demos(task: str, num: int = 7, seed: int = 0, yaw_range_deg: float = 30.0) -> list[Trajectory]:
+    """``num`` demonstrations with initial yaws spread over +/- yaw_range_deg (jittered), deterministic in seed."""
+    rng = np.random.default_rng([seed, TASK_NAMES.index(task)])
+    yaws = np.deg2rad(np.linspace(-yaw_range_deg, yaw_range_deg, num) + rng.uniform(-3, 3, num))
+    offsets = rng.uniform(-0.02, 0.02, (num, 2))
+    seeds = rng.integers(0, 2**31, num)
+    return [make_demo(task, float(y), int(sd), tuple(off)) for y, sd, off in zip(yaws, seeds, offsets)]
