@@ -193,7 +193,7 @@ def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float
     back = rel_p + rel_R @ np.array([0.07, 0.0, -0.05]) + [0, 0, 0.06]
     kf.append((0.8 * tscale, back, rel_R, open_c, False))
 
-    times = np.cumsum([k[0] for k in kf])
+    times = np.round(np.cumsum([k[0] for k in kf]) * fps) / fps  # keyframes on frames: exact rest poses
     T = int(np.floor(times[-1] * fps)) + 1
     t = np.arange(T) / fps
     seg = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(kf) - 2)
@@ -208,7 +208,8 @@ def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float
     freq, phase, amp = rng.uniform(0.4, 1.2, 3), rng.uniform(0, 2 * np.pi, 3), rng.uniform(0.002, 0.006, 3)
     w_p = w_p + env[:, None] * amp * np.sin(2 * np.pi * freq * t[:, None] + phase)
 
-    grasped = np.array([k[4] for k in kf])[seg + 1] | ((seg == 3) & (tau >= 1.0))
+    flags = np.array([k[4] for k in kf])
+    grasped = flags[seg + 1] | (flags[seg] & (tau == 0.0))  # a frame on a grasped keyframe is grasped
     g_idx = np.flatnonzero(grasped)
     o_p = np.repeat(op[None], T, 0)
     o_R = np.repeat(oR[None], T, 0)
