@@ -28,8 +28,9 @@ OBJECT_XY = np.array([0.55, 0.0])
 
 
 def _frame(fingers, palm_normal) -> np.ndarray:
-    """Wrist rotation from the finger direction (+z) and the palm normal (-x), in the world."""
-    x = -np.asarray(palm_normal, float)
+    """Wrist rotation from the finger direction (+z) and the palm normal (+x), in the world (a right hand:
+    +y = z x x points to the thumb side)."""
+    x = np.asarray(palm_normal, float).copy()
     x /= np.linalg.norm(x)
     z = np.asarray(fingers, float)
     z = z - np.dot(z, x) * x

@@ -1,13 +1,13 @@
 """A parametric 25-keypoint human hand in the wrist frame (docs/conventions.md).
 
-Wrist frame: origin at the wrist, +z toward the middle finger's base, the palm faces -x, +y toward the thumb /
+Wrist frame: origin at the wrist, +z toward the middle finger's base, the palm faces +x, +y toward the thumb /
 index side. Each finger has five points, base to tip (keypoint index = 5 * finger + point):
 
 - point 0: the finger's carpal base (carpometacarpal region), rigid in the wrist frame;
 - points 1..4: for the four fingers MCP, PIP, DIP, tip; for the thumb CMC, MCP, IP, tip.
 
 A finger's shape is set by one closure value c in [0, 1] (0: relaxed open hand, 1: full fist); its joint
-flexions are c times per-joint maxima plus a small rest flexion, and a finger curls toward the palm (-x).
+flexions are c times per-joint maxima plus a small rest flexion, and a finger curls toward the palm (+x).
 """
 from __future__ import annotations
 
@@ -22,9 +22,9 @@ class HandModel:
     def __init__(self, scale: float = 1.0):
         s = scale
         # carpal bases (point 0) and the first moving joint (point 1) of each finger, wrist frame [m]
-        self.base = s * np.array([[-0.012, 0.018, 0.012], [0.0, 0.012, 0.025], [0.0, 0.0, 0.027],
+        self.base = s * np.array([[0.012, 0.018, 0.012], [0.0, 0.012, 0.025], [0.0, 0.0, 0.027],
                                   [0.0, -0.011, 0.025], [0.0, -0.020, 0.022]])
-        self.root = s * np.array([[-0.020, 0.030, 0.030], [0.0, 0.024, 0.092], [0.0, 0.0, 0.095],
+        self.root = s * np.array([[0.020, 0.030, 0.030], [0.0, 0.024, 0.092], [0.0, 0.0, 0.095],
                                   [0.0, -0.020, 0.089], [0.0, -0.038, 0.080]])
         # three phalanx lengths per finger [m] (thumb: metacarpal, proximal, distal)
         self.lengths = s * np.array([[0.042, 0.032, 0.028], [0.043, 0.025, 0.021], [0.047, 0.029, 0.023],
@@ -32,10 +32,10 @@ class HandModel:
         # rest finger directions (unit, wrist frame): four fingers splay slightly in y, the thumb points out
         splay = np.deg2rad([0.0, 8.0, 0.0, -7.0, -14.0])
         self.direction = np.stack([np.zeros(5), np.sin(splay), np.cos(splay)], -1)
-        self.direction[0] = _unit([-0.35, 0.75, 0.55])
+        self.direction[0] = _unit([0.35, 0.75, 0.55])
         # flexion (curl) direction: toward the palm; the thumb curls across the palm toward the little finger
-        curl = np.tile([-1.0, 0.0, 0.0], (5, 1))
-        curl[0] = _unit([-0.75, -0.55, 0.35])
+        curl = np.tile([1.0, 0.0, 0.0], (5, 1))
+        curl[0] = _unit([0.75, -0.55, 0.35])
         curl -= np.sum(curl * self.direction, -1, keepdims=True) * self.direction
         self.curl = curl / np.linalg.norm(curl, axis=-1, keepdims=True)
         self.rest_flex = np.deg2rad([[10, 8, 5], [8, 10, 6], [8, 10, 6], [9, 11, 7], [10, 12, 8]])

@@ -1,7 +1,7 @@
 """The HOI trajectory (Sec. 3.1, App. B.1): wrist and object poses in the world, 25 hand keypoints in the wrist frame.
 
 Frames: world is z up. The wrist frame is the robot hand's root frame (see ``dsr/robot/panda_allegro.json``):
-origin at the wrist, +z from the wrist toward the middle finger's base, -x the palm normal (the palm faces -x),
+origin at the wrist, +z from the wrist toward the middle finger's base, +x the palm normal (the palm faces +x),
 +y toward the index finger / thumb side of a right hand.
 """
 from __future__ import annotations
