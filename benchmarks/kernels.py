@@ -119,6 +119,98 @@ def case_reward(n, rng):
     )
 
 
+def arm_problem(n, rng):
+    """Reachable IK problems: targets from FK of random joints, warm starts within 0.3 rad (as the IK test)."""
+    from dsr.reference import arm as ref_arm
+
+    arm = kernels.ArmKinematics.from_description()
+    q_true = rng.uniform(arm.q_min + 0.05, arm.q_max - 0.05, size=(n, 7))
+    pos, quat = arm.fk(q_true)
+    q_init = np.clip(q_true + rng.uniform(-0.3, 0.3, size=(n, 7)), arm.q_min, arm.q_max)
+    geom = ref_arm.ArmGeometry.from_description()
+    return arm, geom, q_true, pos, quat, q_init
+
+
+def case_arm_fk(n, rng):
+    from dsr.reference import arm as ref_arm
+
+    arm, geom, q, *_ = arm_problem(n, rng)
+    out = (np.empty((n, 3)), np.empty((n, 4)))
+    return (lambda: arm.fk(q, out=out)), (lambda: ref_arm.fk(geom, q))
+
+
+def case_arm_jacobian(n, rng):
+    from dsr.reference import arm as ref_arm
+
+    arm, geom, q, *_ = arm_problem(n, rng)
+    out = np.empty((n, 6, 7))
+    return (lambda: arm.jacobian(q, out=out)), (lambda: ref_arm.jacobian(geom, q))
+
+
+def case_arm_ik(n, rng):
+    """A full solve (all iterations to convergence) per row."""
+    from dsr import _core
+    from dsr.reference import arm as ref_arm
+
+    arm, geom, _, pos, quat, q_init = arm_problem(n, rng)
+    settings = _core.ArmIkSettings()
+    q, pe, re = np.empty((n, 7)), np.empty(n), np.empty(n)
+    it, conv = np.empty(n, np.int32), np.empty(n, np.uint8)
+    core_model = arm._model if hasattr(arm, "_model") else arm.model
+    return (
+        (lambda: core_model.ik(pos, quat, q_init, settings, q, pe, re, it, conv)),
+        (lambda: ref_arm.ik(geom, pos, quat, q_init)),
+    )
+
+
+def case_residual_step(n, rng):
+    from dsr.reference import residual as ref_residual
+
+    integ = kernels.ResidualIntegrator(n)
+    u = rng.normal(size=(n, 18))
+    uf, delta = np.zeros((n, 18)), np.zeros((n, 18))
+    return (lambda: integ.step(u)), (lambda: ref_residual.step(u, uf, delta, integ.params))
+
+
+def case_residual_apply(n, rng):
+    from dsr.reference import residual as ref_residual
+
+    integ = kernels.ResidualIntegrator(n)
+    integ.step(rng.normal(size=(n, 18)) * 10)
+    pos, quat, tips = rng.normal(size=(n, 3)), rng.normal(size=(n, 4)), rng.normal(size=(n, 12))
+    out = kernels.RefinedTarget(np.empty((n, 3)), np.empty((n, 4)), np.empty((n, 12)))
+    delta = integ.delta.copy()
+    return (
+        (lambda: integ.apply(pos, quat, tips, out=out)),
+        (lambda: ref_residual.apply(pos, quat, tips, delta, integ.params)),
+    )
+
+
+def case_quintic_positions(n, rng):
+    """15 task-space coordinates (wrist 3 + fingertips 12), 6 substeps."""
+    from dsr import _core
+    from dsr.reference import quintic as ref_quintic
+
+    p0, v0, p1 = (rng.normal(size=(n, 15)) for _ in range(3))
+    pos, vel, v1 = np.empty((n, 6, 15)), np.empty((n, 6, 15)), np.empty((n, 15))
+    return (
+        (lambda: _core.quintic_positions(p0, v0, p1, 0.05, 6, pos, vel, v1)),
+        (lambda: ref_quintic.positions(p0, v0, p1, 0.05, 6)),
+    )
+
+
+def case_quintic_rotations(n, rng):
+    from dsr import _core
+    from dsr.reference import quintic as ref_quintic
+
+    q0, q1, w0 = rng.normal(size=(n, 4)), rng.normal(size=(n, 4)), rng.normal(size=(n, 3))
+    quat, w, w1 = np.empty((n, 6, 4)), np.empty((n, 6, 3)), np.empty((n, 3))
+    return (
+        (lambda: _core.quintic_rotations(q0, w0, q1, 0.05, 6, quat, w, w1)),
+        (lambda: ref_quintic.rotations(q0, w0, q1, 0.05, 6)),
+    )
+
+
 CASES = [
     Case("rot6d_to_matrix", case_rot6d),
     Case("quat_to_matrix", case_quat_to_matrix),
@@ -128,6 +220,13 @@ CASES = [
     Case("quat_slerp", case_slerp),
     Case("geodesic_angle", case_geodesic),
     Case("teacher_reward", case_reward),
+    Case("arm_fk", case_arm_fk),
+    Case("arm_jacobian", case_arm_jacobian),
+    Case("arm_ik", case_arm_ik),
+    Case("residual_step", case_residual_step),
+    Case("residual_apply", case_residual_apply),
+    Case("quintic_positions", case_quintic_positions),
+    Case("quintic_rotations", case_quintic_rotations),
 ]
 
 
