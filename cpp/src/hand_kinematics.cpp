@@ -1,1 +1,202 @@
-// hand_kinematics kernels: see dsr/hand_kinematics.hpp
+// Hand kinematics kernels: see dsr/hand_kinematics.hpp and docs/hand_ik.md for the redundancy rule.
+#include "dsr/hand_kinematics.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include "dsr/rotation.hpp"
+
+namespace dsr {
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kStructureTolerance = 1e-12;
+const char* const kFingerNames[HandModel::kNumFingers] = {"thumb", "index", "middle", "ring"};
+
+Vec3 to_vec(const std::array<double, 3>& a) { return Vec3(a[0], a[1], a[2]); }
+
+/// Angle wrapped into [-pi, pi].
+double wrap_angle(double a) { return std::remainder(a, 2.0 * kPi); }
+
+/// The representative of angle a (mod 2 pi) nearest to the middle of [lo, hi].
+double wrap_to_range(double a, double lo, double hi) {
+  const double mid = 0.5 * (lo + hi);
+  return mid + wrap_angle(a - mid);
+}
+
+double distance_to_range(double a, double lo, double hi) { return a < lo ? lo - a : (a > hi ? a - hi : 0.0); }
+
+/// Bearing of a direction about an axis is defined up to pi when the chain may reach behind the axis: of the
+/// two candidates a and a + pi, the one nearer [lo, hi] (a on ties), clamped into it.
+double pick_bearing(double a, double lo, double hi) {
+  const double a0 = wrap_to_range(a, lo, hi);
+  const double a1 = wrap_to_range(a + kPi, lo, hi);
+  const double chosen = distance_to_range(a1, lo, hi) < distance_to_range(a0, lo, hi) ? a1 : a0;
+  return std::clamp(chosen, lo, hi);
+}
+
+/// Angle q in [0, pi] from u = 1 - cos q; the half-angle form keeps q accurate near 0, where acos is not.
+double angle_from_one_minus_cos(double u) { return 2.0 * std::asin(std::sqrt(std::clamp(0.5 * u, 0.0, 1.0))); }
+
+bool is_along(const Vec3& v, const Vec3& expected) { return (v - expected).cwiseAbs().maxCoeff() <= kStructureTolerance; }
+bool on_z_axis(const Vec3& v) { return std::abs(v.x()) <= kStructureTolerance && std::abs(v.y()) <= kStructureTolerance; }
+
+[[noreturn]] void structure_error(int finger, const std::string& what) {
+  throw std::invalid_argument(std::string("HandModel: ") + kFingerNames[finger] + " (finger " +
+                              std::to_string(finger) + "): " + what);
+}
+
+}  // namespace
+
+HandModel::HandModel(const HandDescription& description) : description_(description) {
+  for (int f = 0; f < kNumFingers; ++f) {
+    const FingerDescription& fd = description.fingers[f];
+    Chain& chain = chains_[f];
+    const Pose T_base(quat_to_matrix(Vec4(fd.T_base_to_root.quat_wxyz[0], fd.T_base_to_root.quat_wxyz[1],
+                                          fd.T_base_to_root.quat_wxyz[2], fd.T_base_to_root.quat_wxyz[3])),
+                      to_vec(fd.T_base_to_root.pos));
+    chain.T_base_to_root = T_base * Pose(Mat3::Identity(), to_vec(fd.joints[0].pos));
+    chain.T_root_to_base = chain.T_base_to_root.inverse();
+    for (int j = 0; j < kJointsPerFinger; ++j) {
+      const HandJointDescription& jd = fd.joints[j];
+      const Vec3 axis = to_vec(jd.axis);
+      if (!(axis.norm() > 0.0)) structure_error(f, "joints[" + std::to_string(j) + "].axis is zero");
+      if (!(jd.q_min < jd.q_max)) structure_error(f, "joints[" + std::to_string(j) + "]: q_min must be < q_max");
+      chain.axis[j] = axis.normalized();
+      chain.pos[j] = j == 0 ? Vec3::Zero() : to_vec(jd.pos);
+      q_min_[kJointsPerFinger * f + j] = jd.q_min;
+      q_max_[kJointsPerFinger * f + j] = jd.q_max;
+    }
+    chain.tip = to_vec(fd.tip);
+
+    const Vec3 ex = Vec3::UnitX(), ey = Vec3::UnitY(), ez = Vec3::UnitZ();
+    if (f == 0) {
+      if (!is_along(chain.axis[0], -ex) || !is_along(chain.axis[1], ez) || !is_along(chain.axis[2], ey) ||
+          !is_along(chain.axis[3], ey)) {
+        structure_error(f, "the analytic IK needs joint axes -x, z, y, y");
+      }
+      if (!on_z_axis(chain.pos[2]) || !on_z_axis(chain.pos[3]) || !on_z_axis(chain.tip)) {
+        structure_error(f, "the analytic IK needs joints[2].pos, joints[3].pos and tip along z");
+      }
+      thumb_o1_ = chain.pos[1];
+      thumb_a_ = chain.pos[2].z();
+      thumb_b_ = chain.pos[3].z();
+      thumb_c_ = chain.tip.z();
+      if (!(thumb_b_ > 0.0 && thumb_c_ > 0.0)) structure_error(f, "joints[3].pos.z and tip.z must be > 0");
+      thumb_q3_lo_ = std::max(0.0, fd.joints[3].q_min);
+      if (!(thumb_q3_lo_ <= fd.joints[3].q_max)) structure_error(f, "joints[3] admits no flexion q3 >= 0");
+      const double q_mid[kJointsPerFinger] = {0.0, 0.5 * (fd.joints[1].q_min + fd.joints[1].q_max),
+                                              0.5 * (fd.joints[2].q_min + fd.joints[2].q_max),
+                                              0.5 * (fd.joints[3].q_min + fd.joints[3].q_max)};
+      const Vec3 tip_link0 = tip_in_base(chain, q_mid);  // thj0 = 0: the base frame is the thj0 link frame
+      thumb_psi0_ = std::atan2(tip_link0.z(), tip_link0.y());
+    } else {
+      if (!is_along(chain.axis[0], ez) || !is_along(chain.axis[1], ey) || !is_along(chain.axis[2], ey) ||
+          !is_along(chain.axis[3], ey)) {
+        structure_error(f, "the analytic IK needs joint axes z, y, y, y");
+      }
+      if (!on_z_axis(chain.pos[1]) || !on_z_axis(chain.pos[2]) || !on_z_axis(chain.pos[3]) || !on_z_axis(chain.tip)) {
+        structure_error(f, "the analytic IK needs joints[1..3].pos and tip along z");
+      }
+      d1_[f] = chain.pos[1].z();
+      L1_[f] = chain.pos[2].z();
+      L2_[f] = chain.pos[3].z();
+      L3_[f] = chain.tip.z();
+      if (!(L1_[f] > 0.0 && L2_[f] > 0.0 && L3_[f] > 0.0)) {
+        structure_error(f, "joints[2].pos.z, joints[3].pos.z and tip.z must be > 0");
+      }
+      coupled_lo_[f] = std::max({0.0, fd.joints[2].q_min, fd.joints[3].q_min});
+      coupled_hi_[f] = std::min(fd.joints[2].q_max, fd.joints[3].q_max);
+      if (!(coupled_lo_[f] <= coupled_hi_[f])) structure_error(f, "joints[2] and [3] share no range q2 = q3 >= 0");
+    }
+  }
+}
+
+Vec3 HandModel::tip_in_base(const Chain& chain, const double* q4) const {
+  Mat3 R = Mat3::Identity();
+  Vec3 t = Vec3::Zero();
+  for (int j = 0; j < kJointsPerFinger; ++j) {
+    t += R * chain.pos[j];
+    R = R * axis_angle_to_matrix(chain.axis[j] * q4[j]);
+  }
+  return t + R * chain.tip;
+}
+
+Vec3 HandModel::finger_tip(int finger, const double* q4) const {
+  const Chain& chain = chains_[finger];
+  return chain.T_base_to_root * tip_in_base(chain, q4);
+}
+
+void HandModel::finger_inverse_planar(int f, const Vec3& t, double* q) const {
+  const int k = kJointsPerFinger * f;
+  // The flexion plane contains the joint-0 axis (z): its bearing is the target's.
+  q[0] = pick_bearing(std::atan2(t.y(), t.x()), q_min_[k], q_max_[k]);
+  const double x_plane = t.x() * std::cos(q[0]) + t.y() * std::sin(q[0]);
+  const double z_plane = t.z() - d1_[f];
+  // With q3 = q2 = q: |joint1 -> tip|^2 = A c^2 + B c + C0 (c = cos q). Solved for u = 1 - c, whose small root
+  // (the monotone branch, c near 1) avoids cancellation: A u^2 - (2A + B) u + D = 0, D = Lsum^2 - r^2.
+  const double L1 = L1_[f], L2 = L2_[f], L3 = L3_[f];
+  const double r = std::hypot(x_plane, z_plane);
+  const double L_sum = L1 + L2 + L3;
+  const double A = 4.0 * L1 * L3;
+  const double E = 2.0 * A + 2.0 * L2 * (L1 + L3);
+  const double D = (L_sum - r) * (L_sum + r);
+  const double u = 2.0 * D / (E + std::sqrt(std::max(E * E - 4.0 * A * D, 0.0)));
+  q[2] = std::clamp(angle_from_one_minus_cos(u), coupled_lo_[f], coupled_hi_[f]);
+  q[3] = q[2];
+  const double w_z = L1 + L2 * std::cos(q[2]) + L3 * std::cos(2.0 * q[2]);
+  const double w_x = L2 * std::sin(q[2]) + L3 * std::sin(2.0 * q[2]);
+  const double q1 = std::atan2(x_plane, z_plane) - std::atan2(w_x, w_z);
+  q[1] = std::clamp(wrap_to_range(q1, q_min_[k + 1], q_max_[k + 1]), q_min_[k + 1], q_max_[k + 1]);
+}
+
+void HandModel::thumb_inverse(const Vec3& t, double* q) const {
+  // thj0 turns the link frame about -x: psi(target) = psi(tip in link frame) - q0, and the rule fixes the latter.
+  const double psi = std::atan2(t.z(), t.y());
+  q[0] = std::clamp(wrap_to_range(thumb_psi0_ - psi, q_min_[0], q_max_[0]), q_min_[0], q_max_[0]);
+  const double c0 = std::cos(q[0]), s0 = std::sin(q[0]);
+  const Vec3 p_link0(t.x(), c0 * t.y() - s0 * t.z(), s0 * t.y() + c0 * t.z());  // RotX(q0) t
+  const Vec3 p = p_link0 - thumb_o1_;
+  q[1] = pick_bearing(std::atan2(p.y(), p.x()), q_min_[1], q_max_[1]);
+  const double x_plane = p.x() * std::cos(q[1]) + p.y() * std::sin(q[1]);
+  const double z_plane = p.z() - thumb_a_;
+  const double b = thumb_b_, c = thumb_c_;
+  const double r = std::hypot(x_plane, z_plane);
+  const double u = (b + c - r) * (b + c + r) / (2.0 * b * c);  // 1 - cos q3 (law of cosines)
+  q[3] = std::clamp(angle_from_one_minus_cos(u), thumb_q3_lo_, q_max_[3]);
+  const double q2 = std::atan2(x_plane, z_plane) - std::atan2(c * std::sin(q[3]), b + c * std::cos(q[3]));
+  q[2] = std::clamp(wrap_to_range(q2, q_min_[2], q_max_[2]), q_min_[2], q_max_[2]);
+}
+
+void HandModel::finger_inverse(int finger, const Vec3& target_wrist, double* q4) const {
+  const Vec3 target_base = chains_[finger].T_root_to_base * target_wrist;
+  if (finger == 0) {
+    thumb_inverse(target_base, q4);
+  } else {
+    finger_inverse_planar(finger, target_base, q4);
+  }
+}
+
+void HandModel::forward(const double* q, double* tips, Index n) const {
+  for (Index i = 0; i < n; ++i) {
+    for (int f = 0; f < kNumFingers; ++f) {
+      Eigen::Map<Vec3>(tips + 12 * i + 3 * f) = finger_tip(f, q + kNumJoints * i + kJointsPerFinger * f);
+    }
+  }
+}
+
+void HandModel::inverse(const double* tips_target, double* q, double* reach_error, Index n) const {
+  for (Index i = 0; i < n; ++i) {
+    for (int f = 0; f < kNumFingers; ++f) {
+      const Vec3 target = Eigen::Map<const Vec3>(tips_target + 12 * i + 3 * f);
+      double* q4 = q + kNumJoints * i + kJointsPerFinger * f;
+      finger_inverse(f, target, q4);
+      reach_error[kNumFingers * i + f] = (finger_tip(f, q4) - target).norm();
+    }
+  }
+}
+
+}  // namespace dsr

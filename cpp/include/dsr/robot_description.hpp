@@ -37,4 +37,37 @@ struct ArmDescription {
   std::array<double, kNumJoints> q_home{};
 };
 
+/// A rigid pose {position, unit quaternion wxyz}; as T_a_to_b it maps points of frame a into frame b.
+/// The quaternion is normalized where it is used, as MuJoCo does when compiling a model.
+struct PoseDescription {
+  std::array<double, 3> pos{};                     ///< [m]
+  std::array<double, 4> quat_wxyz{1.0, 0.0, 0.0, 0.0};
+};
+
+/// One revolute hand joint. Its body's origin sits at `pos` in the previous body's frame (joint 0: in the
+/// finger's base frame); the joint rotates that body about `axis` (a unit vector in the body's own frame).
+struct HandJointDescription {
+  std::array<double, 3> pos{};   ///< [m]
+  std::array<double, 3> axis{};  ///< unit vector
+  double q_min = 0.0;            ///< [rad]
+  double q_max = 0.0;            ///< [rad]
+};
+
+/// One finger: base pose in the hand root (wrist) frame, four joints base to tip, and the fingertip point.
+struct FingerDescription {
+  static constexpr int kNumJoints = 4;
+  PoseDescription T_base_to_root{};                    ///< pose of the joint-0 body in the wrist frame
+  std::array<HandJointDescription, kNumJoints> joints{};
+  std::array<double, 3> tip{};                         ///< fingertip point in the last body's frame [m]
+};
+
+/// The 16-DoF four-finger hand (Allegro Hand V3 layout). Fingers in the order thumb, index, middle, ring
+/// (docs/conventions.md); joint k of finger f is hand joint 4 f + k.
+struct HandDescription {
+  static constexpr int kNumFingers = 4;
+  static constexpr int kNumJoints = kNumFingers * FingerDescription::kNumJoints;
+  std::array<FingerDescription, kNumFingers> fingers{};
+  PoseDescription T_hand_to_flange{};  ///< the hand root frame in the arm's flange frame
+};
+
 }  // namespace dsr
