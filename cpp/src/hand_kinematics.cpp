@@ -38,8 +38,15 @@ double pick_bearing(double a, double lo, double hi) {
   return std::clamp(chosen, lo, hi);
 }
 
+/// Below this, u = 1 - cos q is rounding noise of a straight chain (q = 0): the fold of the FK map, where
+/// sqrt would amplify 1e-16 into a joint error of 1e-8 (and a tip error once the previous joint is clamped).
+constexpr double kStraightChainU = 1e-14;
+
 /// Angle q in [0, pi] from u = 1 - cos q; the half-angle form keeps q accurate near 0, where acos is not.
-double angle_from_one_minus_cos(double u) { return 2.0 * std::asin(std::sqrt(std::clamp(0.5 * u, 0.0, 1.0))); }
+double angle_from_one_minus_cos(double u) {
+  if (u < kStraightChainU) return 0.0;
+  return 2.0 * std::asin(std::sqrt(std::min(0.5 * u, 1.0)));
+}
 
 bool is_along(const Vec3& v, const Vec3& expected) { return (v - expected).cwiseAbs().maxCoeff() <= kStructureTolerance; }
 bool on_z_axis(const Vec3& v) { return std::abs(v.x()) <= kStructureTolerance && std::abs(v.y()) <= kStructureTolerance; }

@@ -1,3 +1,4 @@
 """Thin wrappers over the C++ kernels in ``dsr._core``: coerce inputs, infer the batch size, allocate outputs,
 accept ``out=``. NumPy reference implementations of the same kernels live in ``dsr.reference``."""
 from dsr.kernels.rotation import *  # noqa: F401,F403
+from dsr.kernels.hand import *  # noqa: F401,F403
