@@ -5,3 +5,4 @@ from dsr.kernels.reward import *  # noqa: F401,F403
 from dsr.kernels.arm import *  # noqa: F401,F403
 from dsr.kernels.residual import *  # noqa: F401,F403
 from dsr.kernels.quintic import *  # noqa: F401,F403
+from dsr.kernels.hand import *  # noqa: F401,F403

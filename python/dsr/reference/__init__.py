@@ -4,3 +4,4 @@ from dsr.reference import reward  # noqa: F401
 from dsr.reference import arm  # noqa: F401
 from dsr.reference import residual  # noqa: F401
 from dsr.reference import quintic  # noqa: F401
+from dsr.reference import hand  # noqa: F401
