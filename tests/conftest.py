@@ -12,3 +12,23 @@ def random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
     from dsr.reference.rotation import quat_to_matrix
 
     return quat_to_matrix(rng.normal(size=(n, 4)))
+
+
+REPO_ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def menagerie_model(relative: str):
+    """Path of a MuJoCo Menagerie model file, or pytest.skip with a message saying where it was looked for.
+
+    The folder comes from the env var DSR_MENAGERIE_DIR (a mujoco_menagerie checkout), default
+    ``<repository root>/../shared/robots/menagerie``.
+    """
+    import os
+    from pathlib import Path
+
+    root = Path(os.environ.get("DSR_MENAGERIE_DIR", REPO_ROOT.parent / "shared" / "robots" / "menagerie"))
+    path = root / relative
+    if not path.is_file():
+        pytest.skip(f"Menagerie model not found at {path}: set DSR_MENAGERIE_DIR to a mujoco_menagerie checkout "
+                    f"(the folder that holds {relative})")
+    return path

@@ -272,3 +272,17 @@ def test_constructor_rejects_bad_description():
         ArmKinematics.from_description(T_base_to_world=np.eye(3))
     with pytest.raises(ValueError, match="T_tool_to_flange"):
         ArmKinematics.from_description(T_tool_to_flange=(np.zeros(3), np.zeros(4)))
+
+
+def test_wrist_frame_is_flange_composed_with_the_hand_mount(rng):
+    from dsr.robot.description import load_description
+
+    mount = load_description().T_hand_to_flange
+    wrist = ArmKinematics.wrist()
+    flange = ArmKinematics.from_description()
+    q = rng.uniform(flange.q_min, flange.q_max, size=(50, 7))
+    p_f, q_f = flange.fk(q)
+    p_w, q_w = wrist.fk(q)
+    R_f = quat_to_matrix(q_f)
+    np.testing.assert_allclose(p_w, p_f + R_f @ mount.pos, atol=1e-12)
+    np.testing.assert_allclose(quat_to_matrix(q_w), R_f @ quat_to_matrix(mount.quat_wxyz), atol=1e-12)

@@ -6,52 +6,23 @@ flange origin, but its body ``attachment`` is the flange frame turned by the qua
 R_site_to_world = R_flange_to_world @ R_z(135 deg). We compare with that known offset applied.
 
 Model location: the env var DSR_MENAGERIE_DIR (the folder holding ``franka_emika_panda/``), default
-``<repository root>/../shared/robots/menagerie``, where in a git worktree the main checkout's root is tried too.
+``<repository root>/../shared/robots/menagerie`` (tests/conftest.py: menagerie_model).
 """
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from dsr.kernels import ArmKinematics
 from dsr.reference.rotation import geodesic_angle, quat_to_matrix
+from tests.conftest import menagerie_model
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-
-
-def _main_checkout(root: Path) -> Path:
-    """In a git worktree (.git is a file 'gitdir: <main>/.git/worktrees/<name>'), the main checkout's root."""
-    git = root / ".git"
-    if git.is_file():
-        text = git.read_text().strip()
-        if text.startswith("gitdir:"):
-            gitdir = Path(text.split(":", 1)[1].strip())
-            if gitdir.parent.name == "worktrees":
-                return gitdir.parent.parent.parent
-    return root
-
-
-def menagerie_candidates() -> list[Path]:
-    if "DSR_MENAGERIE_DIR" in os.environ:
-        return [Path(os.environ["DSR_MENAGERIE_DIR"])]
-    roots = dict.fromkeys([REPO_ROOT, _main_checkout(REPO_ROOT)])
-    return [r.parent / "shared" / "robots" / "menagerie" for r in roots]
-
-
-PANDA_XMLS = [d / "franka_emika_panda" / "panda_nohand.xml" for d in menagerie_candidates()]
 ATTACHMENT_QUAT_IN_FLANGE = np.array([0.3826834, 0.0, 0.0, 0.9238795])  # wxyz, from panda_nohand.xml
 
 
 @pytest.fixture(scope="module")
 def menagerie_panda():
     mujoco = pytest.importorskip("mujoco", reason="the `mujoco` Python package is needed for the Menagerie check")
-    found = [p for p in PANDA_XMLS if p.is_file()]
-    if not found:
-        pytest.skip(f"Menagerie Panda model not found (looked for {', '.join(map(str, PANDA_XMLS))}); set "
-                    f"DSR_MENAGERIE_DIR to the folder that holds franka_emika_panda/panda_nohand.xml (a checkout of "
-                    f"github.com/google-deepmind/mujoco_menagerie)")
-    model = mujoco.MjModel.from_xml_path(str(found[0]))
+    path = menagerie_model("franka_emika_panda/panda_nohand.xml")
+    model = mujoco.MjModel.from_xml_path(str(path))
     return mujoco, model, mujoco.MjData(model)
 
 

@@ -1,8 +1,5 @@
 """Hand kinematics: FK against the MuJoCo Menagerie Allegro model, closed-form IK round trips, unreachable
 targets, C++/NumPy parity, compiled-in vs run-time description, and bad-input errors."""
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -13,8 +10,8 @@ from dsr import _core
 from dsr.kernels import HandKinematics
 from dsr.reference.hand import HandReference
 from dsr.robot.description import load_description
+from tests.conftest import menagerie_model
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 TOL = 1e-9
 TIP_BODIES = ("th_tip", "ff_tip", "mf_tip", "rf_tip")
 
@@ -29,22 +26,9 @@ def ref():
     return HandReference()
 
 
-def menagerie_dir() -> Path | None:
-    candidates = [os.environ.get("DSR_MENAGERIE_DIR"), REPO_ROOT.parent / "shared/robots/menagerie",
-                  Path("/work/shared/robots/menagerie")]
-    for c in candidates:
-        if c and (Path(c) / "wonik_allegro/right_hand.xml").is_file():
-            return Path(c)
-    return None
-
-
 def test_fk_matches_menagerie(hk, rng):
     mujoco = pytest.importorskip("mujoco", reason="the mujoco package is needed for the Menagerie cross-check")
-    root = menagerie_dir()
-    if root is None:
-        pytest.skip("Menagerie Allegro model not found: set DSR_MENAGERIE_DIR to the mujoco_menagerie directory "
-                    "(expects wonik_allegro/right_hand.xml)")
-    model = mujoco.MjModel.from_xml_path(str(root / "wonik_allegro/right_hand.xml"))
+    model = mujoco.MjModel.from_xml_path(str(menagerie_model("wonik_allegro/right_hand.xml")))
     data = mujoco.MjData(model)
     desc = load_description().hand
     qpos_adr = np.array([model.joint(name).qposadr[0] for name in desc.joint_names])

@@ -61,6 +61,18 @@ class ArmKinematics:
         """
         return cls(ArmGeometry.from_description(desc, T_base_to_world, T_tool_to_flange))
 
+    @classmethod
+    def wrist(cls, desc=None, T_base_to_world=None) -> "ArmKinematics":
+        """The arm with the wrist (hand root) frame as its IK frame: T_tool_to_flange = the description's
+        T_hand_to_flange. Task-space wrist targets (docs/conventions.md) are poses of this frame."""
+        from dsr.robot.description import load_description
+
+        desc = load_description() if desc is None else desc
+        if getattr(desc, "T_hand_to_flange", None) is None:
+            raise ValueError(f"{getattr(desc, 'path', 'description')}: has no hand mount (hand.mount), so no wrist frame")
+        mount = desc.T_hand_to_flange
+        return cls.from_description(desc, T_base_to_world, (mount.pos, mount.quat_wxyz))
+
     def fk(self, q, frame: str = "tool", out=None) -> tuple[np.ndarray, np.ndarray]:
         """q (N, 7) or (7,) [rad] -> position (N, 3) [m] and quaternion wxyz (N, 4) of the ``frame`` ("tool" or
         "flange") in the world. ``out``: an optional pair of preallocated (N, 3), (N, 4) arrays."""
