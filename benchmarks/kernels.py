@@ -211,6 +211,27 @@ def case_quintic_rotations(n, rng):
     )
 
 
+def hand_problem(n, rng):
+    from dsr.reference.hand import HandReference
+
+    hand, ref = kernels.HandKinematics.from_description(), HandReference()
+    q = ref.sample_rule_joints(rng, n)
+    return hand, ref, q
+
+
+def case_hand_fk(n, rng):
+    hand, ref, q = hand_problem(n, rng)
+    out = np.empty((n, 4, 3))
+    return (lambda: hand.fk(q, out=out)), (lambda: ref.fk(q))
+
+
+def case_hand_ik(n, rng):
+    hand, ref, q = hand_problem(n, rng)
+    tips = ref.fk(q)
+    out = (np.empty((n, 16)), np.empty((n, 4)))
+    return (lambda: hand.ik(tips, out=out)), (lambda: ref.ik(tips))
+
+
 CASES = [
     Case("rot6d_to_matrix", case_rot6d),
     Case("quat_to_matrix", case_quat_to_matrix),
@@ -227,6 +248,8 @@ CASES = [
     Case("residual_apply", case_residual_apply),
     Case("quintic_positions", case_quintic_positions),
     Case("quintic_rotations", case_quintic_rotations),
+    Case("hand_fk", case_hand_fk),
+    Case("hand_ik", case_hand_ik),
 ]
 
 
