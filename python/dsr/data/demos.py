@@ -156,7 +156,8 @@ def _script(task: str, rng: np.random.Generator):
         return o, w, closure, keys, np.array([-0.05, 0, 0.10])
     if task == "bowl":
         o = (np.array([x0, y0, 0.03]), I)
-        w = (np.array([x0 - 0.135, y0 + 0.0, 0.115]), _frame([1, 0, -0.8], [0.55, 0, -1]))
+        # fingertips hooked just inside the rim (r 8 cm, top z 6 cm), the thumb against the outer wall
+        w = (np.array([x0 - 0.185, y0 + 0.0, 0.065]), _frame([1, 0, -0.8], [0.55, 0, -1]))
         closure = np.array([0.62, 0.55, 0.57, 0.6, 0.62])
         place = o[0] + [-0.04 + j(0.01), 0.25 + j(0.01), 0]
         keys = [(0.9, o[0] + [-0.03, 0.04, 0.14 + j(0.01)], I), (1.1, place + [0, 0, 0.06], I), (0.6, place, I)]
@@ -191,7 +192,8 @@ def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float
         kf.append((dur * tscale, kp, kR, closure, True))
     rel_p, rel_R = kf[-1][1], kf[-1][2]
     kf.append((0.35 * tscale, rel_p, rel_R, 0.2 * closure, False))  # release in place
-    back = rel_p + rel_R @ np.array([0.07, 0.0, -0.05]) + [0, 0, 0.06]
+    # retreat away from the palm (-x) and back along the fingers (-z), then up: never through the object
+    back = rel_p + rel_R @ np.array([-0.07, 0.0, -0.05]) + [0, 0, 0.06]
     kf.append((0.8 * tscale, back, rel_R, open_c, False))
 
     times = np.round(np.cumsum([k[0] for k in kf]) * fps) / fps  # keyframes on frames: exact rest poses
