@@ -324,7 +324,7 @@ def plot_trajectories(trajs: list[Trajectory], path, title: str = "", num_hands:
         raise ValueError("trajs: expected at least one trajectory")
     fig = plt.figure(figsize=(14.5, 5.6))
     gs = GridSpec(3, 3, figure=fig, width_ratios=[1.55, 1.0, 0.8], wspace=0.28, hspace=0.12,
-                  left=0.01, right=0.985, top=0.86, bottom=0.09)
+                  left=0.045, right=0.985, top=0.86, bottom=0.09)
     ax3 = fig.add_subplot(gs[:, 0], projection="3d")
     _panel_3d(ax3, trajs[0], plt.cm.viridis, fig)
     _panel_top(fig.add_subplot(gs[:, 1]), trajs)
