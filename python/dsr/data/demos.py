@@ -20,8 +20,7 @@ from dsr.data.hand import hand_keypoints
 from dsr.data.poses import compose, interp_poses, invert, minimum_jerk, rot_z
 from dsr.data.schema import Trajectory, TrajectoryMeta
 
-__all__ = ["TASKS", "TASK_NAMES", "OBJECT_XY", "FPS", "canonical_start_pose", "make_demo", "make_task_demos",
-           "OBJECT_SHAPES"]
+__all__ = ["TASKS", "TASK_NAMES", "OBJECT_XY", "FPS", "canonical_start_pose", "make_demo", "make_task_demos"]
 
 FPS = 30.0
 OBJECT_XY = np.array([0.55, 0.0])
@@ -67,31 +66,6 @@ TASKS = {
 }
 TASK_NAMES = tuple(TASKS)
 
-#: Outline points of each object in its own frame [m], for plots.
-OBJECT_SHAPES = {}
-
-
-def _cyl_outline(r, z0, z1, axis=2, n=16):
-    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    ring = np.stack([r * np.cos(a), r * np.sin(a)], -1)
-    pts = []
-    for z in (z0, z1):
-        p = np.insert(ring, axis if axis < 2 else 2, z, axis=1)
-        pts.append(p)
-    return np.concatenate(pts)
-
-
-def _box_outline(hx, hy, hz, c=(0, 0, 0)):
-    g = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
-    return g * np.array([hx, hy, hz]) + np.asarray(c)
-
-
-OBJECT_SHAPES["pringles_bottle"] = _cyl_outline(0.0375, -0.115, 0.115)
-OBJECT_SHAPES["hammer"] = np.concatenate([_box_outline(0.15, 0.013, 0.013), _box_outline(0.015, 0.055, 0.018, (0.135, 0, 0))])
-OBJECT_SHAPES["watering_can"] = np.concatenate([_cyl_outline(0.07, -0.08, 0.08), _box_outline(0.06, 0.01, 0.012, (0, 0, 0.12)),
-                                                np.array([[0.07, 0, 0.0], [0.20, 0, 0.09]])])
-OBJECT_SHAPES["book"] = _box_outline(0.12, 0.085, 0.015)
-OBJECT_SHAPES["bowl"] = np.concatenate([_cyl_outline(0.08, 0.0, 0.03), _cyl_outline(0.045, -0.03, -0.029)])
 
 
 def _script(task: str, rng: np.random.Generator):
