@@ -1,0 +1,22 @@
+"""The installed wheel carries every module and data file of the source tree (a .gitignore pattern or a
+packaging rule that drops a subpackage would otherwise pass unnoticed in a developer checkout)."""
+from pathlib import Path
+
+import pytest
+
+import dsr
+from tests.conftest import REPO_ROOT
+
+SOURCE = REPO_ROOT / "python" / "dsr"
+
+
+def _files(root: Path) -> set[str]:
+    return {str(p.relative_to(root)) for ext in ("*.py", "*.json") for p in root.rglob(ext) if "__pycache__" not in p.parts}
+
+
+def test_installed_package_has_every_source_file():
+    installed = Path(dsr.__file__).resolve().parent
+    if installed == SOURCE.resolve():
+        pytest.skip("running from the source tree (PYTHONPATH=python), not from an installed wheel")
+    missing = _files(SOURCE) - _files(installed)
+    assert not missing, f"installed package {installed} lacks: {sorted(missing)}"
