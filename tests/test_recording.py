@@ -179,18 +179,11 @@ def test_bad_options_are_errors():
         convert_recording(rec, np.eye(3))
 
 
-def test_cli_convert_recording(tmp_path, monkeypatch, capsys):
-    """The CLI with a stand-in for dsr.data.io.save_trajectory (written elsewhere)."""
-    import sys
-    import types
-
+def test_cli_convert_recording(tmp_path, capsys):
+    """The CLI end to end: the segments are written by dsr.data.io.save_trajectory and load back validated."""
     from dsr.cli import main
     from dsr.data.calibration import CalibrationResult, save_calibration
-
-    saved = {}
-    fake_io = types.ModuleType("dsr.data.io")
-    fake_io.save_trajectory = lambda path, traj: saved.__setitem__(str(path), traj)
-    monkeypatch.setitem(sys.modules, "dsr.data.io", fake_io)
+    from dsr.data.io import load_trajectory
 
     rec, truth, T_S_to_W, T_wrist_to_S = make_case(9)
     rec.T_W_to_C[20:30] = np.nan
@@ -200,8 +193,8 @@ def test_cli_convert_recording(tmp_path, monkeypatch, capsys):
     out = tmp_path / "out"
     assert main(["data", "convert-recording", "--recording", str(tmp_path / "rec.npz"), "--calibration",
                  str(tmp_path / "calib.json"), "--out-dir", str(out), "--wrist-to-s", str(tmp_path / "align.txt")]) == 0
-    assert sorted(saved) == [str(out / "rec_seg00.npz"), str(out / "rec_seg01.npz")]
-    assert_matches(saved[str(out / "rec_seg01.npz")], truth, slice(30, NUM_FRAMES), atol=1e-8)
+    assert sorted(p.name for p in out.glob("*.npz")) == ["rec_seg00.npz", "rec_seg01.npz"]
+    assert_matches(load_trajectory(out / "rec_seg01.npz"), truth, slice(30, NUM_FRAMES), atol=1e-8)
     report = json.loads((out / "rec_conversion.json").read_text())
     assert report["segments"] == [[0, 20], [30, NUM_FRAMES]]
     assert "2 segment(s)" in capsys.readouterr().out
