@@ -1,8 +1,8 @@
 #include "dsr/arm_kinematics.hpp"
 
-#include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 
 #include "dsr/rotation.hpp"
 
@@ -21,6 +21,47 @@ inline void dh_step(Mat3& R, Vec3& p, double a, double d, double cos_alpha, doub
   R.col(1) = cos_q * y - sin_q * c0;
   R.col(2) = z;
   p += d * z;
+}
+
+/// dq = J^T (J J^T + lambda2 I)^{-1} e. Only the lower triangle of the symmetric 6x6 system is formed, and it is
+/// factored by an unrolled Cholesky: Eigen's LLT runs its generic loop with dynamic-size blocks even on fixed
+/// 6x6 matrices, which costs more than the arithmetic here.
+inline void damped_step(const ArmJacobian& J, const Vec6& e, double lambda2, ArmVector& dq) {
+  constexpr int n = 6;
+  double L[n][n];
+  for (int r = 0; r < n; ++r) {
+    for (int c = 0; c <= r; ++c) {
+      double sum = 0.0;
+      for (int k = 0; k < kArmJoints; ++k) sum += J(r, k) * J(c, k);
+      L[r][c] = sum;
+    }
+    L[r][r] += lambda2;
+  }
+  double inv_diag[n];
+  for (int c = 0; c < n; ++c) {
+    double diag = L[c][c];
+    for (int k = 0; k < c; ++k) diag -= L[c][k] * L[c][k];
+    const double l = std::sqrt(diag);
+    L[c][c] = l;
+    inv_diag[c] = 1.0 / l;
+    for (int r = c + 1; r < n; ++r) {
+      double v = L[r][c];
+      for (int k = 0; k < c; ++k) v -= L[r][k] * L[c][k];
+      L[r][c] = v * inv_diag[c];
+    }
+  }
+  double y[n];
+  for (int r = 0; r < n; ++r) {
+    double v = e[r];
+    for (int k = 0; k < r; ++k) v -= L[r][k] * y[k];
+    y[r] = v * inv_diag[r];
+  }
+  for (int r = n - 1; r >= 0; --r) {
+    double v = y[r];
+    for (int k = r + 1; k < n; ++k) v -= L[k][r] * y[k];
+    y[r] = v * inv_diag[r];
+  }
+  dq = J.transpose() * Eigen::Map<const Vec6>(y);
 }
 
 }  // namespace
@@ -68,17 +109,18 @@ void ArmModel::jacobian(const ArmData& data, ArmJacobian& J) const {
 
 ArmIkResult ArmModel::solve_ik(const Mat3& R_target_to_world, const Vec3& p_target_in_world, ArmVector& q,
                                ArmData& data, const ArmIkSettings& settings) const {
-  using Mat6 = Eigen::Matrix<double, 6, 6>;
   ArmIkResult result;
   q = q.cwiseMax(q_min_).cwiseMin(q_max_);
-  ArmJacobian J, J_free;
-  Eigen::LLT<Mat6> llt;
+  ArmJacobian J;
+  const double damping2 = settings.damping * settings.damping;
   for (int it = 0;; ++it) {
     forward_kinematics(q, data);
     const Vec3 e_pos = p_target_in_world - data.T_tool_to_world.t;
     const Vec3 e_rot = matrix_to_axis_angle(R_target_to_world * data.T_tool_to_world.R.transpose());
-    result.position_error = e_pos.norm();
-    result.rotation_error = e_rot.norm();
+    const double pos_err2 = e_pos.squaredNorm();
+    const double rot_err2 = e_rot.squaredNorm();
+    result.position_error = std::sqrt(pos_err2);
+    result.rotation_error = std::sqrt(rot_err2);
     if (result.position_error < settings.tol_position && result.rotation_error < settings.tol_rotation) {
       result.converged = true;
       break;
@@ -88,25 +130,34 @@ ArmIkResult ArmModel::solve_ik(const Mat3& R_target_to_world, const Vec3& p_targ
     jacobian(data, J);
     Vec6 e;
     e << e_pos, e_rot;
-    const double lambda2 = settings.damping * settings.damping + settings.error_damping * 0.5 * e.squaredNorm();
-    // Lock the joints that sit on a limit and that the step would push further out, then re-solve without them.
-    Eigen::Matrix<bool, kArmJoints, 1> locked = Eigen::Matrix<bool, kArmJoints, 1>::Constant(false);
+    const double lambda2 = damping2 + settings.error_damping * 0.5 * (pos_err2 + rot_err2);
+    // Joints on a limit are the only candidates for locking; most iterations have none, and then one solve is
+    // the whole step.
+    std::uint32_t at_limit = 0;
+    for (int j = 0; j < kArmJoints; ++j) {
+      if (q[j] <= q_min_[j] || q[j] >= q_max_[j]) at_limit |= 1u << j;
+    }
     ArmVector dq;
-    J_free = J;
-    for (int pass = 0; pass < kArmJoints; ++pass) {
-      Mat6 A = J_free * J_free.transpose();
-      A.diagonal().array() += lambda2;
-      llt.compute(A);
-      dq = J_free.transpose() * llt.solve(e);
-      bool any_new = false;
-      for (int j = 0; j < kArmJoints; ++j) {
-        if (!locked[j] && ((q[j] <= q_min_[j] && dq[j] < 0.0) || (q[j] >= q_max_[j] && dq[j] > 0.0))) {
-          locked[j] = true;
-          J_free.col(j).setZero();
-          any_new = true;
+    damped_step(J, e, lambda2, dq);
+    if (at_limit != 0) {
+      // Lock the joints that sit on a limit and that the step would push further out, then re-solve without them.
+      ArmJacobian J_free = J;
+      std::uint32_t locked = 0;
+      for (int pass = 0; pass < kArmJoints; ++pass) {
+        bool any_new = false;
+        for (int j = 0; j < kArmJoints; ++j) {
+          const std::uint32_t bit = 1u << j;
+          if ((at_limit & bit) && !(locked & bit) &&
+              ((q[j] <= q_min_[j] && dq[j] < 0.0) || (q[j] >= q_max_[j] && dq[j] > 0.0))) {
+            locked |= bit;
+            J_free.col(j).setZero();
+            any_new = true;
+          }
         }
+        // The reference solves at most kArmJoints times per step; keep its last dq when the cap is reached.
+        if (!any_new || pass == kArmJoints - 1) break;
+        damped_step(J_free, e, lambda2, dq);
       }
-      if (!any_new) break;
     }
     const double largest = dq.cwiseAbs().maxCoeff();
     if (largest > settings.max_step) dq *= settings.max_step / largest;
