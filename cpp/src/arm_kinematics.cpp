@@ -9,6 +9,34 @@
 namespace dsr {
 namespace {
 
+/// sin and cos of x by fdlibm's kernels after a Cody-Waite reduction by pi/2: within ~1 ulp of libm for
+/// |x| <= 1e5 (joint angles), branch-free so the seven joints vectorize; libm beyond that (and for NaN).
+inline void fast_sincos(double x, double& s, double& c) {
+  if (!(std::abs(x) <= 1e5)) { s = std::sin(x); c = std::cos(x); return; }
+  constexpr double two_over_pi = 6.36619772367581382433e-01;
+  constexpr double pio2_hi = 1.57079632673412561417e+00;
+  constexpr double pio2_lo = 6.07710050650619224932e-11;
+  constexpr double pio2_lo2 = 2.02226624879595063154e-21;
+  // Round to nearest by the 1.5 * 2^52 shift: std::nearbyint is a libm call without SSE4.1.
+  constexpr double round_shift = 6755399441055744.0;
+  const double k = (x * two_over_pi + round_shift) - round_shift;
+  const double r = ((x - k * pio2_hi) - k * pio2_lo) - k * pio2_lo2;
+  const double z = r * r;
+  const double sr = r + r * z * (-1.66666666666666324348e-01 + z * (8.33333333332248946124e-03 +
+                    z * (-1.98412698298579493134e-04 + z * (2.75573137070700676789e-06 +
+                    z * (-2.50507602534068634195e-08 + z * 1.58969099521155010221e-10)))));
+  const double cr = 1.0 - 0.5 * z + z * z * (4.16666666666666019037e-02 + z * (-1.38888888888741095749e-03 +
+                    z * (2.48015872894767294178e-05 + z * (-2.75573143513906633035e-07 +
+                    z * (2.08757232129817482790e-09 + z * -1.13596475577881948265e-11)))));
+  const long quadrant = static_cast<long>(k) & 3;
+  switch (quadrant) {
+    case 0: s = sr; c = cr; break;
+    case 1: s = cr; c = -sr; break;
+    case 2: s = -sr; c = -cr; break;
+    default: s = -cr; c = sr; break;
+  }
+}
+
 /// Right-multiplies (R, p) by RotX(alpha) TransX(a) RotZ(q) TransZ(d). Working on columns costs a few dozen
 /// flops instead of a 3x3 product; the operation order is the one the NumPy reference uses.
 inline void dh_step(Mat3& R, Vec3& p, double a, double d, double cos_alpha, double sin_alpha, double cos_q,
@@ -86,8 +114,10 @@ ArmModel::ArmModel(const ArmDescription& description, const Pose& T_base_to_worl
 void ArmModel::forward_kinematics(const ArmVector& q, ArmData& data) const {
   Mat3 R = T_base_to_world_.R;
   Vec3 p = T_base_to_world_.t;
+  double cos_q[kArmJoints], sin_q[kArmJoints];
+  for (int i = 0; i < kArmJoints; ++i) fast_sincos(q[i], sin_q[i], cos_q[i]);
   for (int i = 0; i < kArmJoints; ++i) {
-    dh_step(R, p, a_[i], d_[i], cos_alpha_[i], sin_alpha_[i], std::cos(q[i]), std::sin(q[i]));
+    dh_step(R, p, a_[i], d_[i], cos_alpha_[i], sin_alpha_[i], cos_q[i], sin_q[i]);
     data.joint_axes.col(i) = R.col(2);
     data.joint_origins.col(i) = p;
   }
