@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -18,8 +19,15 @@ const char* const kFingerNames[HandModel::kNumFingers] = {"thumb", "index", "mid
 
 Vec3 to_vec(const std::array<double, 3>& a) { return Vec3(a[0], a[1], a[2]); }
 
-/// Angle wrapped into [-pi, pi].
-double wrap_angle(double a) { return std::remainder(a, 2.0 * kPi); }
+/// Angle wrapped into [-pi, pi]: the value std::remainder(a, 2 pi) gives (ties at +-pi kept), by subtraction,
+/// which is exact here and much cheaper for the few-turn arguments of the IK.
+double wrap_angle(double a) {
+  constexpr double kTwoPi = 2.0 * kPi;
+  if (!(std::abs(a) <= 8.0 * kPi)) return std::remainder(a, kTwoPi);  // far turns and NaN
+  while (a > kPi) a -= kTwoPi;
+  while (a < -kPi) a += kTwoPi;
+  return a;
+}
 
 /// The representative of angle a (mod 2 pi) nearest to the middle of [lo, hi].
 double wrap_to_range(double a, double lo, double hi) {
@@ -29,13 +37,37 @@ double wrap_to_range(double a, double lo, double hi) {
 
 double distance_to_range(double a, double lo, double hi) { return a < lo ? lo - a : (a > hi ? a - hi : 0.0); }
 
+/// A joint angle with its cos and sin, which the IK gets algebraically (from the atan2 arguments, or from the
+/// limit it was clamped to), so that the reach-error FK needs no trigonometric call.
+struct Angle {
+  double q, c, s;
+};
+
+/// atan2(y, x) with cos and sin as x / r, y / r (direct trig only where r vanishes, under- or overflows).
+Angle angle_of(double y, double x) {
+  const double q = std::atan2(y, x);
+  const double r = std::sqrt(x * x + y * y);
+  if (r > 0.0 && r < std::numeric_limits<double>::infinity()) return {q, x / r, y / r};
+  return {q, std::cos(q), std::sin(q)};
+}
+
+/// Clamps a.q into [lo, hi]; a clamped angle takes the limit's precomputed cos/sin.
+template <class CS>
+Angle clamp_angle(const Angle& a, double lo, double hi, const CS& cs_lo, const CS& cs_hi) {
+  if (a.q < lo) return {lo, cs_lo.c, cs_lo.s};
+  if (a.q > hi) return {hi, cs_hi.c, cs_hi.s};
+  return a;
+}
+
 /// Bearing of a direction about an axis is defined up to pi when the chain may reach behind the axis: of the
 /// two candidates a and a + pi, the one nearer [lo, hi] (a on ties), clamped into it.
-double pick_bearing(double a, double lo, double hi) {
-  const double a0 = wrap_to_range(a, lo, hi);
-  const double a1 = wrap_to_range(a + kPi, lo, hi);
-  const double chosen = distance_to_range(a1, lo, hi) < distance_to_range(a0, lo, hi) ? a1 : a0;
-  return std::clamp(chosen, lo, hi);
+template <class CS>
+Angle pick_bearing(const Angle& a, double lo, double hi, const CS& cs_lo, const CS& cs_hi) {
+  const double a0 = wrap_to_range(a.q, lo, hi);
+  const double a1 = wrap_to_range(a.q + kPi, lo, hi);
+  const Angle chosen = distance_to_range(a1, lo, hi) < distance_to_range(a0, lo, hi) ? Angle{a1, -a.c, -a.s}
+                                                                                      : Angle{a0, a.c, a.s};
+  return clamp_angle(chosen, lo, hi, cs_lo, cs_hi);
 }
 
 /// Below this, u = 1 - cos q is rounding noise of a straight chain (q = 0): the fold of the FK map, where
@@ -43,9 +75,11 @@ double pick_bearing(double a, double lo, double hi) {
 constexpr double kStraightChainU = 1e-14;
 
 /// Angle q in [0, pi] from u = 1 - cos q; the half-angle form keeps q accurate near 0, where acos is not.
-double angle_from_one_minus_cos(double u) {
-  if (u < kStraightChainU) return 0.0;
-  return 2.0 * std::asin(std::sqrt(std::min(0.5 * u, 1.0)));
+/// With h = sin(q / 2): cos q = 1 - 2 h^2, sin q = 2 h cos(q / 2).
+Angle angle_from_one_minus_cos(double u) {
+  if (u < kStraightChainU) return {0.0, 1.0, 0.0};
+  const double h = std::sqrt(std::min(0.5 * u, 1.0));
+  return {2.0 * std::asin(h), 1.0 - 2.0 * h * h, 2.0 * h * std::sqrt(1.0 - h * h)};
 }
 
 bool is_along(const Vec3& v, const Vec3& expected) { return (v - expected).cwiseAbs().maxCoeff() <= kStructureTolerance; }
@@ -76,6 +110,8 @@ HandModel::HandModel(const HandDescription& description) : description_(descript
       chain.pos[j] = j == 0 ? Vec3::Zero() : to_vec(jd.pos);
       q_min_[kJointsPerFinger * f + j] = jd.q_min;
       q_max_[kJointsPerFinger * f + j] = jd.q_max;
+      cs_min_[kJointsPerFinger * f + j] = {std::cos(jd.q_min), std::sin(jd.q_min)};
+      cs_max_[kJointsPerFinger * f + j] = {std::cos(jd.q_max), std::sin(jd.q_max)};
     }
     chain.tip = to_vec(fd.tip);
 
@@ -100,6 +136,8 @@ HandModel::HandModel(const HandDescription& description) : description_(descript
                                               0.5 * (fd.joints[3].q_min + fd.joints[3].q_max)};
       const Vec3 tip_link0 = tip_in_base(chain, q_mid);  // thj0 = 0: the base frame is the thj0 link frame
       thumb_psi0_ = std::atan2(tip_link0.z(), tip_link0.y());
+      thumb_psi0_cs_ = {std::cos(thumb_psi0_), std::sin(thumb_psi0_)};
+      cs_thumb_q3_lo_ = {std::cos(thumb_q3_lo_), std::sin(thumb_q3_lo_)};
     } else {
       if (!is_along(chain.axis[0], ez) || !is_along(chain.axis[1], ey) || !is_along(chain.axis[2], ey) ||
           !is_along(chain.axis[3], ey)) {
@@ -118,18 +156,34 @@ HandModel::HandModel(const HandDescription& description) : description_(descript
       coupled_lo_[f] = std::max({0.0, fd.joints[2].q_min, fd.joints[3].q_min});
       coupled_hi_[f] = std::min(fd.joints[2].q_max, fd.joints[3].q_max);
       if (!(coupled_lo_[f] <= coupled_hi_[f])) structure_error(f, "joints[2] and [3] share no range q2 = q3 >= 0");
+      cs_coupled_lo_[f] = {std::cos(coupled_lo_[f]), std::sin(coupled_lo_[f])};
+      cs_coupled_hi_[f] = {std::cos(coupled_hi_[f]), std::sin(coupled_hi_[f])};
     }
   }
 }
 
-Vec3 HandModel::tip_in_base(const Chain& chain, const double* q4) const {
-  Mat3 R = Mat3::Identity();
-  Vec3 t = Vec3::Zero();
-  for (int j = 0; j < kJointsPerFinger; ++j) {
-    t += R * chain.pos[j];
-    R = R * axis_angle_to_matrix(chain.axis[j] * q4[j]);
+Vec3 HandModel::tip_in_base(const Chain& chain, const CosSin* cs) {
+  // Each joint turns the rest of the chain about its fixed unit axis a:
+  // R v = c v + s (a x v) + (1 - c) (a . v) a, applied from the tip inwards (no rotation matrices).
+  double vx = chain.tip.x(), vy = chain.tip.y(), vz = chain.tip.z();
+  for (int j = kJointsPerFinger - 1; j >= 0; --j) {
+    const double ax = chain.axis[j].x(), ay = chain.axis[j].y(), az = chain.axis[j].z();
+    const double c = cs[j].c, s = cs[j].s;
+    const double k = (1.0 - c) * (ax * vx + ay * vy + az * vz);
+    const double rx = c * vx + s * (ay * vz - az * vy) + k * ax;
+    const double ry = c * vy + s * (az * vx - ax * vz) + k * ay;
+    const double rz = c * vz + s * (ax * vy - ay * vx) + k * az;
+    vx = rx + chain.pos[j].x();
+    vy = ry + chain.pos[j].y();
+    vz = rz + chain.pos[j].z();
   }
-  return t + R * chain.tip;
+  return Vec3(vx, vy, vz);
+}
+
+Vec3 HandModel::tip_in_base(const Chain& chain, const double* q4) const {
+  CosSin cs[kJointsPerFinger];
+  for (int j = 0; j < kJointsPerFinger; ++j) cs[j] = {std::cos(q4[j]), std::sin(q4[j])};
+  return tip_in_base(chain, cs);
 }
 
 Vec3 HandModel::finger_tip(int finger, const double* q4) const {
@@ -137,54 +191,81 @@ Vec3 HandModel::finger_tip(int finger, const double* q4) const {
   return chain.T_base_to_root * tip_in_base(chain, q4);
 }
 
-void HandModel::finger_inverse_planar(int f, const Vec3& t, double* q) const {
+void HandModel::finger_inverse_planar(int f, const Vec3& t, double* q, CosSin* cs) const {
   const int k = kJointsPerFinger * f;
   // The flexion plane contains the joint-0 axis (z): its bearing is the target's.
-  q[0] = pick_bearing(std::atan2(t.y(), t.x()), q_min_[k], q_max_[k]);
-  const double x_plane = t.x() * std::cos(q[0]) + t.y() * std::sin(q[0]);
+  const Angle a0 = pick_bearing(angle_of(t.y(), t.x()), q_min_[k], q_max_[k], cs_min_[k], cs_max_[k]);
+  const double x_plane = t.x() * a0.c + t.y() * a0.s;
   const double z_plane = t.z() - d1_[f];
   // With q3 = q2 = q: |joint1 -> tip|^2 = A c^2 + B c + C0 (c = cos q). Solved for u = 1 - c, whose small root
   // (the monotone branch, c near 1) avoids cancellation: A u^2 - (2A + B) u + D = 0, D = Lsum^2 - r^2.
   const double L1 = L1_[f], L2 = L2_[f], L3 = L3_[f];
-  const double r = std::hypot(x_plane, z_plane);
+  const double r = std::sqrt(x_plane * x_plane + z_plane * z_plane);
   const double L_sum = L1 + L2 + L3;
   const double A = 4.0 * L1 * L3;
   const double E = 2.0 * A + 2.0 * L2 * (L1 + L3);
   const double D = (L_sum - r) * (L_sum + r);
   const double u = 2.0 * D / (E + std::sqrt(std::max(E * E - 4.0 * A * D, 0.0)));
-  q[2] = std::clamp(angle_from_one_minus_cos(u), coupled_lo_[f], coupled_hi_[f]);
-  q[3] = q[2];
-  const double w_z = L1 + L2 * std::cos(q[2]) + L3 * std::cos(2.0 * q[2]);
-  const double w_x = L2 * std::sin(q[2]) + L3 * std::sin(2.0 * q[2]);
-  const double q1 = std::atan2(x_plane, z_plane) - std::atan2(w_x, w_z);
-  q[1] = std::clamp(wrap_to_range(q1, q_min_[k + 1], q_max_[k + 1]), q_min_[k + 1], q_max_[k + 1]);
+  const Angle a2 = clamp_angle(angle_from_one_minus_cos(u), coupled_lo_[f], coupled_hi_[f], cs_coupled_lo_[f],
+                               cs_coupled_hi_[f]);
+  const double c2x = a2.c * a2.c - a2.s * a2.s, s2x = 2.0 * a2.s * a2.c;  // cos, sin of 2 q
+  const double w_z = L1 + L2 * a2.c + L3 * c2x;
+  const double w_x = L2 * a2.s + L3 * s2x;
+  // q1 = atan2(x_plane, z_plane) - atan2(w_x, w_z), as one atan2 (equal mod 2 pi; the wrap picks the turn).
+  Angle a1 = angle_of(x_plane * w_z - z_plane * w_x, z_plane * w_z + x_plane * w_x);
+  a1.q = wrap_to_range(a1.q, q_min_[k + 1], q_max_[k + 1]);
+  a1 = clamp_angle(a1, q_min_[k + 1], q_max_[k + 1], cs_min_[k + 1], cs_max_[k + 1]);
+  q[0] = a0.q;
+  q[1] = a1.q;
+  q[2] = q[3] = a2.q;
+  cs[0] = {a0.c, a0.s};
+  cs[1] = {a1.c, a1.s};
+  cs[2] = cs[3] = {a2.c, a2.s};
 }
 
-void HandModel::thumb_inverse(const Vec3& t, double* q) const {
+void HandModel::thumb_inverse(const Vec3& t, double* q, CosSin* cs) const {
   // thj0 turns the link frame about -x: psi(target) = psi(tip in link frame) - q0, and the rule fixes the latter.
-  const double psi = std::atan2(t.z(), t.y());
-  q[0] = std::clamp(wrap_to_range(thumb_psi0_ - psi, q_min_[0], q_max_[0]), q_min_[0], q_max_[0]);
-  const double c0 = std::cos(q[0]), s0 = std::sin(q[0]);
+  const Angle psi = angle_of(t.z(), t.y());
+  const CosSin& p0 = thumb_psi0_cs_;
+  const Angle a0 = clamp_angle(Angle{wrap_to_range(thumb_psi0_ - psi.q, q_min_[0], q_max_[0]),
+                                     p0.c * psi.c + p0.s * psi.s, p0.s * psi.c - p0.c * psi.s},
+                               q_min_[0], q_max_[0], cs_min_[0], cs_max_[0]);
+  const double c0 = a0.c, s0 = a0.s;
   const Vec3 p_link0(t.x(), c0 * t.y() - s0 * t.z(), s0 * t.y() + c0 * t.z());  // RotX(q0) t
   const Vec3 p = p_link0 - thumb_o1_;
-  q[1] = pick_bearing(std::atan2(p.y(), p.x()), q_min_[1], q_max_[1]);
-  const double x_plane = p.x() * std::cos(q[1]) + p.y() * std::sin(q[1]);
+  const Angle a1 = pick_bearing(angle_of(p.y(), p.x()), q_min_[1], q_max_[1], cs_min_[1], cs_max_[1]);
+  const double x_plane = p.x() * a1.c + p.y() * a1.s;
   const double z_plane = p.z() - thumb_a_;
   const double b = thumb_b_, c = thumb_c_;
-  const double r = std::hypot(x_plane, z_plane);
+  const double r = std::sqrt(x_plane * x_plane + z_plane * z_plane);
   const double u = (b + c - r) * (b + c + r) / (2.0 * b * c);  // 1 - cos q3 (law of cosines)
-  q[3] = std::clamp(angle_from_one_minus_cos(u), thumb_q3_lo_, q_max_[3]);
-  const double q2 = std::atan2(x_plane, z_plane) - std::atan2(c * std::sin(q[3]), b + c * std::cos(q[3]));
-  q[2] = std::clamp(wrap_to_range(q2, q_min_[2], q_max_[2]), q_min_[2], q_max_[2]);
+  const Angle a3 = clamp_angle(angle_from_one_minus_cos(u), thumb_q3_lo_, q_max_[3], cs_thumb_q3_lo_, cs_max_[3]);
+  // q2 = atan2(x_plane, z_plane) - atan2(w_x, w_z), as one atan2 (equal mod 2 pi; the wrap picks the turn).
+  const double w_x = c * a3.s, w_z = b + c * a3.c;
+  Angle a2 = angle_of(x_plane * w_z - z_plane * w_x, z_plane * w_z + x_plane * w_x);
+  a2.q = wrap_to_range(a2.q, q_min_[2], q_max_[2]);
+  a2 = clamp_angle(a2, q_min_[2], q_max_[2], cs_min_[2], cs_max_[2]);
+  q[0] = a0.q;
+  q[1] = a1.q;
+  q[2] = a2.q;
+  q[3] = a3.q;
+  cs[0] = {a0.c, a0.s};
+  cs[1] = {a1.c, a1.s};
+  cs[2] = {a2.c, a2.s};
+  cs[3] = {a3.c, a3.s};
+}
+
+void HandModel::finger_inverse_base(int finger, const Vec3& target_base, double* q4, CosSin* cs4) const {
+  if (finger == 0) {
+    thumb_inverse(target_base, q4, cs4);
+  } else {
+    finger_inverse_planar(finger, target_base, q4, cs4);
+  }
 }
 
 void HandModel::finger_inverse(int finger, const Vec3& target_wrist, double* q4) const {
-  const Vec3 target_base = chains_[finger].T_root_to_base * target_wrist;
-  if (finger == 0) {
-    thumb_inverse(target_base, q4);
-  } else {
-    finger_inverse_planar(finger, target_base, q4);
-  }
+  CosSin cs4[kJointsPerFinger];
+  finger_inverse_base(finger, chains_[finger].T_root_to_base * target_wrist, q4, cs4);
 }
 
 void HandModel::forward(const double* q, double* tips, Index n) const {
@@ -198,10 +279,13 @@ void HandModel::forward(const double* q, double* tips, Index n) const {
 void HandModel::inverse(const double* tips_target, double* q, double* reach_error, Index n) const {
   for (Index i = 0; i < n; ++i) {
     for (int f = 0; f < kNumFingers; ++f) {
-      const Vec3 target = Eigen::Map<const Vec3>(tips_target + 12 * i + 3 * f);
+      const Chain& chain = chains_[f];
+      const Vec3 target_base = chain.T_root_to_base * Eigen::Map<const Vec3>(tips_target + 12 * i + 3 * f);
       double* q4 = q + kNumJoints * i + kJointsPerFinger * f;
-      finger_inverse(f, target, q4);
-      reach_error[kNumFingers * i + f] = (finger_tip(f, q4) - target).norm();
+      CosSin cs4[kJointsPerFinger];
+      finger_inverse_base(f, target_base, q4, cs4);
+      // The base frame is the wrist frame moved rigidly: the error's norm is the same in both.
+      reach_error[kNumFingers * i + f] = (tip_in_base(chain, cs4) - target_base).norm();
     }
   }
 }

@@ -70,9 +70,17 @@ class HandModel {
     Vec3 tip;
   };
 
+  /// cos and sin of a joint angle: the IK knows them algebraically, so its reach-error FK needs no trig.
+  struct CosSin {
+    double c, s;
+  };
+
+  /// Tip in the joint-0 frame from the joints' cos/sin: Rodrigues' formula on the tip point, tip to base.
+  static Vec3 tip_in_base(const Chain& chain, const CosSin* cs4);
   Vec3 tip_in_base(const Chain& chain, const double* q4) const;
-  void thumb_inverse(const Vec3& target_base, double* q4) const;
-  void finger_inverse_planar(int finger, const Vec3& target_base, double* q4) const;
+  void thumb_inverse(const Vec3& target_base, double* q4, CosSin* cs4) const;
+  void finger_inverse_planar(int finger, const Vec3& target_base, double* q4, CosSin* cs4) const;
+  void finger_inverse_base(int finger, const Vec3& target_base, double* q4, CosSin* cs4) const;
 
   HandDescription description_;
   std::array<Chain, kNumFingers> chains_;
@@ -84,6 +92,11 @@ class HandModel {
   // Thumb: thj1 origin o1 in the thj0 frame, then a (to thj2), b (to thj3), c (to the tip), and psi0.
   Vec3 thumb_o1_ = Vec3::Zero();
   double thumb_a_ = 0.0, thumb_b_ = 0.0, thumb_c_ = 0.0, thumb_psi0_ = 0.0, thumb_q3_lo_ = 0.0;
+  CosSin thumb_psi0_cs_{1.0, 0.0};
+  // cos/sin of each joint limit and of the coupled range ends, for the clamped branches of the IK.
+  std::array<CosSin, kNumJoints> cs_min_{}, cs_max_{};
+  std::array<CosSin, kNumFingers> cs_coupled_lo_{}, cs_coupled_hi_{};
+  CosSin cs_thumb_q3_lo_{1.0, 0.0};
 };
 
 }  // namespace dsr
