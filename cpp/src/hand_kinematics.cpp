@@ -19,6 +19,39 @@ const char* const kFingerNames[HandModel::kNumFingers] = {"thumb", "index", "mid
 
 Vec3 to_vec(const std::array<double, 3>& a) { return Vec3(a[0], a[1], a[2]); }
 
+/// atan(r) for r in [0, 1]: the Cephes rational approximation (relative error ~1e-16), with the reduction
+/// atan(r) = pi/4 + atan((r - 1) / (r + 1)) above 0.66.
+double atan_unit(double r) {
+  constexpr double P0 = -8.750608600031904122785E-1, P1 = -1.615753718733365076637E1,
+                   P2 = -7.500855792314704667340E1, P3 = -1.228866684490136173410E2,
+                   P4 = -6.485021904942025371773E1;
+  constexpr double Q0 = 2.485846490142306297962E1, Q1 = 1.650270098316988542046E2, Q2 = 4.328810604912902668951E2,
+                   Q3 = 4.853903996359136964868E2, Q4 = 1.945506571482613964425E2;
+  constexpr double kMoreBits = 6.123233995736765886130E-17;  // pi/4 - double(pi/4)
+  double base = 0.0, x = r, extra = 0.0;
+  if (r > 0.66) {
+    base = 0.25 * kPi;
+    x = (r - 1.0) / (r + 1.0);
+    extra = 0.5 * kMoreBits;
+  }
+  const double z = x * x;
+  const double p = (((P0 * z + P1) * z + P2) * z + P3) * z + P4;
+  const double q = ((((z + Q0) * z + Q1) * z + Q2) * z + Q3) * z + Q4;
+  return base + (x + x * z * p / q + extra);
+}
+
+/// atan2(y, x) to within 2 ulp of std::atan2, same signed-zero quadrants: glibc's atan2 (~55 ns) was most
+/// of the IK's time (2-3 calls per finger). Zeros, infinities and NaN go to std::atan2.
+double fast_atan2(double y, double x) {
+  const double ax = std::abs(x), ay = std::abs(y);
+  const double hi = std::max(ax, ay), lo = std::min(ax, ay);
+  if (!(hi > 0.0 && hi < std::numeric_limits<double>::infinity())) return std::atan2(y, x);
+  double t = atan_unit(lo / hi);
+  if (ay > ax) t = 0.5 * kPi - t;
+  if (std::signbit(x)) t = kPi - t;
+  return std::copysign(t, y);
+}
+
 /// Angle wrapped into [-pi, pi]: the value std::remainder(a, 2 pi) gives (ties at +-pi kept), by subtraction,
 /// which is exact here and much cheaper for the few-turn arguments of the IK.
 double wrap_angle(double a) {
@@ -45,7 +78,7 @@ struct Angle {
 
 /// atan2(y, x) with cos and sin as x / r, y / r (direct trig only where r vanishes, under- or overflows).
 Angle angle_of(double y, double x) {
-  const double q = std::atan2(y, x);
+  const double q = fast_atan2(y, x);
   const double r = std::sqrt(x * x + y * y);
   if (r > 0.0 && r < std::numeric_limits<double>::infinity()) return {q, x / r, y / r};
   return {q, std::cos(q), std::sin(q)};
@@ -75,11 +108,12 @@ Angle pick_bearing(const Angle& a, double lo, double hi, const CS& cs_lo, const 
 constexpr double kStraightChainU = 1e-14;
 
 /// Angle q in [0, pi] from u = 1 - cos q; the half-angle form keeps q accurate near 0, where acos is not.
-/// With h = sin(q / 2): cos q = 1 - 2 h^2, sin q = 2 h cos(q / 2).
+/// With h = sin(q / 2), g = cos(q / 2): q = 2 atan2(h, g), cos q = 1 - 2 h^2, sin q = 2 h g.
 Angle angle_from_one_minus_cos(double u) {
   if (u < kStraightChainU) return {0.0, 1.0, 0.0};
   const double h = std::sqrt(std::min(0.5 * u, 1.0));
-  return {2.0 * std::asin(h), 1.0 - 2.0 * h * h, 2.0 * h * std::sqrt(1.0 - h * h)};
+  const double g = std::sqrt(1.0 - h * h);
+  return {2.0 * fast_atan2(h, g), 1.0 - 2.0 * h * h, 2.0 * h * g};
 }
 
 bool is_along(const Vec3& v, const Vec3& expected) { return (v - expected).cwiseAbs().maxCoeff() <= kStructureTolerance; }
