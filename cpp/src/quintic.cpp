@@ -95,35 +95,40 @@ void quintic_positions(const double* p0, const double* v0, const double* p1, Ind
   const double T = timing.duration;
   const Index S = timing.substeps;
   BlendTable blend;
+  // Per-row terms shared by all samples, for up to kDimChunk coordinates at a time (stack storage).
+  constexpr Index kDimChunk = 64;
+  double e[kDimChunk], v_T[kDimChunk];
   // The expressions below are evaluated in the same order as the NumPy reference, so that precomputing the
-  // blend and reusing e / T (stored as v1) changes no rounding.
-  for (Index i = 0; i < n; ++i) {
-    const double* a = p0 + dim * i;
-    const double* c = p1 + dim * i;
-    double* e_over_T = v1 + dim * i;
-    for (Index d = 0; d < dim; ++d) e_over_T[d] = (c[d] - a[d]) / T;
-  }
+  // blend, e = p1 - p0, v0 T and e / T (stored as v1) changes no rounding.
   for (Index first = 1; first <= S; first += kBlendChunk) {
     blend.fill(first, S, T);
     for (Index i = 0; i < n; ++i) {
-      const double* a = p0 + dim * i;
-      const double* v = v0 + dim * i;
-      const double* c = p1 + dim * i;
-      const double* e_over_T = v1 + dim * i;
-      for (Index j = 0; j < blend.count; ++j) {
-        const Index row = (S * i + (first - 1 + j)) * dim;
-        const double b = blend.b[j], s_minus_b = blend.s_minus_b[j], db = blend.db[j],
-                     one_minus_db = blend.one_minus_db[j];
-        double* out_pos = pos + row;
-        double* out_vel = vel + row;
-        for (Index d = 0; d < dim; ++d) {
-          out_pos[d] = a[d] + (c[d] - a[d]) * b + v[d] * T * s_minus_b;
-          out_vel[d] = e_over_T[d] * db + v[d] * one_minus_db;
+      for (Index d0 = 0; d0 < dim; d0 += kDimChunk) {
+        const Index m = std::min(kDimChunk, dim - d0);
+        const double* a = p0 + dim * i + d0;
+        const double* v = v0 + dim * i + d0;
+        const double* c = p1 + dim * i + d0;
+        double* e_over_T = v1 + dim * i + d0;
+        for (Index d = 0; d < m; ++d) {
+          e[d] = c[d] - a[d];
+          v_T[d] = v[d] * T;
+          e_over_T[d] = e[d] / T;
         }
-        if (acc) {
-          const double ddb = blend.ddb[j];
-          double* out_acc = acc + row;
-          for (Index d = 0; d < dim; ++d) out_acc[d] = (e_over_T[d] - v[d]) * ddb / T;
+        for (Index j = 0; j < blend.count; ++j) {
+          const Index row = (S * i + (first - 1 + j)) * dim + d0;
+          const double b = blend.b[j], s_minus_b = blend.s_minus_b[j], db = blend.db[j],
+                       one_minus_db = blend.one_minus_db[j];
+          double* out_pos = pos + row;
+          double* out_vel = vel + row;
+          for (Index d = 0; d < m; ++d) {
+            out_pos[d] = a[d] + e[d] * b + v_T[d] * s_minus_b;
+            out_vel[d] = e_over_T[d] * db + v[d] * one_minus_db;
+          }
+          if (acc) {
+            const double ddb = blend.ddb[j];
+            double* out_acc = acc + row;
+            for (Index d = 0; d < m; ++d) out_acc[d] = (e_over_T[d] - v[d]) * ddb / T;
+          }
         }
       }
     }
