@@ -330,7 +330,7 @@ def test_wrapper_passes_nan_to_the_checked_core(rng):
     (lambda b: core_call(b, total=np.empty(4)), r"^total: expected shape \(N,\) with N = 3"),
     (lambda b: core_call(b, terms=np.empty((3, 5))), r"^terms: expected shape \(N, 6\)"),
     (lambda b: core_call(b, terms=np.empty((3, 6), np.float32)), r"^terms: expected a float64"),
-    (lambda b: core_call({**b, "wrist_quat_wxyz": np.zeros((3, 4))}), r"^wrist_quat_wxyz: quaternion at row 0"),
+    (lambda b: core_call({**b, "wrist_quat_wxyz": np.zeros((3, 4))}), r"^wrist_quat_wxyz: zero-norm quaternion at row 0"),
     (lambda b: core_call({**b, "object_radius": np.array([0.1, -0.1, 0.1])}), r"^object_radius: must be non-neg"),
     (lambda b: core_call({**b, "hand_contact_forces": np.zeros((3, 6))}), r"^hand_contact_forces: expected shape \(N, Kh, 3\)"),
     (lambda b: core_call({**b, "joint_vel": np.zeros(3)}), r"^joint_vel: expected shape \(N, J\)"),

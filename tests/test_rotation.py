@@ -91,6 +91,8 @@ def test_single_item_and_out(rng):
         (lambda: _core.quat_to_matrix(np.zeros((4, 3)).T, np.empty((3, 3, 3))), r"quat_wxyz: expected a C-contiguous"),
         (lambda: _core.quat_to_matrix(np.full((3, 4), np.nan), np.empty((3, 3, 3))), r"quat_wxyz: contains a non-finite"),
         (lambda: _core.quat_to_matrix(np.ones((3, 4)), np.empty((2, 3, 3))), r"out: expected shape \(N, 3, 3\) with N = 3"),
+        (lambda: kernels.quat_to_matrix(np.zeros(4)), r"quat_wxyz: zero-norm quaternion at row 0"),
+        (lambda: kernels.quat_slerp(np.ones(4), np.zeros(4), 0.3), r"q1_wxyz: zero-norm quaternion"),
         (lambda: _core.geodesic_angle(np.ones((3, 3, 3)), np.ones((2, 3, 3)), np.empty(3)), r"R1: expected shape"),
         (lambda: kernels.matrix_to_quat(np.ones((3, 3, 2))), r"R: expected shape"),
         (lambda: kernels.matrix_to_quat(np.array([["a"] * 3] * 3)), r"R: expected a real numeric"),

@@ -20,13 +20,6 @@ Pose pose_from_arrays(const py::array& pos, const py::array& quat, const char* p
   return Pose(quat_to_matrix(quat_wxyz), Eigen::Map<const Vec3>(p));
 }
 
-void check_quaternion_norms(const double* quat, py::ssize_t n, const char* name) {
-  for (py::ssize_t i = 0; i < n; ++i) {
-    if (Eigen::Map<const Vec4>(quat + 4 * i).norm() < 1e-9) {
-      throw py::value_error(std::string(name) + ": quaternion of row " + std::to_string(i) + " has zero norm");
-    }
-  }
-}
 
 py::array_t<double> to_numpy(const ArmVector& v) {
   py::array_t<double> out(kArmJoints);
@@ -124,7 +117,7 @@ void bind_arm(py::module_& m) {
             const double* pp = input(target_pos, "target_pos", {kBatch, 3}, n);
             const double* pquat = input(target_quat, "target_quat", {kBatch, 4}, n);
             const double* pq0 = input(q_init, "q_init", {kBatch, kArmJoints}, n);
-            check_quaternion_norms(pquat, n, "target_quat");
+            check_nonzero_quaternions(pquat, n, "target_quat");
             double* pq = output(q, "q", {kBatch, kArmJoints}, n);
             double* pe = output(pos_err, "pos_err", {kBatch}, n);
             double* pr = output(rot_err, "rot_err", {kBatch}, n);

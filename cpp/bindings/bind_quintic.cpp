@@ -27,15 +27,6 @@ QuinticTiming make_timing(double duration, py::ssize_t substeps) {
   return timing;
 }
 
-void check_quaternions(const double* q, py::ssize_t n, const char* name) {
-  for (py::ssize_t i = 0; i < n; ++i) {
-    const double norm2 = q[4 * i] * q[4 * i] + q[4 * i + 1] * q[4 * i + 1] + q[4 * i + 2] * q[4 * i + 2] +
-                         q[4 * i + 3] * q[4 * i + 3];
-    if (!(norm2 > 1e-24)) {
-      throw py::value_error(std::string(name) + ": zero-norm quaternion at row " + std::to_string(i));
-    }
-  }
-}
 
 }  // namespace
 
@@ -80,8 +71,8 @@ void bind_quintic(py::module_& m) {
         const double* pq0 = input(q0, "q0_wxyz", {kBatch, 4}, n);
         const double* pw0 = input(w0, "w0", {kBatch, 3}, n);
         const double* pq1 = input(q1, "q1_wxyz", {kBatch, 4}, n);
-        check_quaternions(pq0, n, "q0_wxyz");
-        check_quaternions(pq1, n, "q1_wxyz");
+        check_nonzero_quaternions(pq0, n, "q0_wxyz");
+        check_nonzero_quaternions(pq1, n, "q1_wxyz");
         double* oq = output(quat, "quat_wxyz", {kBatch, S, 4}, n);
         double* ow = output(ang_vel, "ang_vel", {kBatch, S, 3}, n);
         double* ow1 = output(w1, "w1", {kBatch, 3}, n);

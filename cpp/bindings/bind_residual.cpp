@@ -38,16 +38,6 @@ py::array_t<double> row_to_array(const Row& row) {
   return arr;
 }
 
-/// Rejects quaternions that cannot be normalized (the kernel normalizes the others).
-void check_quaternions(const double* q, py::ssize_t n, const char* name) {
-  for (py::ssize_t i = 0; i < n; ++i) {
-    const double norm2 = q[4 * i] * q[4 * i] + q[4 * i + 1] * q[4 * i + 1] + q[4 * i + 2] * q[4 * i + 2] +
-                         q[4 * i + 3] * q[4 * i + 3];
-    if (!(norm2 > 1e-24)) {
-      throw py::value_error(std::string(name) + ": zero-norm quaternion at row " + std::to_string(i));
-    }
-  }
-}
 
 }  // namespace
 
@@ -131,7 +121,7 @@ void bind_residual(py::module_& m) {
             const double* pq = input(wrist_quat_ref, "wrist_quat_ref", {kBatch, 4}, n);
             const double* pt = input(fingertips_ref, "fingertips_ref", {kBatch, 3 * kResidualFingertips}, n);
             const double* pd = input(delta, "delta", {kBatch, kResidualDim}, n);
-            check_quaternions(pq, n, "wrist_quat_ref");
+            check_nonzero_quaternions(pq, n, "wrist_quat_ref");
             double* op = output(wrist_pos, "wrist_pos", {kBatch, 3}, n);
             double* oq = output(wrist_quat, "wrist_quat", {kBatch, 4}, n);
             double* ot = output(fingertips, "fingertips", {kBatch, 3 * kResidualFingertips}, n);

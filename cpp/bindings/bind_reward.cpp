@@ -18,16 +18,6 @@ py::ssize_t runtime_width(const py::array& a, const char* name, py::ssize_t ndim
   return a.shape(1);
 }
 
-// Quaternions are normalized by the kernel; a (near) zero one has no orientation.
-void check_quaternions(const double* q, py::ssize_t n, const char* name) {
-  for (py::ssize_t i = 0; i < n; ++i) {
-    const double norm2 = q[4 * i] * q[4 * i] + q[4 * i + 1] * q[4 * i + 1] + q[4 * i + 2] * q[4 * i + 2] +
-                         q[4 * i + 3] * q[4 * i + 3];
-    if (!(norm2 > 1e-24)) {
-      throw py::value_error(std::string(name) + ": quaternion at row " + std::to_string(i) + " has zero norm");
-    }
-  }
-}
 
 void check_non_negative(const double* x, py::ssize_t n, const char* name) {
   for (py::ssize_t i = 0; i < n; ++i) {
@@ -115,10 +105,10 @@ void bind_reward(py::module_& m) {
         double* ptotal = output(total, "total", {kBatch}, n);
         double* pterms = output(terms, "terms", {kBatch, kRewardTermCount}, n);
 
-        check_quaternions(b.object_quat_wxyz, n, "object_quat_wxyz");
-        check_quaternions(b.ref_object_quat_wxyz, n, "ref_object_quat_wxyz");
-        check_quaternions(b.wrist_quat_wxyz, n, "wrist_quat_wxyz");
-        check_quaternions(b.ref_wrist_quat_wxyz, n, "ref_wrist_quat_wxyz");
+        check_nonzero_quaternions(b.object_quat_wxyz, n, "object_quat_wxyz");
+        check_nonzero_quaternions(b.ref_object_quat_wxyz, n, "ref_object_quat_wxyz");
+        check_nonzero_quaternions(b.wrist_quat_wxyz, n, "wrist_quat_wxyz");
+        check_nonzero_quaternions(b.ref_wrist_quat_wxyz, n, "ref_wrist_quat_wxyz");
         check_non_negative(b.object_radius, n, "object_radius");
 
         const std::pair<const py::array*, const char*> inputs[] = {

@@ -31,8 +31,18 @@ void bind_rotation(py::module_& m) {
                                                          "rot6d (N, 6) -> out (N, 3, 3), Gram-Schmidt.");
   bind_unary<static_cast<UnaryKernel>(&matrix_to_rot6d)>(m, "matrix_to_rot6d", "R", mat, {kBatch, 6},
                                                          "R (N, 3, 3) -> out (N, 6): the first two columns.");
-  bind_unary<static_cast<UnaryKernel>(&quat_to_matrix)>(m, "quat_to_matrix", "quat_wxyz", {kBatch, 4}, mat,
-                                                        "quat_wxyz (N, 4) -> out (N, 3, 3).");
+  m.def(
+      "quat_to_matrix",
+      [mat](const py::array& quat_wxyz, py::array& out) {
+        py::ssize_t n = -1;
+        const double* pq = input(quat_wxyz, "quat_wxyz", {kBatch, 4}, n);
+        check_nonzero_quaternions(pq, n, "quat_wxyz");
+        double* po = output(out, "out", mat, n);
+        check_no_alias(quat_wxyz, "quat_wxyz", out, "out");
+        py::gil_scoped_release release;
+        quat_to_matrix(pq, po, n);
+      },
+      py::arg("quat_wxyz"), py::arg("out"), "quat_wxyz (N, 4), normalized first -> out (N, 3, 3).");
   bind_unary<static_cast<UnaryKernel>(&matrix_to_quat)>(m, "matrix_to_quat", "R", mat, {kBatch, 4},
                                                         "R (N, 3, 3) -> out (N, 4) wxyz with w >= 0.");
   bind_unary<static_cast<UnaryKernel>(&axis_angle_to_matrix)>(m, "axis_angle_to_matrix", "rotvec", {kBatch, 3}, mat,
@@ -46,6 +56,8 @@ void bind_rotation(py::module_& m) {
         const double* p0 = input(q0, "q0_wxyz", {kBatch, 4}, n);
         const double* p1 = input(q1, "q1_wxyz", {kBatch, 4}, n);
         const double* pt = input(t, "t", {kBatch}, n);
+        check_nonzero_quaternions(p0, n, "q0_wxyz");
+        check_nonzero_quaternions(p1, n, "q1_wxyz");
         double* po = output(out, "out", {kBatch, 4}, n);
         check_no_alias(q0, "q0_wxyz", out, "out");
         check_no_alias(q1, "q1_wxyz", out, "out");

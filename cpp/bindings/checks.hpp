@@ -109,6 +109,18 @@ inline T* output_as(py::array& a, const char* name, std::vector<py::ssize_t> exp
   return static_cast<T*>(a.mutable_data());
 }
 
+/// Rejects quaternions (count rows of 4) too close to zero to normalize: they name no orientation.
+/// The kernels normalize every other quaternion themselves.
+inline void check_nonzero_quaternions(const double* q, py::ssize_t count, const char* name) {
+  for (py::ssize_t i = 0; i < count; ++i) {
+    const double norm2 = q[4 * i] * q[4 * i] + q[4 * i + 1] * q[4 * i + 1] + q[4 * i + 2] * q[4 * i + 2] +
+                         q[4 * i + 3] * q[4 * i + 3];
+    if (!(norm2 > 1e-18)) {
+      throw py::value_error(std::string(name) + ": zero-norm quaternion at row " + std::to_string(i));
+    }
+  }
+}
+
 /// Outputs must not overlap inputs (kernels read inputs while writing outputs).
 inline void check_no_alias(const py::array& in, const char* in_name, const py::array& out, const char* out_name) {
   const char* a0 = static_cast<const char*>(in.data());
