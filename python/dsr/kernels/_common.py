@@ -13,29 +13,33 @@ import numpy as np
 __all__ = ["as_batch", "prepare_out", "shape_text"]
 
 
-def shape_text(tail: Sequence[int], batched: bool = True) -> str:
-    dims = (["N"] if batched else []) + [str(d) for d in tail]
+def shape_text(tail: Sequence[int | None], batched: bool = True) -> str:
+    dims = (["N"] if batched else []) + ["K" if d is None else str(d) for d in tail]
     return "(" + ", ".join(dims) + ("," if len(dims) == 1 else "") + ")"
 
 
-def as_batch(x, name: str, tail: Sequence[int], n: int | None = None) -> tuple[np.ndarray, bool]:
-    """Coerce ``x`` to a float64 C-contiguous array of shape (N, *tail).
+def as_batch(x, name: str, tail: Sequence[int | None], n: int | None = None,
+             allow_single: bool = True) -> tuple[np.ndarray, bool]:
+    """Coerce ``x`` to a float64 C-contiguous array of shape (N, *tail); ``None`` in ``tail`` is a runtime width.
 
-    A single item of shape ``tail`` becomes a batch of one; the second return value says so, so that the
-    caller can return unbatched results for unbatched input.
+    With ``allow_single``, a single item of shape ``tail`` becomes a batch of one; the second return value says
+    so, so that the caller can return unbatched results for unbatched input. Kernels whose unbatched shapes would
+    be ambiguous (runtime widths, or an (N, 3) batch that looks like a (4, 3) item) pass ``allow_single=False``.
 
     Raises:
         ValueError: non-numeric dtype, wrong shape, or N differing from ``n``.
     """
     arr = np.asarray(x)
-    if arr.dtype.kind not in "fiu":
+    if arr.dtype.kind not in "fiub":
         raise ValueError(f"{name}: expected a real numeric array of shape {shape_text(tail)}, got dtype {arr.dtype}")
     tail = tuple(tail)
-    single = arr.shape == tail
+    fits = lambda shape: len(shape) == len(tail) and all(d is None or s == d for s, d in zip(shape, tail))  # noqa: E731
+    single = allow_single and None not in tail and fits(arr.shape)
     if single:
         arr = arr[None]
-    if arr.ndim != len(tail) + 1 or arr.shape[1:] != tail:
-        raise ValueError(f"{name}: expected shape {shape_text(tail)} or {shape_text(tail, batched=False)}, got {arr.shape}")
+    if arr.ndim != len(tail) + 1 or not fits(arr.shape[1:]):
+        expected = shape_text(tail) + (f" or {shape_text(tail, batched=False)}" if allow_single and None not in tail else "")
+        raise ValueError(f"{name}: expected shape {expected}, got {arr.shape}")
     if n is not None and arr.shape[0] != n:
         raise ValueError(f"{name}: expected batch size N = {n} (from the other arguments), got {arr.shape[0]}")
     return np.ascontiguousarray(arr, dtype=np.float64), single

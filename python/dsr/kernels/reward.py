@@ -14,7 +14,7 @@ from typing import Sequence
 import numpy as np
 
 from dsr import _core
-from dsr.kernels._common import prepare_out
+from dsr.kernels._common import as_batch, prepare_out
 
 __all__ = ["RewardParams", "TeacherReward", "TERM_NAMES"]
 
@@ -55,16 +55,7 @@ class RewardParams:
 
 
 def _batch(x, name: str, tail: Sequence[int | None], n: int | None) -> np.ndarray:
-    """Coerce to float64 C-contiguous (N, *tail); None in ``tail`` is a runtime width. Batched input only."""
-    arr = np.asarray(x)
-    if arr.dtype.kind not in "fiub":
-        raise ValueError(f"{name}: expected a real numeric array, got dtype {arr.dtype}")
-    text = "(" + ", ".join(["N"] + ["K" if d is None else str(d) for d in tail]) + ("," if not tail else "") + ")"
-    if arr.ndim != len(tail) + 1 or any(d is not None and s != d for s, d in zip(arr.shape[1:], tail)):
-        raise ValueError(f"{name}: expected shape {text}, got {arr.shape}")
-    if n is not None and arr.shape[0] != n:
-        raise ValueError(f"{name}: expected batch size N = {n} (from object_pos), got {arr.shape[0]}")
-    return np.ascontiguousarray(arr, dtype=np.float64)
+    return as_batch(x, name, tail, n, allow_single=False)[0]
 
 
 class TeacherReward:
