@@ -1,0 +1,11 @@
+# Pick up the hammer and strike, then put it back (docs/tasks.md).
+task: hammer
+episode_s: 10.0
+object: {mass: 0.45, friction: 0.6, scale: 1.0}
+init: {x: [0.50, 0.60], y: [-0.05, 0.05], yaw_deg: [-30.0, 30.0]}
+success:
+  pos_tol: 0.08
+  angle_tol_deg: 30.0
+  max_speed: 0.25
+  lift_height: 0.05
+  strike_speed: 0.4        # the head point must move down at least this fast while lifted

@@ -1,0 +1,1 @@
+"""Simulation: MuJoCo task scenes (dsr.sim.scene)."""
