@@ -10,7 +10,8 @@ steps of 1/120 s per target):
 The arm targets come from the C++ DLS IK of the wrist (``dsr.kernels.ArmKinematics.wrist``), the hand targets
 from the C++ hand IK (``HandKinematics.ik``) of fingertip points placed around the can (index/middle/ring
 wrapped to the far side, the thumb from below, all squeezed 1.5 cm into the surface so that the PD
-actuators press). Reported per setting: physics steps/s over the whole script (only ``mj_step`` is timed),
+actuators press). Reported per setting: physics steps/s in the grasp regime (from the closing of the hand to the end of the
+hold; only ``mj_step`` is timed; the whole script's figure is ``all_steps_per_s``),
 whether the grasp holds (the can ends 8-12 cm above its rest height, within 10 cm of the palm, and slips
 less than 2 cm), the drop over the 3 s hold [mm] (the can's height relative to the wrist, start minus end of
 the hold), the number of MuJoCo warnings and the solver iterations of the last step of each target (mean).
@@ -115,8 +116,8 @@ def lift_and_hold(contact: ContactSettings, render: str | None = None, trace: bo
     can_centre = np.array([CAN_XY[0], CAN_XY[1], CAN_HALF_HEIGHT])
     rest_z = CAN_HALF_HEIGHT
     n_targets = int(round(SCRIPT_S / (SUBSTEPS * PHYSICS_DT)))
-    step_time = 0.0
-    steps = 0
+    step_time = grasp_time = 0.0
+    steps = grasp_steps = 0
     solver_iters = 0
     hold_rel = []
     for k in range(n_targets):
@@ -130,7 +131,11 @@ def lift_and_hold(contact: ContactSettings, render: str | None = None, trace: bo
         t0 = time.thread_time()
         for _ in range(SUBSTEPS):
             mujoco.mj_step(model, data)
-        step_time += time.thread_time() - t0
+        dt = time.thread_time() - t0
+        step_time += dt
+        if t >= T_REACH + T_APPROACH:  # the hand touches the can from here on
+            grasp_time += dt
+            grasp_steps += SUBSTEPS
         solver_iters += int(data.solver_niter[0])
         steps += SUBSTEPS
         if trace and k % 10 == 0:
@@ -147,7 +152,7 @@ def lift_and_hold(contact: ContactSettings, render: str | None = None, trace: bo
     if render:
         _render(model, data, render)
     held = bool(finite and 0.08 <= lift <= 0.12 and near < 0.1 and abs(drop) < 0.02)
-    return {"steps_per_s": steps / step_time, "held": held, "lift_mm": 1e3 * lift, "drop_mm": 1e3 * drop,
+    return {"steps_per_s": grasp_steps / grasp_time, "all_steps_per_s": steps / step_time, "held": held, "lift_mm": 1e3 * lift, "drop_mm": 1e3 * drop,
             "warnings": warnings, "solver_iters": solver_iters / n_targets}
 
 
@@ -198,16 +203,17 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     print(f"bottle scene, timestep {ContactSettings().timestep:.5f} s, targets at 20 Hz; steps/s = best of "
           f"{args.repeats} runs (thread CPU time of mj_step)")
-    print(f"{'setting':<36} {'steps/s':>8} {'held':>5} {'lift mm':>8} {'drop mm':>8} {'iters':>6} {'warn':>5}")
+    print(f"{'setting':<36} {'grasp/s':>8} {'all/s':>7} {'held':>5} {'lift mm':>8} {'drop mm':>8} {'iters':>6} {'warn':>5}")
     rows = []
     for name, cs in candidates(args.quick):
         runs = [lift_and_hold(cs, render=args.render if (name.startswith("base:") and i == 0) else None)
                 for i in range(args.repeats)]
         best = max(r["steps_per_s"] for r in runs)
+        best_all = max(r["all_steps_per_s"] for r in runs)
         r = runs[0]
         keeps = all(x["held"] and abs(x["drop_mm"]) < KEEP_DROP_MM for x in runs)
         rows.append((name, cs, best, keeps))
-        print(f"{name:<36} {best:8.0f} {str(r['held']):>5} {r['lift_mm']:8.1f} {r['drop_mm']:8.2f} "
+        print(f"{name:<36} {best:8.0f} {best_all:7.0f} {str(r['held']):>5} {r['lift_mm']:8.1f} {r['drop_mm']:8.2f} "
               f"{r['solver_iters']:6.1f} {r['warnings']:5d}{'' if keeps else '  (does not keep the grasp)'}", flush=True)
     kept = [row for row in rows if row[3]]
     if kept:

@@ -3,8 +3,8 @@ task: book
 episode_s: 8.0
 object: {mass: 0.4, friction: 0.6, scale: 1.0}
 init: {x: [0.50, 0.60], y: [-0.05, 0.05], yaw_deg: [-30.0, 30.0]}
-target: {region_center: [0.47, 0.22, 0.0], region_half: [0.17, 0.10, 0.0]}
-partition: {enabled: true, center: [0.47, 0.40, 0.10], half: [0.25, 0.01, 0.10]}
+target: {region_center: [0.50, 0.23, 0.0], region_half: [0.18, 0.09, 0.0]}
+partition: {enabled: true, center: [0.50, 0.42, 0.10], half: [0.25, 0.01, 0.10]}
 success:
   pos_tol: 0.06
   angle_tol_deg: 20.0

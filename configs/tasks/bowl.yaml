@@ -3,7 +3,7 @@ task: bowl
 episode_s: 8.0
 object: {mass: 0.25, friction: 0.6, scale: 1.0}
 init: {x: [0.50, 0.60], y: [-0.05, 0.05], yaw_deg: [-30.0, 30.0]}
-target: {region_center: [0.47, 0.22, 0.0], region_half: [0.17, 0.10, 0.0]}
+target: {region_center: [0.50, 0.23, 0.0], region_half: [0.18, 0.09, 0.0]}
 success:
   pos_tol: 0.06
   angle_tol_deg: 20.0      # axis angle (symmetric about z)

@@ -77,6 +77,7 @@ def object_shape(task: str, scale: float = 1.0) -> ObjectShape:
         geoms = [_cyl(r0, wall, (0.0, 0.0, z0 + wall))]
         zw = z0 + 2.5 * wall  # the walls start just above the foot: only the disc rests on the table
         r0w = r0 + (r1 - r0) * (zw - z0) / (z1 - z0)
+        foot_z = z0
         r0, z0 = r0w, zw
         slant = np.hypot(r1 - r0, z1 - z0)
         tilt = np.arctan2(r1 - r0, z1 - z0)  # the wall leans out by this from vertical
@@ -90,5 +91,5 @@ def object_shape(task: str, scale: float = 1.0) -> ObjectShape:
             q = np.array([qz[0] * qy[0], -qz[3] * qy[2], qz[0] * qy[2], qz[3] * qy[0]])
             geoms.append(_box([wall, half_width, 0.5 * slant], (rm * np.cos(a), rm * np.sin(a), 0.5 * (z0 + z1)), q))
         n = len(geoms)
-        return ObjectShape(tuple(geoms), (0.2,) + (0.8 / (n - 1),) * (n - 1), np.array([0.0, 0.0, -z0]), I)
+        return ObjectShape(tuple(geoms), (0.2,) + (0.8 / (n - 1),) * (n - 1), np.array([0.0, 0.0, -foot_z]), I)
     raise ValueError(f"task: unknown task {task!r}")
