@@ -39,6 +39,7 @@ SUBSTEPS = 6  # physics steps per 20 Hz target
 CAN_RADIUS = 0.0375
 CAN_HALF_HEIGHT = 0.115
 TIP_RADIUS = 0.012
+TIE = 0.10  # steps/s within 10 % of each other are not told apart on a shared machine
 KEEP_DROP_MM = 5.0  # a grasp that slips more than this in the 3 s hold does not keep the can
 SQUEEZE = 0.015  # [m] fingertip targets inside the can's surface
 CAN_XY = np.array([0.55, 0.0])
@@ -165,8 +166,8 @@ def _render(model, data, path: str) -> None:
 
     with mujoco.Renderer(model, 480, 640) as r:
         cam = mujoco.MjvCamera()
-        cam.lookat[:] = [0.55, 0.0, 0.2]
-        cam.distance, cam.azimuth, cam.elevation = 0.9, 200.0, -20.0
+        cam.lookat[:] = [0.52, 0.0, 0.22]
+        cam.distance, cam.azimuth, cam.elevation = 0.75, -150.0, -20.0
         opt = mujoco.MjvOption()
         opt.geomgroup[:] = 1
         r.update_scene(data, cam, opt)
@@ -198,27 +199,37 @@ def candidates(quick: bool) -> list[tuple[str, ContactSettings]]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="only the base and the elliptic reference")
-    ap.add_argument("--repeats", type=int, default=2, help="runs per setting (the best steps/s is reported)")
-    ap.add_argument("--render", default=None, help="PNG of the base setting's final frame")
+    ap.add_argument("--repeats", type=int, default=10, help="runs per setting (the best steps/s is reported)")
+    ap.add_argument("--render", default=None, help="PNG of the final frame with the chosen setting")
     args = ap.parse_args(argv)
     print(f"bottle scene, timestep {ContactSettings().timestep:.5f} s, targets at 20 Hz; steps/s = best of "
           f"{args.repeats} runs (thread CPU time of mj_step)")
     print(f"{'setting':<36} {'grasp/s':>8} {'all/s':>7} {'held':>5} {'lift mm':>8} {'drop mm':>8} {'iters':>6} {'warn':>5}")
+    cands = candidates(args.quick)
+    runs = {name: [] for name, _ in cands}
+    for _ in range(args.repeats):  # round-robin, so that load changes of a shared machine hit every setting
+        for name, cs in cands:
+            runs[name].append(lift_and_hold(cs))
     rows = []
-    for name, cs in candidates(args.quick):
-        runs = [lift_and_hold(cs, render=args.render if (name.startswith("base:") and i == 0) else None)
-                for i in range(args.repeats)]
-        best = max(r["steps_per_s"] for r in runs)
-        best_all = max(r["all_steps_per_s"] for r in runs)
-        r = runs[0]
-        keeps = all(x["held"] and abs(x["drop_mm"]) < KEEP_DROP_MM for x in runs)
+    for name, cs in cands:
+        rs = runs[name]
+        best = max(r["steps_per_s"] for r in rs)
+        best_all = max(r["all_steps_per_s"] for r in rs)
+        r = rs[0]
+        keeps = all(x["held"] and abs(x["drop_mm"]) < KEEP_DROP_MM for x in rs)
         rows.append((name, cs, best, keeps))
         print(f"{name:<36} {best:8.0f} {best_all:7.0f} {str(r['held']):>5} {r['lift_mm']:8.1f} {r['drop_mm']:8.2f} "
               f"{r['solver_iters']:6.1f} {r['warnings']:5d}{'' if keeps else '  (does not keep the grasp)'}", flush=True)
     kept = [row for row in rows if row[3]]
     if kept:
-        name, cs, best, _ = max(kept, key=lambda row: row[2])
-        print(f"fastest setting that keeps the grasp: {name}: {best:.0f} steps/s\n  {cs}")
+        top = max(row[2] for row in kept)
+        # figures within TIE of the fastest are ties (timing noise); among them the larger iteration cap wins
+        ties = [row for row in kept if row[2] >= (1.0 - TIE) * top]
+        name, cs, best, _ = max(ties, key=lambda row: (row[1].iterations, row[2]))
+        print(f"fastest setting that keeps the grasp (ties within {TIE:.0%} go to the larger iteration cap): "
+              f"{name}: {best:.0f} steps/s\n  {cs}")
+        if args.render:
+            lift_and_hold(cs, render=args.render)
     else:
         print("no setting keeps the grasp")
     return 0

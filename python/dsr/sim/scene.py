@@ -49,8 +49,8 @@ class ContactSettings:
     cone: str = "pyramidal"
     condim: int = 3
     impratio: float = 10.0
-    iterations: int = 10
-    ls_iterations: int = 10
+    iterations: int = 100
+    ls_iterations: int = 50
     noslip_iterations: int = 0
     timestep: float = 1.0 / 120.0
     friction: tuple = (1.0, 0.005, 0.0001)  # robot geoms: sliding, torsional, rolling
