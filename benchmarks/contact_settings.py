@@ -191,6 +191,7 @@ def candidates(quick: bool) -> list[tuple[str, ContactSettings]]:
         out += [(f"base iterations={it}", rep(base, iterations=it, ls_iterations=ls))]
         out += [(f"pyr imp10 iterations={it}", rep(base, impratio=10.0, iterations=it, ls_iterations=ls))]
         out += [(f"elliptic imp10 c3 iterations={it}", rep(ref, condim=3, iterations=it, ls_iterations=ls))]
+    out += [("impratio=10, no robot self-collision", rep(base, impratio=10.0, self_collision=False))]
     if quick:
         out = [o for o in out if o[0].startswith(("base:", "elliptic imp10 c4", "impratio=10"))]
     return out
@@ -220,7 +221,9 @@ def main(argv=None) -> int:
         rows.append((name, cs, best, keeps))
         print(f"{name:<36} {best:8.0f} {best_all:7.0f} {str(r['held']):>5} {r['lift_mm']:8.1f} {r['drop_mm']:8.2f} "
               f"{r['solver_iters']:6.1f} {r['warnings']:5d}{'' if keeps else '  (does not keep the grasp)'}", flush=True)
-    kept = [row for row in rows if row[3]]
+    # dropping robot self-collision is a modelling choice (fingers would pass through each other), not a contact
+    # setting: it is measured for information and left out of the choice
+    kept = [row for row in rows if row[3] and row[1].self_collision]
     if kept:
         top = max(row[2] for row in kept)
         # figures within TIE of the fastest are ties (timing noise); among them the larger iteration cap wins

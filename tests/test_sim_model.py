@@ -227,6 +227,17 @@ def test_bad_contact_settings_name_the_key(kw, key):
         ContactSettings(**kw)
 
 
+def test_contact_settings_from_a_config_mapping():
+    from dsr.sim.scene import contact_settings_from_dict
+
+    assert contact_settings_from_dict({"cone": "elliptic", "condim": 4}) == ContactSettings(cone="elliptic", condim=4)
+    assert contact_settings_from_dict(None) == ContactSettings()
+    with pytest.raises(ValueError, match=r"sim\.contact\.cones"):
+        contact_settings_from_dict({"cones": "elliptic"}, "sim.contact")
+    with pytest.raises(ValueError, match=r"sim\.contact\.condim"):
+        contact_settings_from_dict({"condim": 5}, "sim.contact")
+
+
 def test_contact_settings_reach_the_model():
     cs = ContactSettings(solver="CG", cone="elliptic", condim=4, impratio=5.0, iterations=7, ls_iterations=3)
     model, idx = build_scene("book", contact=cs)

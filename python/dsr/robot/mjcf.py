@@ -352,14 +352,20 @@ def build_robot_mjcf(desc: RobotDescription | None = None, gains: ActuatorGains 
                      fingertip_geoms=tuple(fingertip_geoms), hand_geoms=tuple(hand_geoms), arm_geoms=tuple(arm_geoms))
 
 
-def robot_defaults_xml(gains: ActuatorGains = ActuatorGains(), condim: int = 3, friction=(1.0, 0.005, 0.0001)) -> str:
-    """The ``<default>`` classes the robot fragments use (arm/hand joints, collision/visual geoms)."""
+def robot_defaults_xml(gains: ActuatorGains = ActuatorGains(), condim: int = 3, friction=(1.0, 0.005, 0.0001),
+                       self_collision: bool = True) -> str:
+    """The ``<default>`` classes the robot fragments use (arm/hand joints, collision/visual geoms).
+
+    With ``self_collision=False`` the robot geoms get contype 2 / conaffinity 1: they still collide with the
+    scene geoms (contype 1, conaffinity 3) but not with each other."""
     fr = _f(friction)
+    bits = "" if self_collision else ' contype="2" conaffinity="1"'
+
     return (
         f'<default class="arm"><joint armature="{float(gains.arm_armature)!r}" damping="{float(gains.arm_damping)!r}"/></default>'
         f'<default class="hand"><joint armature="{float(gains.hand_armature)!r}" damping="{float(gains.hand_damping)!r}"/></default>'
-        f'<default class="arm_collision"><geom group="3" condim="{condim}" friction="{fr}" rgba="0.9 0.9 0.9 1"/></default>'
-        f'<default class="hand_collision"><geom group="3" condim="{condim}" friction="{fr}" rgba="0.2 0.2 0.2 1"/></default>'
-        f'<default class="fingertip_collision"><geom group="3" condim="{condim}" friction="{fr}" rgba="0.95 0.95 0.95 1"/></default>'
+        f'<default class="arm_collision"><geom group="3"{bits} condim="{condim}" friction="{fr}" rgba="0.9 0.9 0.9 1"/></default>'
+        f'<default class="hand_collision"><geom group="3"{bits} condim="{condim}" friction="{fr}" rgba="0.2 0.2 0.2 1"/></default>'
+        f'<default class="fingertip_collision"><geom group="3"{bits} condim="{condim}" friction="{fr}" rgba="0.95 0.95 0.95 1"/></default>'
         '<default class="visual"><geom type="mesh" contype="0" conaffinity="0" group="2" mass="0" density="0"/></default>'
     )

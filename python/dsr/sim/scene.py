@@ -18,7 +18,7 @@ from dsr.robot.mjcf import (CONTACT_ZONES, FINGER_LABELS, ActuatorGains, build_r
 from dsr.tasks.config import TaskConfig, TaskConfigError, load_task_config
 from dsr.tasks.objects import object_shape
 
-__all__ = ["ContactSettings", "SceneIndex", "build_scene", "scene_xml", "read_contacts", "ROBOT_BASE_POS",
+__all__ = ["ContactSettings", "contact_settings_from_dict", "SceneIndex", "build_scene", "scene_xml", "read_contacts", "ROBOT_BASE_POS",
            "ROBOT_BASE_QUAT", "TABLE_HALF", "CONTACT_FORCE_SCALE", "CONTACT_THRESHOLD"]
 
 #: The arm base (link0) in the world [m] / wxyz: on the table top, facing +x.
@@ -42,7 +42,8 @@ class ContactSettings:
     solver: "Newton", "CG" or "PGS"; cone: "pyramidal" or "elliptic"; condim: 1, 3, 4 or 6 (friction dims of
     every robot and object geom); impratio: frictional-to-normal impedance ratio (>= 1; MuJoCo recommends > 1
     only with elliptic cones); iterations / ls_iterations: solver (line-search) iteration caps; timestep [s].
-    noslip_iterations: post-solve no-slip iterations (0: off).
+    noslip_iterations: post-solve no-slip iterations (0: off). self_collision: robot geoms collide with each
+    other (False: only with the table, partition and object).
     """
 
     solver: str = "Newton"
@@ -54,6 +55,7 @@ class ContactSettings:
     noslip_iterations: int = 0
     timestep: float = 1.0 / 120.0
     friction: tuple = (1.0, 0.005, 0.0001)  # robot geoms: sliding, torsional, rolling
+    self_collision: bool = True
 
     def __post_init__(self):
         if self.solver not in _SOLVERS:
@@ -71,6 +73,27 @@ class ContactSettings:
             raise ValueError(f"contact.noslip_iterations: expected an int >= 0, got {self.noslip_iterations!r}")
         if not (0.0 < self.timestep <= 0.05):
             raise ValueError(f"contact.timestep: expected 0 < timestep <= 0.05 s, got {self.timestep!r}")
+
+
+def contact_settings_from_dict(d: dict | None, where: str = "contact") -> ContactSettings:
+    """ContactSettings from a config mapping (e.g. a YAML ``contact:`` section); unknown keys and bad values raise
+    ValueError naming ``<where>.<key>``."""
+    import dataclasses
+
+    d = {} if d is None else d
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: expected a mapping, got {type(d).__name__}")
+    known = {f.name for f in dataclasses.fields(ContactSettings)}
+    bad = sorted(set(d) - known)
+    if bad:
+        raise ValueError(f"{where}.{bad[0]}: unknown key; known: {sorted(known)}")
+    kw = dict(d)
+    if "friction" in kw:
+        kw["friction"] = tuple(float(x) for x in kw["friction"])
+    try:
+        return ContactSettings(**kw)
+    except ValueError as e:
+        raise ValueError(str(e).replace("contact.", f"{where}.", 1)) from None
 
 
 @dataclass(frozen=True)
@@ -141,7 +164,7 @@ def scene_xml(task: str | TaskConfig, desc: RobotDescription | None = None, cont
     obj_pos = shape.rest_pos + np.array([x0, y0, 0.0])
     partition = ""
     if cfg.partition.enabled:
-        partition = (f'<geom name="partition" type="box" pos="{_f(cfg.partition.center)}" size="{_f(cfg.partition.half)}" '
+        partition = (f'<geom name="partition" type="box" contype="1" conaffinity="3" pos="{_f(cfg.partition.center)}" size="{_f(cfg.partition.half)}" '
                      f'condim="{contact.condim}" friction="0.8 0.005 0.0001" rgba="0.6 0.5 0.4 1"/>')
     q_hand0 = np.clip(np.zeros(16), desc.hand.q_min, desc.hand.q_max)
     q_robot0 = np.concatenate([desc.arm.q_home, q_hand0])
@@ -160,13 +183,13 @@ def scene_xml(task: str | TaskConfig, desc: RobotDescription | None = None, cont
 <compiler angle="radian" autolimits="true"/>
 {options}
 <size memory="8M"/>
-<default>{robot_defaults_xml(gains, contact.condim, contact.friction)}
-<default class="object"><geom condim="{contact.condim}" friction="{obj_fr}" rgba="0.8 0.4 0.1 1"/></default>
+<default>{robot_defaults_xml(gains, contact.condim, contact.friction, contact.self_collision)}
+<default class="object"><geom contype="1" conaffinity="3" condim="{contact.condim}" friction="{obj_fr}" rgba="0.8 0.4 0.1 1"/></default>
 </default>
 <asset>{robot.assets}</asset>
 <worldbody>
 <light name="top" pos="0.4 0 2.0" dir="0 0 -1" directional="true"/>
-<geom name="table" type="plane" pos="0 0 0" size="{_f([TABLE_HALF[0], TABLE_HALF[1], 0.01])}" condim="{contact.condim}"
+<geom name="table" type="plane" contype="1" conaffinity="3" pos="0 0 0" size="{_f([TABLE_HALF[0], TABLE_HALF[1], 0.01])}" condim="{contact.condim}"
  friction="0.8 0.005 0.0001" rgba="0.45 0.45 0.5 1"/>
 {partition}{target}
 {robot.worldbody}
