@@ -247,6 +247,22 @@ def test_contact_settings_reach_the_model():
     assert model.opt.timestep == pytest.approx(1 / 120)
 
 
+def test_without_self_collision_the_robot_still_touches_the_scene():
+    model, idx = build_scene("book", contact=ContactSettings(self_collision=False))
+    robot = np.concatenate([idx.arm_geom_ids, idx.hand_nontip_geom_ids, idx.fingertip_geom_ids])
+    ct, ca = model.geom_contype, model.geom_conaffinity
+
+    def pair(a, b):
+        return bool((ct[a] & ca[b]) or (ct[b] & ca[a]))
+
+    assert not any(pair(a, b) for a in robot for b in robot)
+    for other in (idx.table_geom_id, idx.partition_geom_id, idx.object_geom_ids[0]):
+        assert all(pair(a, other) for a in robot)
+    assert pair(idx.object_geom_ids[0], idx.table_geom_id)
+    with pytest.raises(ValueError, match=r"contact\.self_collision"):
+        ContactSettings(self_collision=1)
+
+
 # ------------------------------------------------------------------------------------- success criteria
 def _demo_rollout(task):
     from dsr.data.demos import make_task_demos
@@ -315,5 +331,14 @@ def test_menagerie_visuals_are_optional_and_collision_free():
     assert np.all(model.geom_contype[mesh] == 0) and np.all(model.geom_conaffinity[mesh] == 0)
     assert model.nbody == plain.nbody and model.nsensordata == plain.nsensordata
     np.testing.assert_allclose(model.body_mass, plain.body_mass)
+    # the palm mesh sits on the palm collision box (the root frame is the Menagerie palm frame moved along z)
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    mujoco.mj_forward(model, data)
+    root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand_root")
+    palm_mesh = [g for g in np.flatnonzero(mesh) if model.geom_bodyid[g] == root]
+    palm_box = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "palm_col")
+    assert len(palm_mesh) == 1
+    assert np.linalg.norm(data.geom_xpos[palm_mesh[0]] - data.geom_xpos[palm_box]) < 0.015
     with pytest.raises(FileNotFoundError, match="menagerie_dir"):
         scene_xml("book", menagerie_dir=root / "nope")

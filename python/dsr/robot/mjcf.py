@@ -173,8 +173,9 @@ def _geom_xml(name: str, spec, cls: str, mass: float | None = None, rgba: str | 
     return f'<geom name="{name}" class="{cls}" type="box" pos="{_f(c)}" size="{_f(h)}"{extra}/>'
 
 
-def _menagerie_visuals(menagerie_dir: Path | None):
-    """Visual meshes from a MuJoCo Menagerie checkout, read at run time: ({body: [(mesh, pos, quat)]}, assets)."""
+def _menagerie_visuals(menagerie_dir: Path | None, T_palm_to_root=None):
+    """Visual meshes from a MuJoCo Menagerie checkout, read at run time: ({body: [(mesh, pos, quat)]}, assets).
+    T_palm_to_root: the description's (pos, quat) of the Menagerie palm frame in the hand root frame."""
     if menagerie_dir is None:
         return {}, ""
     import mujoco
@@ -202,16 +203,18 @@ def _menagerie_visuals(menagerie_dir: Path | None):
                 target = allegro_body.get(body.name)
             if target is None:
                 continue
-            offset = np.zeros(3)
-            if key == "allegro" and body.name == "palm":
-                offset = np.array([0.0, 0.0, -0.095])  # the root frame is the palm frame moved +0.095 m along z
+            palm = key == "allegro" and body.name == "palm" and T_palm_to_root is not None
             for g in body.geoms:
                 if g.type != mujoco.mjtGeom.mjGEOM_MESH or g.contype != 0 or not g.meshname:
                     continue
                 mesh_name = f"{key}_{g.meshname}"
                 if mesh_name not in {a[0] for a in assets}:
                     assets.append((mesh_name, mesh_files[g.meshname]))
-                visuals.setdefault(target, []).append((mesh_name, np.asarray(g.pos) + offset, np.asarray(g.quat)))
+                pos, quat = np.asarray(g.pos, float), np.asarray(g.quat, float)
+                if palm:  # palm-frame geom pose -> root frame
+                    pos = T_palm_to_root[0] + _quat_rotate(T_palm_to_root[1], pos)
+                    quat = _quat_mul(T_palm_to_root[1], quat)
+                visuals.setdefault(target, []).append((mesh_name, pos, quat))
     xml = "".join(f'<mesh name="{n}" file="{f}"/>' for n, f in assets)
     return visuals, xml
 
@@ -235,7 +238,9 @@ def build_robot_mjcf(desc: RobotDescription | None = None, gains: ActuatorGains 
     arm, hand = desc.arm, desc.hand
     kp, kv = gains.arrays()
     menagerie_dir = None if menagerie_dir is None else Path(menagerie_dir)
-    visuals, mesh_assets = _menagerie_visuals(menagerie_dir)
+    palm_pose = hand.T_menagerie_palm_to_root
+    visuals, mesh_assets = _menagerie_visuals(
+        menagerie_dir, None if palm_pose is None else (palm_pose.pos, palm_pose.quat_wxyz / np.linalg.norm(palm_pose.quat_wxyz)))
     gc = ' gravcomp="1"' if gravity_compensation else ""
 
     def vis(body: str) -> str:

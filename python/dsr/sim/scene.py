@@ -71,6 +71,8 @@ class ContactSettings:
                 raise ValueError(f"contact.{k}: expected an int >= 1, got {getattr(self, k)!r}")
         if not (isinstance(self.noslip_iterations, int) and self.noslip_iterations >= 0):
             raise ValueError(f"contact.noslip_iterations: expected an int >= 0, got {self.noslip_iterations!r}")
+        if not isinstance(self.self_collision, bool):
+            raise ValueError(f"contact.self_collision: expected a bool, got {self.self_collision!r}")
         if not (0.0 < self.timestep <= 0.05):
             raise ValueError(f"contact.timestep: expected 0 < timestep <= 0.05 s, got {self.timestep!r}")
 
