@@ -335,8 +335,8 @@ def test_menagerie_visuals_are_optional_and_collision_free():
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0)
     mujoco.mj_forward(model, data)
-    root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand_root")
-    palm_mesh = [g for g in np.flatnonzero(mesh) if model.geom_bodyid[g] == root]
+    hand_root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand_root")
+    palm_mesh = [g for g in np.flatnonzero(mesh) if model.geom_bodyid[g] == hand_root]
     palm_box = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "palm_col")
     assert len(palm_mesh) == 1
     assert np.linalg.norm(data.geom_xpos[palm_mesh[0]] - data.geom_xpos[palm_box]) < 0.015
