@@ -342,3 +342,28 @@ def test_menagerie_visuals_are_optional_and_collision_free():
     assert np.linalg.norm(data.geom_xpos[palm_mesh[0]] - data.geom_xpos[palm_box]) < 0.015
     with pytest.raises(FileNotFoundError, match="menagerie_dir"):
         scene_xml("book", menagerie_dir=root / "nope")
+
+
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_initial_poses_rest_on_the_table_inside_the_region(task, rng):
+    from dsr.tasks.initial import sample_initial_poses
+
+    cfg = load_task_config(task)
+    pos, quat = sample_initial_poses(cfg, rng, 64)
+    assert pos.shape == (64, 3) and quat.shape == (64, 4)
+    assert np.all((pos[:, 0] >= cfg.init.x[0]) & (pos[:, 0] <= cfg.init.x[1]))
+    assert np.all((pos[:, 1] >= cfg.init.y[0]) & (pos[:, 1] <= cfg.init.y[1]))
+    model, idx = build_scene(cfg)
+    data = mujoco.MjData(model)
+    for k in range(3):  # placed there, the object stays put: it rests on the table
+        mujoco.mj_resetDataKeyframe(model, data, 0)
+        data.qpos[idx.object_qpos_adr] = np.concatenate([pos[k], quat[k]])
+        for _ in range(60):
+            mujoco.mj_step(model, data)
+        np.testing.assert_allclose(data.qpos[idx.object_qpos_adr[:3]], pos[k], atol=2e-3)
+        R = kernels.quat_to_matrix(data.qpos[idx.object_qpos_adr[3:]])
+        assert kernels.geodesic_angle(R, kernels.quat_to_matrix(quat[k])) < 0.02
+    # the yaw turns the object about world z: its up axis (rest orientation) is unchanged
+    R_all = kernels.quat_to_matrix(quat)
+    np.testing.assert_allclose(R_all[:, 2, :], np.broadcast_to(kernels.quat_to_matrix(idx.object_rest_quat)[2], (64, 3)),
+                               atol=1e-12)
