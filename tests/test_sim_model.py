@@ -189,6 +189,9 @@ def test_read_contacts_normalizes_and_batches(bottle_scene):
     assert b[0].sum() == 0 and b[1].tolist() == [0, 0, 1] + [0] * 8 and b[2].sum() == 0
     np.testing.assert_allclose(f[1, 6:9], [0, 0, 1.0])  # norm clipped to 1, the force on the zone (+z)
     np.testing.assert_allclose(f[2, 31], -0.002)
+    b3, f3 = read_contacts(np.stack([s, s]), idx)  # (N, T, nsensordata) as mujoco.rollout returns it
+    assert b3.shape == (2, 3, 11) and f3.shape == (2, 3, 33)
+    np.testing.assert_array_equal(f3[1], f)
     assert len(CONTACT_ZONES) == 11
 
 

@@ -322,17 +322,16 @@ def read_contacts(sensordata: np.ndarray, index: SceneIndex, force_scale: float 
     """Binary contact b and normalized contact force f of the 11 zones from sensor readings.
 
     Args:
-        sensordata: (N, nsensordata) or (nsensordata,) MuJoCo sensordata rows.
+        sensordata: (..., nsensordata) MuJoCo sensordata rows, e.g. (nsensordata,), (N, nsensordata) or the
+            (N, T, nsensordata) sensor output of ``mujoco.rollout``.
     Returns:
-        b (N, 11) float64 in {0, 1}: |F_k| > threshold [N]; f (N, 33) float64: per zone the force on the zone
-        F_k (world frame) divided by max(force_scale, |F_k|) (norm <= 1), zones in CONTACT_ZONES order.
+        b (..., 11) float64 in {0, 1}: |F_k| > threshold [N]; f (..., 33) float64: per zone the force on the
+        zone F_k (world frame) divided by max(force_scale, |F_k|) (norm <= 1), zones in CONTACT_ZONES order.
     """
     s = np.asarray(sensordata, dtype=np.float64)
-    single = s.ndim == 1
-    s = np.atleast_2d(s)
     cols = index.zone_sensor_adr[:, None] + np.arange(1, 4)  # (11, 3): the force after the contact count
-    F = -s[:, cols]  # (N, 11, 3): the force on the zone
+    F = -s[..., cols]  # (..., 11, 3): the force on the zone
     mag = np.linalg.norm(F, axis=-1)
     b = (mag > threshold).astype(np.float64)
-    f = (F / np.maximum(force_scale, mag)[..., None]).reshape(s.shape[0], 33)
-    return (b[0], f[0]) if single else (b, f)
+    f = (F / np.maximum(force_scale, mag)[..., None]).reshape(*s.shape[:-1], 33)
+    return b, f
