@@ -58,6 +58,8 @@ if(DSR_BUILD_PYTHON)
   pybind11_add_module(_core ${DSR_BINDING_SOURCES})
   target_link_libraries(_core PRIVATE dsr_core)
   install(TARGETS _core LIBRARY DESTINATION dsr)
+  # The YAML configs ship inside the package (dsr.paths.config_dir finds them there or in a checkout).
+  install(DIRECTORY "${PROJECT_SOURCE_DIR}/configs/" DESTINATION dsr/configs FILES_MATCHING PATTERN "*.yaml")
 endif()
 
 if(DSR_BUILD_TESTS)

@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 
 from dsr.data.demos import TASKS
+from dsr.paths import config_dir
 
 __all__ = ["TaskConfigError", "ObjectConfig", "InitRegion", "TargetConfig", "SuccessConfig", "PartitionConfig",
            "TaskConfig", "TASK_NAMES", "CONFIG_DIR", "load_task_config", "task_config_from_dict"]
 
 TASK_NAMES = tuple(TASKS)
-CONFIG_DIR = Path(__file__).resolve().parents[3] / "configs" / "tasks"
+CONFIG_DIR = config_dir("tasks")
 
 
 class TaskConfigError(ValueError):
