@@ -110,6 +110,48 @@ def test_ik_round_trip_property(unit):
     np.testing.assert_allclose(q_back[conditioned], q[conditioned], atol=TOL, rtol=0)
 
 
+NEAR_FOLD = [6e-8, 3e-8, 1e-8, 1e-7, 2e-7, 0.0]
+
+
+@pytest.mark.parametrize("others", [1.0, 0.0])
+@pytest.mark.parametrize("j", NEAR_FOLD)
+def test_ik_near_fold_with_clamped_previous_joint(hk, ref, others, j):
+    """Deterministic reproducer of the near-fold miss: row k has all finger joints at one limit (others = 1:
+    upper, 0: lower) and the thumb's at the upper one, but joint k at unit value j; for k = a finger's q2 or the
+    thumb's q3 that is an almost straight chain (q2 ~ 1e-8 .. 2e-7 rad) with the previous joint at its limit,
+    where the radial equation alone missed by 2-9e-9 m. (A thumb with thj2 at its lower limit and thj3 near 0
+    cannot satisfy the polar-angle rule, so the thumb stays at the upper limits.)"""
+    units = np.full((16, 16), others)
+    units[:, :4] = 1.0
+    units[np.arange(16), np.arange(16)] = j
+    q, valid = ref.rule_joints_from_unit(units)
+    assert valid[3:].all()  # rows 0-2 (thumb thj0..thj2 off the upper limit) may break the thumb rule
+    q = q[valid]
+    tips = hk.fk(q)
+    for ik in (hk.ik, ref.ik):
+        q_back, err = ik(tips)
+        assert np.all(q_back >= hk.q_min) and np.all(q_back <= hk.q_max)
+        np.testing.assert_allclose(hk.fk(q_back), tips, atol=TOL, rtol=0)
+        assert err.max() <= TOL
+
+
+def test_ik_boundary_units_round_trip(hk, ref):
+    """Random rule configurations with about a third of the unit values at 0, 1 or just off them (straight
+    chains, joints at limits, near-fold flexion): every tip is reached by both implementations."""
+    rng = np.random.default_rng(11)
+    units = rng.uniform(size=(6000, 16))
+    boundary = rng.uniform(size=units.shape) < 0.3
+    units[boundary] = rng.choice([0.0, 1.0, 1e-9, 1e-8, 3e-8, 1e-7, 2e-7, 1.0 - 1e-8], size=boundary.sum())
+    q, valid = ref.rule_joints_from_unit(units)
+    q = q[valid]
+    assert len(q) > 1000
+    tips = hk.fk(q)
+    for ik in (hk.ik, ref.ik):
+        q_back, err = ik(tips)
+        np.testing.assert_allclose(hk.fk(q_back), tips, atol=TOL, rtol=0)
+        assert err.max() <= TOL
+
+
 @pytest.mark.parametrize("proximal", [0.0, 0.5, 1.0])
 def test_ik_straight_fingers_reach_exactly(hk, ref, proximal):
     """At the fold of the FK map (straight distal joints: finger q2 = q3 = 0, thumb q3 = 0), also with q1 at a

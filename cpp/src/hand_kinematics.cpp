@@ -104,8 +104,28 @@ Angle pick_bearing(const Angle& a, double lo, double hi, const CS& cs_lo, const 
 }
 
 /// Below this, u = 1 - cos q is rounding noise of a straight chain (q = 0): the fold of the FK map, where
-/// sqrt would amplify 1e-16 into a joint error of 1e-8 (and a tip error once the previous joint is clamped).
+/// sqrt would amplify 1e-16 into a joint error of 1e-8. (The tip error that this, or any radial q near the
+/// fold, causes once the previous joint is clamped is removed by the angular recovery below.)
 constexpr double kStraightChainU = 1e-14;
+
+/// Near the fold (u = 1 - cos q below this, q < 1.4e-3 rad) the radial equation determines q only to
+/// ~1e-16 / q: harmless while the previous joint absorbs it (the tip error is second order), first order once
+/// that joint is clamped. There q is also solved from the angular equation, which is well conditioned there.
+constexpr double kFoldU = 1e-6;
+
+/// The flexion q in [lo, hi] with sin q = s (|q| < pi/2: only used near the fold), cos q = sqrt(1 - s^2).
+template <class CS>
+Angle angle_from_sin(double s, double lo, double hi, const CS& cs_lo, const CS& cs_hi) {
+  const double s_unit = std::min(std::max(s, -1.0), 1.0);
+  const Angle a{std::asin(s_unit), std::sqrt(1.0 - s_unit * s_unit), s_unit};
+  return clamp_angle(a, lo, hi, cs_lo, cs_hi);
+}
+
+/// Squared distance between (x, z) and the chain end (w_x, w_z) turned by the angle (c, s) about y.
+double squared_miss(double x, double z, double c, double s, double w_x, double w_z) {
+  const double dz = c * w_z - s * w_x - z, dx = s * w_z + c * w_x - x;
+  return dx * dx + dz * dz;
+}
 
 /// Angle q in [0, pi] from u = 1 - cos q; the half-angle form keeps q accurate near 0, where acos is not.
 /// With h = sin(q / 2), g = cos(q / 2): q = 2 atan2(h, g), cos q = 1 - 2 h^2, sin q = 2 h g.
@@ -240,15 +260,29 @@ void HandModel::finger_inverse_planar(int f, const Vec3& t, double* q, CosSin* c
   const double E = 2.0 * A + 2.0 * L2 * (L1 + L3);
   const double D = (L_sum - r) * (L_sum + r);
   const double u = 2.0 * D / (E + std::sqrt(std::max(E * E - 4.0 * A * D, 0.0)));
-  const Angle a2 = clamp_angle(angle_from_one_minus_cos(u), coupled_lo_[f], coupled_hi_[f], cs_coupled_lo_[f],
-                               cs_coupled_hi_[f]);
+  Angle a2 = clamp_angle(angle_from_one_minus_cos(u), coupled_lo_[f], coupled_hi_[f], cs_coupled_lo_[f],
+                         cs_coupled_hi_[f]);
   const double c2x = a2.c * a2.c - a2.s * a2.s, s2x = 2.0 * a2.s * a2.c;  // cos, sin of 2 q
   const double w_z = L1 + L2 * a2.c + L3 * c2x;
   const double w_x = L2 * a2.s + L3 * s2x;
   // q1 = atan2(x_plane, z_plane) - atan2(w_x, w_z), as one atan2 (equal mod 2 pi; the wrap picks the turn).
   Angle a1 = angle_of(x_plane * w_z - z_plane * w_x, z_plane * w_z + x_plane * w_x);
   a1.q = wrap_to_range(a1.q, q_min_[k + 1], q_max_[k + 1]);
+  const bool q1_clamped = a1.q < q_min_[k + 1] || a1.q > q_max_[k + 1];
   a1 = clamp_angle(a1, q_min_[k + 1], q_max_[k + 1], cs_min_[k + 1], cs_max_[k + 1]);
+  if (q1_clamped && u < kFoldU) {
+    // Angular equation in the link-1 frame: the target's x there is w_x(q) = sin q (L2 + 2 L3 cos q), exact for
+    // any q; cos q from the radial solution is accurate to rounding near the fold. Kept where it misses less.
+    const double x_link = a1.c * x_plane - a1.s * z_plane;
+    const Angle b2 = angle_from_sin(x_link / (L2 + 2.0 * L3 * a2.c), coupled_lo_[f], coupled_hi_[f],
+                                    cs_coupled_lo_[f], cs_coupled_hi_[f]);
+    const double b2x_c = b2.c * b2.c - b2.s * b2.s, b2x_s = 2.0 * b2.s * b2.c;
+    const double v_z = L1 + L2 * b2.c + L3 * b2x_c, v_x = L2 * b2.s + L3 * b2x_s;
+    if (squared_miss(x_plane, z_plane, a1.c, a1.s, v_x, v_z) <
+        squared_miss(x_plane, z_plane, a1.c, a1.s, w_x, w_z)) {
+      a2 = b2;
+    }
+  }
   q[0] = a0.q;
   q[1] = a1.q;
   q[2] = q[3] = a2.q;
@@ -273,12 +307,22 @@ void HandModel::thumb_inverse(const Vec3& t, double* q, CosSin* cs) const {
   const double b = thumb_b_, c = thumb_c_;
   const double r = std::sqrt(x_plane * x_plane + z_plane * z_plane);
   const double u = (b + c - r) * (b + c + r) / (2.0 * b * c);  // 1 - cos q3 (law of cosines)
-  const Angle a3 = clamp_angle(angle_from_one_minus_cos(u), thumb_q3_lo_, q_max_[3], cs_thumb_q3_lo_, cs_max_[3]);
+  Angle a3 = clamp_angle(angle_from_one_minus_cos(u), thumb_q3_lo_, q_max_[3], cs_thumb_q3_lo_, cs_max_[3]);
   // q2 = atan2(x_plane, z_plane) - atan2(w_x, w_z), as one atan2 (equal mod 2 pi; the wrap picks the turn).
   const double w_x = c * a3.s, w_z = b + c * a3.c;
   Angle a2 = angle_of(x_plane * w_z - z_plane * w_x, z_plane * w_z + x_plane * w_x);
   a2.q = wrap_to_range(a2.q, q_min_[2], q_max_[2]);
+  const bool q2_clamped = a2.q < q_min_[2] || a2.q > q_max_[2];
   a2 = clamp_angle(a2, q_min_[2], q_max_[2], cs_min_[2], cs_max_[2]);
+  if (q2_clamped && u < kFoldU) {
+    // As for the fingers: the target's x in the thj2 frame is c sin q3; kept where it misses less.
+    const double x_link = a2.c * x_plane - a2.s * z_plane;
+    const Angle b3 = angle_from_sin(x_link / c, thumb_q3_lo_, q_max_[3], cs_thumb_q3_lo_, cs_max_[3]);
+    if (squared_miss(x_plane, z_plane, a2.c, a2.s, c * b3.s, b + c * b3.c) <
+        squared_miss(x_plane, z_plane, a2.c, a2.s, w_x, w_z)) {
+      a3 = b3;
+    }
+  }
   q[0] = a0.q;
   q[1] = a1.q;
   q[2] = a2.q;

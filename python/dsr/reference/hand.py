@@ -40,11 +40,20 @@ def _pick_bearing(a, lo, hi):
 
 
 STRAIGHT_CHAIN_U = 1e-14  # u = 1 - cos q below this is rounding noise of a straight chain: q = 0
+# Near the fold (u below this) the radial equation fixes q only to ~1e-16 / q, which costs a first-order tip
+# error once the previous joint is clamped; there q is also solved from the (well conditioned) angular equation.
+FOLD_U = 1e-6
 
 
 def _angle_from_one_minus_cos(u):
     q = 2.0 * np.arcsin(np.sqrt(np.clip(0.5 * u, 0.0, 1.0)))
     return np.where(u < STRAIGHT_CHAIN_U, 0.0, q)
+
+
+def _squared_miss(x, z, q, w_x, w_z):
+    """Squared distance between (x, z) and the chain end (w_x, w_z) turned by q about y."""
+    c, s = np.cos(q), np.sin(q)
+    return (s * w_z + c * w_x - x) ** 2 + (c * w_z - s * w_x - z) ** 2
 
 
 class HandReference:
@@ -111,12 +120,21 @@ class HandReference:
         E = 2.0 * A + 2.0 * L2 * (L1 + L3)
         D = (L_sum - r) * (L_sum + r)
         u = 2.0 * D / (E + np.sqrt(np.maximum(E * E - 4.0 * A * D, 0.0)))
-        q[:, 2] = np.clip(_angle_from_one_minus_cos(u), self.coupled_lo[f], self.coupled_hi[f])
-        q[:, 3] = q[:, 2]
-        w_z = L1 + L2 * np.cos(q[:, 2]) + L3 * np.cos(2.0 * q[:, 2])
-        w_x = L2 * np.sin(q[:, 2]) + L3 * np.sin(2.0 * q[:, 2])
-        q1 = np.arctan2(x, z) - np.arctan2(w_x, w_z)
-        q[:, 1] = np.clip(_wrap_to_range(q1, lo[1], hi[1]), lo[1], hi[1])
+        q2 = np.clip(_angle_from_one_minus_cos(u), self.coupled_lo[f], self.coupled_hi[f])
+        w_z = L1 + L2 * np.cos(q2) + L3 * np.cos(2.0 * q2)
+        w_x = L2 * np.sin(q2) + L3 * np.sin(2.0 * q2)
+        q1 = _wrap_to_range(np.arctan2(x, z) - np.arctan2(w_x, w_z), lo[1], hi[1])
+        q[:, 1] = np.clip(q1, lo[1], hi[1])
+        # Near the fold with q1 clamped: the target's x in the link-1 frame is sin q2 (L2 + 2 L3 cos q2), exact
+        # for any q2; cos q2 of the radial solution is accurate to rounding there. Kept where it misses less.
+        x_link = np.cos(q[:, 1]) * x - np.sin(q[:, 1]) * z
+        s = np.clip(x_link / (L2 + 2.0 * L3 * np.cos(q2)), -1.0, 1.0)
+        q2_ang = np.clip(np.arcsin(s), self.coupled_lo[f], self.coupled_hi[f])
+        v_z = L1 + L2 * np.cos(q2_ang) + L3 * np.cos(2.0 * q2_ang)
+        v_x = L2 * np.sin(q2_ang) + L3 * np.sin(2.0 * q2_ang)
+        use = (q1 != q[:, 1]) & (u < FOLD_U) & (
+            _squared_miss(x, z, q[:, 1], v_x, v_z) < _squared_miss(x, z, q[:, 1], w_x, w_z))
+        q[:, 2] = q[:, 3] = np.where(use, q2_ang, q2)
         return q
 
     def _thumb_ik(self, t: np.ndarray) -> np.ndarray:
@@ -132,9 +150,17 @@ class HandReference:
         b, c = self.b, self.c
         r = np.hypot(x, z)
         u = (b + c - r) * (b + c + r) / (2.0 * b * c)
-        q[:, 3] = np.clip(_angle_from_one_minus_cos(u), self.q3_lo, hi[3])
-        q2 = np.arctan2(x, z) - np.arctan2(c * np.sin(q[:, 3]), b + c * np.cos(q[:, 3]))
-        q[:, 2] = np.clip(_wrap_to_range(q2, lo[2], hi[2]), lo[2], hi[2])
+        q3 = np.clip(_angle_from_one_minus_cos(u), self.q3_lo, hi[3])
+        w_x, w_z = c * np.sin(q3), b + c * np.cos(q3)
+        q2 = _wrap_to_range(np.arctan2(x, z) - np.arctan2(w_x, w_z), lo[2], hi[2])
+        q[:, 2] = np.clip(q2, lo[2], hi[2])
+        # As for the fingers: near the fold with thj2 clamped, the target's x in the thj2 frame is c sin q3.
+        x_link = np.cos(q[:, 2]) * x - np.sin(q[:, 2]) * z
+        q3_ang = np.clip(np.arcsin(np.clip(x_link / c, -1.0, 1.0)), self.q3_lo, hi[3])
+        use = (q2 != q[:, 2]) & (u < FOLD_U) & (
+            _squared_miss(x, z, q[:, 2], c * np.sin(q3_ang), b + c * np.cos(q3_ang))
+            < _squared_miss(x, z, q[:, 2], w_x, w_z))
+        q[:, 3] = np.where(use, q3_ang, q3)
         return q
 
     def ik(self, tips_wrist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
