@@ -106,6 +106,59 @@ TEST(HandKinematics, CoupledFingersRoundTrip) {
   }
 }
 
+const double kNearFold[] = {0.0, 1e-8, 3e-8, 6e-8, 1e-7, 2e-7, 1e-6};
+
+TEST(HandKinematics, NearlyStraightFingerWithClampedProximalJointIsReached) {
+  // q2 = q3 within ~1e-7 rad of the fold (straight chain) and q1 at a limit: q1 cannot absorb the ~1e-16 / q2
+  // uncertainty of q2 from the radial equation alone, so the tip tests the angular recovery.
+  const HandDescription& d = model().description();
+  for (int f = 1; f < kF; ++f) {
+    const auto& J = d.fingers[f].joints;
+    for (const double q1 : {J[1].q_min, J[1].q_max}) {
+      for (const double q2 : kNearFold) {
+        const double q[4] = {0.5 * (J[0].q_min + J[0].q_max), q1, q2, q2};
+        const Vec3 target = model().finger_tip(f, q);
+        double back[4];
+        model().finger_inverse(f, target, back);
+        EXPECT_LT((model().finger_tip(f, back) - target).norm(), 1e-12) << "finger " << f << " q1 " << q1
+                                                                        << " q2 " << q2;
+      }
+    }
+  }
+}
+
+TEST(HandKinematics, NearlyStraightThumbWithClampedThj2IsReached) {
+  // thj3 near 0 and thj2 at its upper limit; thj1 found by scan and bisection so that the tip's polar angle
+  // about the thj0 axis (in the thj0 link frame: thj0 = 0) is the rule's psi0.
+  const auto& J = model().description().fingers[0].joints;
+  const Pose T_link0_to_root = base_pose(0) * Pose(Mat3::Identity(), Vec3(J[0].pos[0], J[0].pos[1], J[0].pos[2]));
+  for (const double q3 : kNearFold) {
+    auto rule_residual = [&](double q1) {
+      const double q[4] = {0.0, q1, J[2].q_max, q3};
+      const Vec3 p = T_link0_to_root.inverse() * model().finger_tip(0, q);
+      return std::remainder(std::atan2(p.z(), p.y()) - model().thumb_polar_angle(), 2.0 * 3.14159265358979323846);
+    };
+    const int n_scan = 2000;
+    double lo = J[1].q_min, hi = lo;
+    bool bracketed = false;
+    for (int i = 1; i <= n_scan && !bracketed; ++i) {
+      lo = hi;
+      hi = J[1].q_min + (J[1].q_max - J[1].q_min) * i / n_scan;
+      bracketed = (rule_residual(lo) <= 0.0) != (rule_residual(hi) <= 0.0);
+    }
+    ASSERT_TRUE(bracketed) << "thj2 at its upper limit and a straight thj3 should admit the rule";
+    for (int it = 0; it < 200 && hi - lo > 1e-15; ++it) {
+      const double mid = 0.5 * (lo + hi);
+      ((rule_residual(mid) <= 0.0) == (rule_residual(lo) <= 0.0) ? lo : hi) = mid;
+    }
+    const double q[4] = {0.5 * (J[0].q_min + J[0].q_max), 0.5 * (lo + hi), J[2].q_max, q3};
+    const Vec3 target = model().finger_tip(0, q);
+    double back[4];
+    model().finger_inverse(0, target, back);
+    EXPECT_LT((model().finger_tip(0, back) - target).norm(), 1e-12) << "thumb q3 " << q3;
+  }
+}
+
 TEST(HandKinematics, IkSolutionsAreFixedPoints) {
   // Where IK reaches a target, its solution satisfies the rule, so IK(FK(q*)) = q* (covers the thumb rule).
   std::mt19937 rng(6);
