@@ -1,0 +1,206 @@
+"""The physics backend: a narrow interface between the batched environment and a simulator.
+
+The environment only ever talks to a ``PhysicsBackend``: it resets a subset of instances to given (qpos, qvel),
+hands over the controls of the next ``substeps`` physics steps of every instance at once, steps, and reads the
+state arrays (qpos (N, nq), qvel (N, nv)) and the sensor readings (N, nsensordata) after the last substep, plus a
+per-instance "diverged" mask. Everything the environment observes (contact zone forces included) comes from the
+state and the sensors, so that a GPU backend (MuJoCo Warp) can implement the same five calls.
+
+``RolloutBackend`` is the CPU implementation on ``mujoco.rollout``: one threaded C++ call per policy step rolls
+every instance forward ``substeps`` steps with its own open-loop controls, using persistent per-thread MjData and
+a persistent thread pool. There is no Python loop over instances on the hot path. Per-instance models (for
+domain randomization) are private copies of the nominal model made on demand (``instance_model``).
+
+Divergence: MuJoCo resets an MjData whose accelerations blow up (warning BADQACC) and goes on from qpos0, so a
+diverged instance shows up as a time that did not advance by ``substeps * timestep``, or a non-finite or huge
+state. Such instances are flagged in ``diverged`` and the environment resets only those.
+"""
+from __future__ import annotations
+
+import abc
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+
+__all__ = ["PhysicsBackend", "RolloutBackend"]
+
+_FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
+_CTRL = mujoco.mjtState.mjSTATE_CTRL.value
+
+
+class PhysicsBackend(abc.ABC):
+    """N independent instances of one model (same sizes); arrays are float64, instance-major."""
+
+    num_envs: int
+    nq: int
+    nv: int
+    nu: int
+    nsensordata: int
+    timestep: float
+
+    @abc.abstractmethod
+    def reset(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Sets instances env_ids (M,) int to qpos (M, nq), qvel (M, nv), zero actuation state and time."""
+
+    @abc.abstractmethod
+    def set_controls(self, ctrl: np.ndarray) -> None:
+        """ctrl (N, S, nu): the controls of the next S physics steps of every instance (copied)."""
+
+    @abc.abstractmethod
+    def step(self, substeps: int) -> None:
+        """Advances every instance ``substeps`` physics steps with the controls set last."""
+
+    @abc.abstractmethod
+    def qpos(self) -> np.ndarray:
+        """(N, nq) after the last step (a view; do not write)."""
+
+    @abc.abstractmethod
+    def qvel(self) -> np.ndarray:
+        """(N, nv) after the last step (a view; do not write)."""
+
+    @abc.abstractmethod
+    def sensordata(self) -> np.ndarray:
+        """(N, nsensordata) at the last physics step (zeros right after a reset)."""
+
+    @abc.abstractmethod
+    def diverged(self) -> np.ndarray:
+        """(N,) bool: instances whose last step diverged (MuJoCo warning or non-finite/huge state)."""
+
+    @abc.abstractmethod
+    def instance_model(self, env_id: int) -> mujoco.MjModel:
+        """The (private, writable) model of one instance, for per-instance parameters."""
+
+    def close(self) -> None:  # noqa: B027 - optional
+        """Releases threads and buffers."""
+
+
+class RolloutBackend(PhysicsBackend):
+    """CPU backend on ``mujoco.rollout.Rollout`` (persistent pool of ``nthread`` threads, one MjData each).
+
+    Args:
+        model: the compiled nominal model (not modified).
+        num_envs: N.
+        nthread: worker threads (0: run on the calling thread).
+        max_qvel: |qvel| beyond this flags an instance as diverged.
+        chunk_size: instances per pool task (None: mujoco's default, max(1, N / (10 nthread))).
+    """
+
+    def __init__(self, model: mujoco.MjModel, num_envs: int, nthread: int = 1, max_qvel: float = 1.0e3,
+                 chunk_size: int | None = None):
+        if num_envs < 1:
+            raise ValueError(f"num_envs: expected >= 1, got {num_envs}")
+        self.model = model
+        self.num_envs = int(num_envs)
+        self.nthread = int(nthread)
+        self.nq, self.nv, self.nu, self.na = model.nq, model.nv, model.nu, model.na
+        self.nsensordata = model.nsensordata
+        self.timestep = float(model.opt.timestep)
+        self.max_qvel = float(max_qvel)
+        self.nstate = mujoco.mj_stateSize(model, _FULLPHYSICS)
+        self._models: list[mujoco.MjModel] = [model] * self.num_envs
+        self._private = np.zeros(self.num_envs, dtype=bool)
+        self._datas = [mujoco.MjData(model) for _ in range(max(1, self.nthread))]
+        self._pool = mujoco.rollout.Rollout(nthread=self.nthread)
+        n = self.num_envs
+        data = mujoco.MjData(model)
+        self._state = np.empty((n, self.nstate))
+        mujoco.mj_getState(model, data, self._state[0], _FULLPHYSICS)
+        self._state[:] = self._state[0]
+        self._warmstart = np.zeros((n, self.nv))
+        self._ctrl = np.zeros((n, 1, self.nu))
+        self._out_state = np.empty((n, 1, self.nstate))
+        self._out_sensor = np.zeros((n, 1, max(self.nsensordata, 0)))
+        self._sensor_last = np.zeros((n, self.nsensordata))
+        self._diverged = np.zeros(n, dtype=bool)
+        self._chunk_size = chunk_size if chunk_size is not None else max(1, n // (max(1, self.nthread) * 10))
+        self.warning_count = 0  # instance steps that raised a MuJoCo warning (reset by MuJoCo), cumulative
+        self.last_warnings = np.zeros(self.num_envs, dtype=bool)
+        self._qpos = self._state[:, 1:1 + self.nq]
+        self._qvel = self._state[:, 1 + self.nq:1 + self.nq + self.nv]
+
+    # -- interface ------------------------------------------------------------------------------------------
+    def reset(self, env_ids, qpos, qvel) -> None:
+        ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        qpos = np.asarray(qpos, dtype=np.float64).reshape(ids.size, self.nq)
+        qvel = np.asarray(qvel, dtype=np.float64).reshape(ids.size, self.nv)
+        rows = self._state[ids]
+        rows[:, 0] = 0.0
+        rows[:, 1:1 + self.nq] = qpos
+        rows[:, 1 + self.nq:1 + self.nq + self.nv] = qvel
+        rows[:, 1 + self.nq + self.nv:] = 0.0  # act, history, plugin state
+        self._state[ids] = rows
+        self._sensor_last[ids] = 0.0
+        self._diverged[ids] = False
+
+    def set_controls(self, ctrl) -> None:
+        ctrl = np.asarray(ctrl, dtype=np.float64)
+        if ctrl.ndim != 3 or ctrl.shape[0] != self.num_envs or ctrl.shape[2] != self.nu:
+            raise ValueError(f"ctrl: expected shape ({self.num_envs}, S, {self.nu}), got {ctrl.shape}")
+        if ctrl.shape != self._ctrl.shape:
+            self._ctrl = np.empty_like(ctrl)
+        np.copyto(self._ctrl, ctrl)
+
+    def step(self, substeps: int) -> None:
+        s = int(substeps)
+        if self._ctrl.shape[1] != s:
+            raise ValueError(f"substeps: {s} but the controls cover {self._ctrl.shape[1]} steps")
+        n = self.num_envs
+        if self._out_state.shape[1] != s:
+            self._out_state = np.empty((n, s, self.nstate))
+            self._out_sensor = np.zeros((n, s, self.nsensordata))
+        t_expected = self._state[:, 0] + s * self.timestep
+        self._pool.rollout(self._models, self._datas, initial_state=self._state, control=self._ctrl,
+                           control_spec=_CTRL, skip_checks=True, nstep=s, initial_warmstart=self._warmstart,
+                           state=self._out_state, sensordata=self._out_sensor, chunk_size=self._chunk_size)
+        np.copyto(self._state, self._out_state[:, -1])
+        if self.nsensordata:
+            np.copyto(self._sensor_last, self._out_sensor[:, -1])
+        # MuJoCo resets an instance whose acceleration blew up (a BADQACC warning) and carries on from qpos0 at
+        # time 0: its clock did not advance by s steps. (The thread MjData's warning counters cannot say which
+        # instance raised them, so the clock is the per-instance record.)
+        warned = np.abs(self._state[:, 0] - t_expected) > 0.5 * self.timestep
+        self.last_warnings = warned
+        self.warning_count += int(warned.sum())
+        bad = warned.copy()
+        bad |= ~np.isfinite(self._state).all(axis=1)
+        bad |= np.abs(self._qvel).max(axis=1, initial=0.0) > self.max_qvel
+        if self.nsensordata:
+            bad |= ~np.isfinite(self._sensor_last).all(axis=1)
+        self._diverged = bad
+
+    def qpos(self) -> np.ndarray:
+        return self._qpos
+
+    def qvel(self) -> np.ndarray:
+        return self._qvel
+
+    def sensordata(self) -> np.ndarray:
+        return self._sensor_last
+
+    def diverged(self) -> np.ndarray:
+        return self._diverged
+
+    def instance_model(self, env_id: int) -> mujoco.MjModel:
+        i = int(env_id)
+        if not self._private[i]:
+            self._models[i] = _copy_model(self.model)
+            self._private[i] = True
+        return self._models[i]
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+def _copy_model(model: mujoco.MjModel) -> mujoco.MjModel:
+    import copy
+
+    return copy.copy(model)

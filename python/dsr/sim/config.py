@@ -1,0 +1,270 @@
+"""Typed configuration of the batched simulation environment (YAML files in configs/sim/).
+
+Every section is a dataclass; ``load_sim_config`` builds it from a YAML mapping, rejects unknown keys and checks
+every value's type and range, raising ``ValueError`` that names the offending key (``sim.action.representation``).
+Defaults: the paper's Table 6 (residual action), Table 9 (domain randomization), 20 Hz policy / 120 Hz physics.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "ACTION_REPRESENTATIONS", "KNOWN_TASKS", "Range", "PhysicsConfig", "ActionConfig", "ObservationConfig",
+    "RandomizationConfig", "SimConfig", "load_sim_config", "sim_config_from_dict", "sim_config_to_dict",
+]
+
+#: The six action representations of App. D (``kinematic_retargeting`` has no policy: zero-dimensional action).
+ACTION_REPRESENTATIONS = (
+    "task_residual", "task_absolute", "joint_residual", "joint_absolute", "object_centric", "kinematic_retargeting",
+)
+#: Task names of the five scenes (dsr.data.demos.TASKS and dsr.tasks use the same names).
+KNOWN_TASKS = ("bottle", "hammer", "watering_can", "book", "bowl")
+
+Range = tuple  # (low, high) pair of floats, low <= high
+
+
+@dataclass
+class PhysicsConfig:
+    """Stepping: ``substeps`` physics steps of ``policy_dt / substeps`` each per policy step."""
+
+    policy_dt: float = 0.05  #: s (20 Hz)
+    substeps: int = 6  #: physics steps per policy step (120 Hz)
+    nthread: int = 1  #: worker threads of mujoco.rollout (0: the calling thread)
+    max_qvel: float = 1.0e3  #: |qvel| above this counts as diverged (rad/s or m/s)
+    ik_max_iterations: int = 20  #: DLS iterations per substep (warm-started from the previous substep)
+    object_drop_height: float = -0.10  #: m; an object centre below this z ends the episode (terminated)
+
+
+@dataclass
+class ActionConfig:
+    """Action representation and its scales/limits (Table 6 for ``task_residual``; App. D for the others).
+
+    Scales multiply the normalized action u in [-1, 1] per second (velocity-like integration with dt).
+    """
+
+    representation: str = "task_residual"
+    alpha: float = 0.8  #: EMA coefficient of the residual representations, (0, 1]
+    wrist_pos_scale: float = 0.02  #: m
+    wrist_rot_scale_deg: float = 5.0  #: deg
+    fingertip_scale: float = 0.03  #: m
+    wrist_pos_limit: float = 0.10  #: m, residual bound
+    wrist_rot_limit_deg: float = 40.0  #: deg, residual bound
+    fingertip_limit: float = 0.05  #: m, residual bound
+    joint_scale: float = 0.5  #: rad/s per unit action, joint-space residual and the arm of joint-space absolute
+    joint_residual_limit: float = 0.3  #: rad, joint-space residual bound
+    task_wrist_pos_scale: float = 0.5  #: m/s, task-space absolute wrist velocity scale
+    task_wrist_rot_scale: float = 2.0  #: rad/s, task-space absolute wrist angular velocity scale
+    task_fingertip_scale: float = 0.5  #: m/s, task-space absolute fingertip velocity scale
+    workspace_low: tuple = (-0.30, -0.70, 0.0)  #: m, world box the absolute wrist targets are clipped to
+    workspace_high: tuple = (0.90, 0.70, 0.90)
+    fingertip_box: float = 0.25  #: m, absolute fingertip targets clipped to |x_i| <= this in the wrist frame
+
+
+@dataclass
+class ObservationConfig:
+    history: int = 30  #: K, student proprioception history length (policy steps)
+    force_scale: float = 10.0  #: N; f = force / force_scale, clipped to [-1, 1] per component
+    contact_threshold: float = 0.05  #: N; b_k = 1 when |force_k| > this
+
+
+def _r(lo: float, hi: float) -> tuple:
+    return (float(lo), float(hi))
+
+
+@dataclass
+class RandomizationConfig:
+    """Table 9, sampled per instance at reset (uniform). ``enabled: false`` keeps the nominal model."""
+
+    enabled: bool = True
+    robot_mass_scale: tuple = _r(0.5, 1.5)
+    robot_static_friction: tuple = _r(0.2, 1.0)
+    robot_dynamic_friction: tuple = _r(0.2, 1.0)
+    robot_restitution: tuple = _r(0.0, 0.4)
+    joint_stiffness_scale: tuple = _r(0.5, 1.5)
+    joint_damping_scale: tuple = _r(0.3, 3.0)
+    joint_limit_scale: tuple = _r(0.95, 1.05)
+    joint_friction_scale: tuple = _r(0.8, 1.2)
+    armature_scale: tuple = _r(0.8, 1.2)
+    object_mass: tuple = _r(0.1, 1.0)  #: kg
+    object_static_friction: tuple = _r(0.2, 0.6)
+    object_dynamic_friction: tuple = _r(0.2, 0.6)
+    object_restitution: tuple = _r(0.0, 0.4)
+    object_com_offset: tuple = _r(-0.02, 0.02)  #: m, per axis
+    object_scale: tuple = _r(0.95, 1.05)
+    desk_static_friction: tuple = _r(0.5, 1.1)
+    desk_dynamic_friction: tuple = _r(0.5, 1.1)
+    desk_restitution: tuple = _r(0.0, 0.4)
+    gravity_z_offset: tuple = _r(0.0, 0.5)  #: m/s^2, added to gravity's z component
+
+
+#: Hard bounds a configured range must stay inside (physically meaningful values).
+_RANGE_BOUNDS = {
+    "robot_mass_scale": (0.01, 100.0), "robot_static_friction": (0.0, 10.0), "robot_dynamic_friction": (0.0, 10.0),
+    "robot_restitution": (0.0, 1.0), "joint_stiffness_scale": (0.01, 100.0), "joint_damping_scale": (0.0, 100.0),
+    "joint_limit_scale": (0.5, 1.5), "joint_friction_scale": (0.0, 100.0), "armature_scale": (0.0, 100.0),
+    "object_mass": (1e-3, 100.0), "object_static_friction": (0.0, 10.0), "object_dynamic_friction": (0.0, 10.0),
+    "object_restitution": (0.0, 1.0), "object_com_offset": (-0.2, 0.2), "object_scale": (0.5, 2.0),
+    "desk_static_friction": (0.0, 10.0), "desk_dynamic_friction": (0.0, 10.0), "desk_restitution": (0.0, 1.0),
+    "gravity_z_offset": (-5.0, 5.0),
+}
+
+
+@dataclass
+class SimConfig:
+    task: str = "bottle"
+    num_envs: int = 64
+    seed: int = 0
+    max_episode_steps: int = 0  #: 0: the reference's length
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    action: ActionConfig = field(default_factory=ActionConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+
+    def __post_init__(self):
+        validate(self)
+
+
+def _fail(where: str, msg: str):
+    raise ValueError(f"{where}: {msg}")
+
+
+def _positive(where, v, allow_zero=False):
+    if not (math.isfinite(v) and (v >= 0 if allow_zero else v > 0)):
+        _fail(where, f"must be {'>= 0' if allow_zero else '> 0'} and finite, got {v!r}")
+
+
+def validate(cfg: SimConfig, where: str = "sim") -> None:
+    """Range checks; raises ValueError naming the key."""
+    if cfg.task not in KNOWN_TASKS:
+        _fail(f"{where}.task", f"unknown task {cfg.task!r}; known: {list(KNOWN_TASKS)}")
+    if not (isinstance(cfg.num_envs, int) and cfg.num_envs >= 1):
+        _fail(f"{where}.num_envs", f"must be an integer >= 1, got {cfg.num_envs!r}")
+    if not (isinstance(cfg.max_episode_steps, int) and cfg.max_episode_steps >= 0):
+        _fail(f"{where}.max_episode_steps", f"must be an integer >= 0, got {cfg.max_episode_steps!r}")
+    p, w = cfg.physics, f"{where}.physics"
+    _positive(f"{w}.policy_dt", p.policy_dt)
+    _positive(f"{w}.max_qvel", p.max_qvel)
+    if not (isinstance(p.substeps, int) and p.substeps >= 1):
+        _fail(f"{w}.substeps", f"must be an integer >= 1, got {p.substeps!r}")
+    if not (isinstance(p.ik_max_iterations, int) and p.ik_max_iterations >= 1):
+        _fail(f"{w}.ik_max_iterations", f"must be an integer >= 1, got {p.ik_max_iterations!r}")
+    if not (isinstance(p.nthread, int) and 0 <= p.nthread <= 256):
+        _fail(f"{w}.nthread", f"must be an integer in [0, 256], got {p.nthread!r}")
+    a, w = cfg.action, f"{where}.action"
+    if a.representation not in ACTION_REPRESENTATIONS:
+        _fail(f"{w}.representation", f"unknown action representation {a.representation!r}; known: {list(ACTION_REPRESENTATIONS)}")
+    if not (0.0 < a.alpha <= 1.0):
+        _fail(f"{w}.alpha", f"must be in (0, 1], got {a.alpha!r}")
+    for name in ("wrist_pos_scale", "wrist_rot_scale_deg", "fingertip_scale", "wrist_pos_limit", "wrist_rot_limit_deg",
+                 "fingertip_limit", "joint_scale", "joint_residual_limit", "task_wrist_pos_scale",
+                 "task_wrist_rot_scale", "task_fingertip_scale", "fingertip_box"):
+        _positive(f"{w}.{name}", getattr(a, name), allow_zero=True)
+    if a.wrist_rot_limit_deg > 180.0:
+        _fail(f"{w}.wrist_rot_limit_deg", f"must be <= 180, got {a.wrist_rot_limit_deg!r}")
+    for name in ("workspace_low", "workspace_high"):
+        v = getattr(a, name)
+        if len(v) != 3 or not all(math.isfinite(x) for x in v):
+            _fail(f"{w}.{name}", f"expected 3 finite numbers, got {v!r}")
+    if any(lo >= hi for lo, hi in zip(a.workspace_low, a.workspace_high)):
+        _fail(f"{w}.workspace_low", "must be below workspace_high on every axis")
+    o, w = cfg.observation, f"{where}.observation"
+    if not (isinstance(o.history, int) and o.history >= 1):
+        _fail(f"{w}.history", f"must be an integer >= 1, got {o.history!r}")
+    _positive(f"{w}.force_scale", o.force_scale)
+    _positive(f"{w}.contact_threshold", o.contact_threshold, allow_zero=True)
+    r, w = cfg.randomization, f"{where}.randomization"
+    for name, (lo_b, hi_b) in _RANGE_BOUNDS.items():
+        v = getattr(r, name)
+        if len(v) != 2 or not all(math.isfinite(x) for x in v):
+            _fail(f"{w}.{name}", f"expected a [low, high] pair of finite numbers, got {v!r}")
+        lo, hi = v
+        if lo > hi:
+            _fail(f"{w}.{name}", f"low {lo} > high {hi}")
+        if lo < lo_b or hi > hi_b:
+            _fail(f"{w}.{name}", f"range [{lo}, {hi}] outside the allowed [{lo_b}, {hi_b}]")
+
+
+def _coerce(where: str, default: Any, v: Any) -> Any:
+    if isinstance(default, bool):
+        if not isinstance(v, bool):
+            _fail(where, f"expected a bool, got {v!r}")
+        return v
+    if isinstance(default, int):
+        if not isinstance(v, int) or isinstance(v, bool):
+            _fail(where, f"expected an integer, got {v!r}")
+        return v
+    if isinstance(default, float):
+        if not isinstance(v, (int, float)) or isinstance(v, bool):
+            _fail(where, f"expected a number, got {v!r}")
+        return float(v)
+    if isinstance(default, str):
+        if not isinstance(v, str):
+            _fail(where, f"expected a string, got {v!r}")
+        return v
+    if isinstance(default, tuple):
+        if not isinstance(v, (list, tuple)) or len(v) != len(default) or \
+                not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            _fail(where, f"expected a list of {len(default)} numbers, got {v!r}")
+        return tuple(float(x) for x in v)
+    return v
+
+
+def _build(cls, d: Any, where: str):
+    if not isinstance(d, dict):
+        _fail(where, f"expected a mapping, got {type(d).__name__}")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        _fail(f"{where}.{unknown[0]}", f"unknown key; known keys of {where}: {sorted(known)}")
+    defaults = {f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory()) for f in fields(cls)}
+    kw = {}
+    for k, v in d.items():
+        if dataclasses.is_dataclass(defaults[k]):
+            kw[k] = _build(type(defaults[k]), v, f"{where}.{k}")
+        else:
+            kw[k] = _coerce(f"{where}.{k}", defaults[k], v)
+    if cls is SimConfig:
+        cfg = SimConfig.__new__(SimConfig)
+        for k, v in defaults.items():
+            setattr(cfg, k, kw.get(k, v))
+        validate(cfg, where)
+        return cfg
+    return cls(**kw)
+
+
+def sim_config_from_dict(d: dict, where: str = "sim") -> SimConfig:
+    """A SimConfig from a mapping (the YAML file's ``sim:`` section or the whole file)."""
+    return _build(SimConfig, d, where)
+
+
+def load_sim_config(path: str | Path | None = None, **overrides) -> SimConfig:
+    """Defaults, overridden by the YAML file at ``path`` (top-level keys of SimConfig, optionally under ``sim:``),
+    then by keyword ``overrides`` of top-level keys (e.g. ``num_envs=8``)."""
+    d: dict = {}
+    where = "sim"
+    if path is not None:
+        import yaml
+
+        with open(path) as f:
+            d = yaml.safe_load(f) or {}
+        if isinstance(d, dict) and set(d) == {"sim"}:
+            d = d["sim"]
+        where = f"{path}: sim"
+    d = {**d, **overrides}
+    return sim_config_from_dict(d, where)
+
+
+def sim_config_to_dict(cfg: SimConfig) -> dict:
+    """Plain nested dict (tuples as lists), round-trips through ``sim_config_from_dict``."""
+    def conv(x):
+        if isinstance(x, dict):
+            return {k: conv(v) for k, v in x.items()}
+        if isinstance(x, tuple):
+            return [conv(v) for v in x]
+        return x
+
+    return conv(dataclasses.asdict(cfg))

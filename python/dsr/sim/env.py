@@ -1,0 +1,380 @@
+"""The batched dexterous manipulation environment: N instances of one task scene, policy at 20 Hz, physics at
+120 Hz (6 substeps), every instance tracking its own reference tau_hat.
+
+One policy step, for all instances at once (no Python loop over instances):
+1. the action representation (actions.py) maps u (N, dim) and the reference frame t+1 to targets;
+2. task-space targets (wrist pose, fingertips in the wrist frame) go through the C++ quintic interpolator
+   (6 samples), then per substep the C++ damped-least-squares arm IK (warm-started from the previous substep)
+   and, for all 6 substeps in one call, the C++ analytic hand IK; joint-space targets go through the quintic in
+   joint space;
+3. the 6 x 23 joint targets are the position actuators' controls of one ``backend.step`` (mujoco.rollout);
+4. state, contact sensors, observations (Table 8) and the C++ teacher reward (Table 5) are computed from qpos,
+   qvel and sensordata, with the C++ forward kinematics.
+
+Frames: world z up; wrist = the hand root frame of docs/conventions.md; fingertips thumb, index, middle, ring.
+
+Observation blocks (``observe()``, all float64 (N, .)):
+- p_arm (23): arm q (7), wrist position (3), wrist rot6d (6), previous arm joint target (7);
+- p_hand (44): hand q (16), fingertips in the world (12), previous hand joint target (16);
+- b (11): binary contact of the zones (distal 4, medial 4, proximal 3); f (33): force / force_scale, clipped;
+- tau_hat (46): reference wrist pose (3 + 6), reference object pose (3 + 6), reference fingertips in the world
+  (12), wrist tracking error (position 3, angle 1), fingertip tracking error (12); errors are reference - actual;
+- e (8): object intrinsics (randomization.INTRINSIC_NAMES); priv (57): object pose (3 + 4), object velocity
+  (3 + 3), object position error to the reference (3), joint velocities (23), palm position (3), reward latch
+  (1), episode progress t / T (1), robot/desk/gravity randomization parameters (13);
+- H_full (K, 67): the last K = 30 [p_arm, p_hand], oldest first; H_hand = H_full[:, :, 23:].
+"""
+from __future__ import annotations
+
+import copy
+from typing import Callable, Sequence
+
+import numpy as np
+
+from dsr import kernels
+from dsr.kernels.arm import ArmKinematics
+from dsr.kernels.hand import HandKinematics
+from dsr.kernels.quintic import QuinticInterpolator, quintic_positions
+from dsr.kernels.reward import TeacherReward
+from dsr.sim.actions import ReferenceFrame, make_action
+from dsr.sim.backend import PhysicsBackend, RolloutBackend
+from dsr.sim.config import SimConfig
+from dsr.sim.layout import NON_FINGERTIP_ZONES, SceneLayout
+from dsr.sim.randomization import DomainRandomizer
+from dsr.sim.reference import ReferenceBank
+
+__all__ = ["DexEnv", "OBS_DIMS", "default_success"]
+
+OBS_DIMS = {"p_arm": 23, "p_hand": 44, "b": 11, "f": 33, "tau_hat": 46, "e": 8, "priv": 57}
+
+
+def default_success(object_pos, object_quat, ref_object_pos, ref_object_quat, pos_tol: float = 0.05,
+                    angle_tol: float = np.deg2rad(30.0)) -> np.ndarray:
+    """(N,) bool: the object within pos_tol [m] and angle_tol [rad] of the reference's final object pose."""
+    d = np.linalg.norm(object_pos - ref_object_pos, axis=1)
+    ang = kernels.geodesic_angle(kernels.quat_to_matrix(np.ascontiguousarray(object_quat)),
+                                 kernels.quat_to_matrix(np.ascontiguousarray(ref_object_quat)))
+    return (d <= pos_tol) & (ang <= angle_tol)
+
+
+def _rows(x):
+    return np.ascontiguousarray(x, dtype=np.float64)
+
+
+class DexEnv:
+    """Batched environment of ``cfg.num_envs`` instances.
+
+    Args:
+        cfg: the SimConfig (task, action representation, randomization, ...).
+        model, index: a compiled scene and its SceneIndex (None: ``dsr.sim.scene.build_scene(cfg.task)``).
+        references: the initial references, (N, T, 93) or a list of N (T_i, 93) arrays (dsr.data.features layout).
+        reference_sampler: optional callable(env_ids (M,), rng) -> M references, called at every automatic reset
+            (None: an instance keeps its reference).
+        success_fn: optional callable(object_pos, object_quat, ref_object_pos, ref_object_quat) -> (N,) bool,
+            the task's success criterion at termination (None: the task config's, else ``default_success``).
+        backend: a PhysicsBackend (None: a RolloutBackend on the scene).
+    """
+
+    def __init__(self, cfg: SimConfig, references, model=None, index=None, reference_sampler: Callable | None = None,
+                 success_fn: Callable | None = None, backend: PhysicsBackend | None = None, description=None):
+        self.cfg = cfg
+        n = self.num_envs = cfg.num_envs
+        self.substeps = cfg.physics.substeps
+        self.dt = cfg.physics.policy_dt
+        if model is None:
+            from dsr.sim.scene import build_scene
+
+            model, index = build_scene(cfg.task)
+        self.model = copy.copy(model)
+        self.model.opt.timestep = self.dt / self.substeps
+        self.index = index
+        self.layout = lay = SceneLayout.from_index(self.model, index)
+        self.backend = backend or RolloutBackend(self.model, n, nthread=cfg.physics.nthread,
+                                                 max_qvel=cfg.physics.max_qvel)
+        from dsr.robot.description import load_description
+
+        desc = load_description() if description is None else description
+        self.arm = ArmKinematics.wrist(desc, (lay.base_pos, lay.base_quat))
+        self.hand = HandKinematics.from_description(desc)
+        self.q_home = np.asarray(desc.arm.q_home, dtype=np.float64)
+        self.action = make_action(cfg.action, n, (self.arm.q_min, self.arm.q_max), (self.hand.q_min, self.hand.q_max), self.dt)
+        self.num_actions = self.action.dim
+        self.interp = QuinticInterpolator(n, 15, self.dt, self.substeps)
+        self.reward_fn = TeacherReward()
+        self.randomizer = DomainRandomizer(cfg.randomization, self.model, lay, n)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.refs = ReferenceBank(n)
+        self.reference_sampler = reference_sampler
+        self.success_fn = success_fn or self._task_success_fn() or default_success
+        self.t = np.zeros(n, dtype=np.int64)
+        self.latch = np.zeros(n, dtype=np.uint8)
+        self.joint_target = np.zeros((n, 23))  # last commanded joint targets (arm 7, hand 16)
+        self.joint_v0 = np.zeros((n, 23))
+        self.arm_warm = np.repeat(self.q_home[None], n, axis=0)
+        self.ctrl = np.zeros((n, self.substeps, self.model.nu))
+        self.history = np.zeros((n, cfg.observation.history, 67))
+        self.ref_joints: tuple[np.ndarray, np.ndarray] | None = None
+        self.qpos0 = np.array(self.model.qpos0)
+        self.episode_return = np.zeros(n)
+        self.num_diverged_total = 0
+        self.refs.assign(np.arange(n), references)
+        self.obs: dict[str, np.ndarray] = {}
+        self._reset_ids(np.arange(n), sample_reference=False)
+        self._compute_state(self.refs.frame(self.t + 1))
+
+    # -- helpers ---------------------------------------------------------------------------------------------
+    def _task_success_fn(self):
+        try:
+            from dsr import tasks  # noqa: F401
+            fn = getattr(tasks, "success_fn", None)
+            return fn(self.cfg.task) if callable(fn) else None
+        except Exception:
+            return None
+
+    def episode_length(self) -> np.ndarray:
+        """(N,) policy steps of each instance's episode."""
+        if self.cfg.max_episode_steps > 0:
+            return np.full(self.num_envs, self.cfg.max_episode_steps, dtype=np.int64)
+        return np.maximum(self.refs.length - 1, 1)
+
+    def _reference_joints(self, ids: np.ndarray) -> None:
+        """IK of every frame of the references of ids (for joint-space residual actions)."""
+        if self.ref_joints is None or self.ref_joints[0].shape[1] != self.refs.max_len:
+            T = self.refs.max_len
+            self.ref_joints = (np.zeros((self.num_envs, T, 7)), np.zeros((self.num_envs, T, 16)))
+        T, m = self.refs.max_len, ids.size
+        pos = self.refs.wrist_pos[ids].reshape(-1, 3)
+        quat = self.refs.wrist_quat[ids].reshape(-1, 4)
+        res = self.arm.ik(pos, quat, np.repeat(self.q_home[None], m * T, axis=0))
+        self.ref_joints[0][ids] = res.q.reshape(m, T, 7)
+        q_hand, _ = self.hand.ik(self.refs.tips_wrist[ids].reshape(-1, 4, 3))
+        self.ref_joints[1][ids] = q_hand.reshape(m, T, 16)
+
+    def _reference_frame(self, t: np.ndarray) -> tuple[dict, ReferenceFrame]:
+        fr = self.refs.frame(t)
+        arm_q = hand_q = None
+        if self.action.needs_reference_joints:
+            tt = np.minimum(t, self.refs.length - 1)
+            rows = np.arange(self.num_envs)
+            arm_q, hand_q = self.ref_joints[0][rows, tt], self.ref_joints[1][rows, tt]
+        return fr, ReferenceFrame(fr["wrist_pos"], fr["wrist_quat"], fr["tips_wrist"], arm_q, hand_q)
+
+    def _reset_ids(self, ids: np.ndarray, sample_reference: bool = True) -> None:
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        if ids.size == 0:
+            return
+        if sample_reference and self.reference_sampler is not None:
+            self.refs.assign(ids, self.reference_sampler(ids, self.rng))
+        self.randomizer.randomize(self.backend, ids, self.rng)
+        if self.action.needs_reference_joints:
+            self._reference_joints(ids)
+        m = ids.size
+        wrist_pos, wrist_quat = self.refs.wrist_pos[ids, 0], self.refs.wrist_quat[ids, 0]
+        tips = self.refs.tips_wrist[ids, 0]
+        arm_q = self.arm.ik(_rows(wrist_pos), _rows(wrist_quat), np.repeat(self.q_home[None], m, axis=0)).q
+        hand_q, _ = self.hand.ik(_rows(tips.reshape(m, 4, 3)))
+        qpos = np.repeat(self.qpos0[None], m, axis=0)
+        lay = self.layout
+        qpos[:, lay.arm_qpos_adr] = arm_q
+        qpos[:, lay.hand_qpos_adr] = hand_q
+        qpos[:, lay.object_qpos_adr[:3]] = self.refs.object_pos[ids, 0]
+        qpos[:, lay.object_qpos_adr[3:]] = self.refs.object_quat[ids, 0]
+        self.backend.reset(ids, qpos, np.zeros((m, self.model.nv)))
+        self.t[ids] = 0
+        self.latch[ids] = 0
+        self.episode_return[ids] = 0.0
+        self.joint_target[ids, :7] = arm_q
+        self.joint_target[ids, 7:] = hand_q
+        self.joint_v0[ids] = 0.0
+        self.arm_warm[ids] = arm_q
+        self.interp.reset(ids, np.concatenate([wrist_pos, tips], axis=1), wrist_quat)
+        fr = {k: v[ids] for k, v in self.refs.frame(np.zeros(self.num_envs, np.int64)).items()}
+        self.action.reset(ids, ReferenceFrame(fr["wrist_pos"], fr["wrist_quat"], fr["tips_wrist"],
+                                              arm_q, hand_q), arm_q, hand_q)
+        self._pending_history_fill = np.union1d(getattr(self, "_pending_history_fill", np.zeros(0, np.int64)), ids)
+
+    # -- public API ------------------------------------------------------------------------------------------
+    def reset(self, env_ids=None, references=None) -> dict:
+        """Resets env_ids (None: all) -- with new references (M, T, 93) / list if given -- and returns observe()."""
+        ids = np.arange(self.num_envs) if env_ids is None else np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        if references is not None:
+            self.refs.assign(ids, references)
+        self._reset_ids(ids, sample_reference=references is None)
+        self._compute_state(self.refs.frame(self.t + 1))
+        return self.observe()
+
+    def _targets_to_controls(self, targets) -> None:
+        n, S = self.num_envs, self.substeps
+        arm_ctrl = hand_ctrl = None
+        if targets.wrist_pos is not None:
+            tips = targets.tips_wrist if targets.tips_wrist is not None else self.interp.positions[:, 3:]
+            smp = self.interp.step(np.concatenate([targets.wrist_pos, tips], axis=1), targets.wrist_quat)
+            pos, quat = smp.positions.pos, smp.rotations.quat_wxyz
+            arm_ctrl = np.empty((n, S, 7))
+            q = self.arm_warm
+            iters = self.cfg.physics.ik_max_iterations
+            for k in range(S):  # substeps: each warm-starts the next (batched over instances)
+                q = self.arm.ik(_rows(pos[:, k, :3]), _rows(quat[:, k]), q, max_iterations=iters).q
+                arm_ctrl[:, k] = q
+            self.arm_warm = q
+            if targets.tips_wrist is not None:
+                hq, _ = self.hand.ik(_rows(pos[:, :, 3:].reshape(n * S, 4, 3)))
+                hand_ctrl = hq.reshape(n, S, 16)
+        if targets.arm_q is not None or targets.hand_q is not None:
+            p1 = self.joint_target.copy()
+            if targets.arm_q is not None:
+                p1[:, :7] = targets.arm_q
+            if targets.hand_q is not None:
+                p1[:, 7:] = targets.hand_q
+            qp = quintic_positions(self.joint_target, self.joint_v0, p1, self.dt, S)
+            self.joint_v0 = qp.v1
+            if targets.arm_q is not None:
+                arm_ctrl = qp.pos[:, :, :7]
+                self.arm_warm = np.ascontiguousarray(targets.arm_q)
+            if targets.hand_q is not None:
+                hand_ctrl = qp.pos[:, :, 7:]
+        act = self.layout.actuator_ids
+        self.ctrl[:, :, act[:7]] = arm_ctrl
+        self.ctrl[:, :, act[7:]] = hand_ctrl
+        self.joint_target[:, :7] = arm_ctrl[:, -1]
+        self.joint_target[:, 7:] = hand_ctrl[:, -1]
+
+    def step(self, actions) -> tuple[dict, np.ndarray, np.ndarray, dict]:
+        """actions (N, dim) in [-1, 1] -> (obs, reward (N,), done (N,) bool, info).
+
+        Done instances are reset automatically; ``obs`` is the first observation of their new episode. info:
+        time_outs, terminated, success (at the instances' termination, else False), diverged (N,) bool,
+        num_diverged, warnings, reward_terms (N, 6), episode_return (of the done ones, else 0).
+        """
+        n = self.num_envs
+        actions = np.zeros((n, 0)) if self.num_actions == 0 and actions is None else actions
+        fr, ref = self._reference_frame(self.t + 1)
+        targets = self.action(actions, ref)
+        self._targets_to_controls(targets)
+        self.backend.set_controls(self.ctrl)
+        self.backend.step(self.substeps)
+        self.t += 1
+        diverged = self.backend.diverged().copy()
+        st = self._compute_state(fr)
+        bad = diverged | ~np.isfinite(st["check"])
+        reward, terms, _ = self.reward_fn.compute(
+            object_pos=st["obj_pos"], object_quat_wxyz=st["obj_quat"], ref_object_pos=fr["object_pos"],
+            ref_object_quat_wxyz=fr["object_quat"], fingertip_pos=st["tips_world"].reshape(n, 4, 3),
+            ref_fingertip_pos=fr["tips_world"].reshape(n, 4, 3), wrist_pos=st["wrist_pos"],
+            wrist_quat_wxyz=st["wrist_quat"], ref_wrist_pos=fr["wrist_pos"], ref_wrist_quat_wxyz=fr["wrist_quat"],
+            palm_pos=st["palm"], object_center=st["obj_center"], object_radius=st["obj_radius"],
+            contact=st["b"], hand_contact_forces=st["forces"][:, NON_FINGERTIP_ZONES],
+            arm_contact_forces=st["arm_forces"], joint_vel=st["joint_vel"], latch=self.latch) \
+            if not bad.any() else self._reward_masked(st, fr, bad)
+        reward = np.where(bad, 0.0, reward)
+        self.episode_return += reward
+        time_outs = (self.t >= self.episode_length()) & ~bad
+        terminated = (st["obj_center"][:, 2] < self.cfg.physics.object_drop_height) & ~bad
+        done = time_outs | terminated | bad
+        success = np.zeros(n, dtype=bool)
+        if done.any():
+            last = self.refs.length - 1
+            rows = np.arange(n)
+            ok = self.success_fn(st["obj_pos"], st["obj_quat"], self.refs.object_pos[rows, last],
+                                 self.refs.object_quat[rows, last])
+            success = np.asarray(ok, dtype=bool) & (time_outs | terminated)
+        ep_ret = np.where(done, self.episode_return, 0.0)
+        ids = np.flatnonzero(done)
+        self.num_diverged_total += int(bad.sum())
+        if ids.size:
+            self._reset_ids(ids)
+            self._compute_state(self.refs.frame(self.t + 1), ids_only=ids)
+        obs = self.observe()
+        info = {"time_outs": time_outs, "terminated": terminated, "success": success, "diverged": bad,
+                "num_diverged": int(bad.sum()), "warnings": int(np.sum(getattr(self.backend, "last_warnings", 0))), "reward_terms": terms, "episode_return": ep_ret}
+        return obs, reward, done, info
+
+    def _reward_masked(self, st, fr, bad):
+        """The reward with the diverged rows replaced by a harmless copy of a good row (or zeros)."""
+        n = self.num_envs
+        good = np.flatnonzero(~bad)
+        reward, terms = np.zeros(n), np.zeros((n, 6))
+        if good.size:
+            sub = {k: (v[good] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v) for k, v in st.items()}
+            frs = {k: v[good] for k, v in fr.items()}
+            latch = np.ascontiguousarray(self.latch[good])
+            r, tm, latch = self.reward_fn.compute(
+                object_pos=sub["obj_pos"], object_quat_wxyz=sub["obj_quat"], ref_object_pos=frs["object_pos"],
+                ref_object_quat_wxyz=frs["object_quat"], fingertip_pos=sub["tips_world"].reshape(-1, 4, 3),
+                ref_fingertip_pos=frs["tips_world"].reshape(-1, 4, 3), wrist_pos=sub["wrist_pos"],
+                wrist_quat_wxyz=sub["wrist_quat"], ref_wrist_pos=frs["wrist_pos"],
+                ref_wrist_quat_wxyz=frs["wrist_quat"], palm_pos=sub["palm"], object_center=sub["obj_center"],
+                object_radius=sub["obj_radius"], contact=sub["b"],
+                hand_contact_forces=sub["forces"][:, NON_FINGERTIP_ZONES], arm_contact_forces=sub["arm_forces"],
+                joint_vel=sub["joint_vel"], latch=latch)
+            reward[good], terms[good] = r, tm
+            self.latch[good] = latch
+        return reward, terms, self.latch
+
+    def _compute_state(self, fr: dict, ids_only: np.ndarray | None = None) -> dict:
+        """Reads the backend, computes every observation block into ``self.obs`` (the rows ids_only, or all)."""
+        lay, n = self.layout, self.num_envs
+        qpos, qvel = self.backend.qpos(), self.backend.qvel()
+        check = np.concatenate([qpos, qvel], axis=1).sum(axis=1)
+        qpos = np.nan_to_num(qpos)
+        q_arm, q_hand = _rows(qpos[:, lay.arm_qpos_adr]), _rows(qpos[:, lay.hand_qpos_adr])
+        wrist_pos, wrist_quat = self.arm.fk(q_arm)
+        R_w = kernels.quat_to_matrix(wrist_quat)
+        tips_world = (np.einsum("nij,nkj->nki", R_w, self.hand.fk(q_hand)) + wrist_pos[:, None]).reshape(n, 12)
+        palm = wrist_pos + R_w @ lay.palm_in_wrist
+        obj_pos = qpos[:, lay.object_qpos_adr[:3]]
+        obj_quat = qpos[:, lay.object_qpos_adr[3:]]
+        norm = np.linalg.norm(obj_quat, axis=1, keepdims=True)
+        obj_quat = np.where(norm > 1e-9, obj_quat / np.maximum(norm, 1e-12), np.array([1.0, 0, 0, 0]))
+        R_o = kernels.quat_to_matrix(_rows(obj_quat))
+        scale = self.randomizer.params["object_scale"]
+        obj_center = obj_pos + R_o @ lay.object_center_offset * scale[:, None]
+        sens = np.nan_to_num(self.backend.sensordata())
+        forces = lay.forces(sens, lay.zone_force_cols)  # (N, 11, 3)
+        arm_forces = lay.forces(sens, lay.arm_force_cols)
+        oc = self.cfg.observation
+        b = (np.linalg.norm(forces, axis=2) > oc.contact_threshold).astype(np.float64)
+        f = np.clip(forces / oc.force_scale, -1.0, 1.0).reshape(n, 33)
+        joint_vel = np.nan_to_num(np.concatenate([qvel[:, lay.arm_qvel_adr], qvel[:, lay.hand_qvel_adr]], axis=1))
+        obj_vel = np.nan_to_num(qvel[:, lay.object_qvel_adr])
+        wrist_rot6d = kernels.matrix_to_rot6d(R_w)
+        ang = kernels.geodesic_angle(R_w, kernels.quat_to_matrix(_rows(fr["wrist_quat"])))
+        p_arm = np.concatenate([q_arm, wrist_pos, wrist_rot6d, self.joint_target[:, :7]], axis=1)
+        p_hand = np.concatenate([q_hand, tips_world, self.joint_target[:, 7:]], axis=1)
+        tau = np.concatenate([fr["wrist_pos"], fr["wrist_rot6d"], fr["object_pos"], fr["object_rot6d"],
+                              fr["tips_world"], fr["wrist_pos"] - wrist_pos, ang[:, None],
+                              fr["tips_world"] - tips_world], axis=1)
+        progress = (self.t / self.episode_length())[:, None]
+        priv = np.concatenate([obj_pos, obj_quat, obj_vel, fr["object_pos"] - obj_pos, joint_vel, palm,
+                               self.latch[:, None].astype(np.float64), progress, self.randomizer.robot_params()], axis=1)
+        blocks = {"p_arm": p_arm, "p_hand": p_hand, "b": b, "f": f, "tau_hat": tau,
+                  "e": self.randomizer.intrinsics(), "priv": priv}
+        if ids_only is None or not self.obs:
+            self.obs = blocks
+        else:
+            for k, v in blocks.items():
+                self.obs[k][ids_only] = v[ids_only]
+        # histories: shift in the new proprioception; freshly reset instances are filled with it
+        cur = np.concatenate([p_arm, p_hand], axis=1)
+        if ids_only is None:
+            self.history[:, :-1] = self.history[:, 1:].copy()
+            self.history[:, -1] = cur
+        fill = getattr(self, "_pending_history_fill", np.zeros(0, np.int64))
+        if fill.size:
+            self.history[fill] = cur[fill, None, :]
+            self._pending_history_fill = np.zeros(0, np.int64)
+        return {"obj_pos": obj_pos, "obj_quat": obj_quat, "tips_world": tips_world, "wrist_pos": wrist_pos,
+                "wrist_quat": wrist_quat, "palm": palm, "obj_center": obj_center,
+                "obj_radius": lay.object_radius * scale, "b": b, "forces": forces, "arm_forces": arm_forces,
+                "joint_vel": joint_vel, "check": check}
+
+    def observe(self) -> dict:
+        """The observation blocks (see the module docstring) plus the histories H_full (N, K, 67) and
+        H_hand (N, K, 44); arrays are the environment's own buffers (copy to keep)."""
+        out = dict(self.obs)
+        out["H_full"] = self.history
+        out["H_hand"] = self.history[:, :, 23:]
+        return out
+
+    def close(self) -> None:
+        self.backend.close()

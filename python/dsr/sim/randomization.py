@@ -1,0 +1,136 @@
+"""Domain randomization (Table 9), sampled per instance at reset and written into that instance's model.
+
+Mapping onto MuJoCo (whose contact model has one Coulomb coefficient and no restitution coefficient):
+- static friction -> the sliding friction ``geom_friction[:, 0]``; the dynamic friction is sampled and reported
+  (intrinsics, privileged state) but has no separate effect in MuJoCo;
+- restitution e -> the contact damping ratio ``geom_solref[:, 1] = 1 - e`` (an underdamped contact bounces);
+- joint stiffness -> the position actuators' kp (``gainprm[0]``, ``biasprm[1]``); damping -> ``dof_damping``;
+  joint friction -> ``dof_frictionloss``; armature -> ``dof_armature``; joint limits -> the range's half width
+  about its middle;
+- robot mass -> every robot body's mass and inertia; object mass -> the object body (inertia scaled alike);
+- COM offset -> ``body_ipos`` of the object; uniform scale -> size, position and bounding radius of the object's
+  primitive geoms (mesh geoms keep their size);
+- gravity perturbation -> added to ``opt.gravity[2]``.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from dsr.sim.config import RandomizationConfig
+from dsr.sim.layout import SceneLayout
+
+__all__ = ["DomainRandomizer", "PARAM_NAMES", "INTRINSIC_NAMES", "ROBOT_PARAM_NAMES"]
+
+#: Sampled parameters, in the order of RandomizationConfig (object_com_offset is 3 values).
+PARAM_NAMES = tuple(f.name for f in dataclasses.fields(RandomizationConfig) if f.name != "enabled")
+#: The object intrinsics e (8): mass, static/dynamic friction, restitution, COM offset (3), scale.
+INTRINSIC_NAMES = ("object_mass", "object_static_friction", "object_dynamic_friction", "object_restitution",
+                   "object_com_offset_x", "object_com_offset_y", "object_com_offset_z", "object_scale")
+#: The other parameters (13), part of the critic's privileged state.
+ROBOT_PARAM_NAMES = ("robot_mass_scale", "robot_static_friction", "robot_dynamic_friction", "robot_restitution",
+                     "joint_stiffness_scale", "joint_damping_scale", "joint_limit_scale", "joint_friction_scale",
+                     "armature_scale", "desk_static_friction", "desk_dynamic_friction", "desk_restitution",
+                     "gravity_z_offset")
+
+
+class DomainRandomizer:
+    """Samples Table 9 parameters and applies them to per-instance models.
+
+    ``params`` holds the current values of every instance: a dict name -> (N,) array ((N, 3) for the COM
+    offset); with randomization off they are the nominal values (scales 1, the model's own frictions, ...).
+    """
+
+    def __init__(self, cfg: RandomizationConfig, model: mujoco.MjModel, layout: SceneLayout, num_envs: int):
+        self.cfg = cfg
+        self.model = model
+        self.layout = layout
+        self.num_envs = int(num_envs)
+        lay = layout
+        robot_geoms = np.flatnonzero(np.isin(model.geom_bodyid, lay.robot_body_ids))
+        self.robot_geoms, self.object_geoms, self.desk_geoms = robot_geoms, lay.object_geom_ids, lay.desk_geom_ids
+        self.robot_bodies = lay.robot_body_ids
+        self.nominal = self._nominal_params()
+        self.params = {k: np.repeat(v[None], self.num_envs, axis=0) for k, v in self.nominal.items()}
+
+    def _nominal_params(self) -> dict:
+        m, lay = self.model, self.layout
+        fr = lambda g: float(m.geom_friction[g, 0].mean()) if len(g) else 1.0  # noqa: E731
+        rest = lambda g: float(np.clip(1.0 - m.geom_solref[g, 1].mean(), 0.0, 1.0)) if len(g) else 0.0  # noqa: E731
+        return {
+            "robot_mass_scale": np.array(1.0), "robot_static_friction": np.array(fr(self.robot_geoms)),
+            "robot_dynamic_friction": np.array(fr(self.robot_geoms)), "robot_restitution": np.array(rest(self.robot_geoms)),
+            "joint_stiffness_scale": np.array(1.0), "joint_damping_scale": np.array(1.0),
+            "joint_limit_scale": np.array(1.0), "joint_friction_scale": np.array(1.0), "armature_scale": np.array(1.0),
+            "object_mass": np.array(float(m.body_mass[lay.object_body_id])),
+            "object_static_friction": np.array(fr(self.object_geoms)),
+            "object_dynamic_friction": np.array(fr(self.object_geoms)),
+            "object_restitution": np.array(rest(self.object_geoms)), "object_com_offset": np.zeros(3),
+            "object_scale": np.array(1.0), "desk_static_friction": np.array(fr(self.desk_geoms)),
+            "desk_dynamic_friction": np.array(fr(self.desk_geoms)), "desk_restitution": np.array(rest(self.desk_geoms)),
+            "gravity_z_offset": np.array(0.0),
+        }
+
+    def sample(self, rng: np.random.Generator, count: int) -> dict:
+        """Uniform samples of every Table 9 parameter for ``count`` instances (name -> (count,) or (count, 3))."""
+        out = {}
+        for name in PARAM_NAMES:
+            lo, hi = getattr(self.cfg, name)
+            shape = (count, 3) if name == "object_com_offset" else (count,)
+            out[name] = rng.uniform(lo, hi, size=shape)
+        return out
+
+    def randomize(self, backend, env_ids: np.ndarray, rng: np.random.Generator) -> None:
+        """Samples (when enabled) and applies new parameters to instances env_ids of ``backend``."""
+        ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        if not self.cfg.enabled or ids.size == 0:
+            return
+        sampled = self.sample(rng, ids.size)
+        for k, v in sampled.items():
+            self.params[k][ids] = v
+        for j, i in enumerate(ids):  # per reset instance (not on the stepping path)
+            self._apply(backend.instance_model(int(i)), {k: v[j] for k, v in sampled.items()})
+
+    def _apply(self, m: mujoco.MjModel, p: dict) -> None:
+        nom, lay = self.model, self.layout
+        rb, ob = self.robot_bodies, lay.object_body_id
+        m.body_mass[rb] = nom.body_mass[rb] * p["robot_mass_scale"]
+        m.body_inertia[rb] = nom.body_inertia[rb] * p["robot_mass_scale"]
+        for geoms, pre in ((self.robot_geoms, "robot"), (self.object_geoms, "object"), (self.desk_geoms, "desk")):
+            if len(geoms):
+                m.geom_friction[geoms, 0] = p[f"{pre}_static_friction"]
+                m.geom_solref[geoms, 1] = 1.0 - p[f"{pre}_restitution"]
+        act = lay.actuator_ids
+        m.actuator_gainprm[act, 0] = nom.actuator_gainprm[act, 0] * p["joint_stiffness_scale"]
+        m.actuator_biasprm[act, 1] = nom.actuator_biasprm[act, 1] * p["joint_stiffness_scale"]
+        dofs, jnts = lay.robot_dof_ids, lay.robot_joint_ids
+        m.dof_damping[dofs] = nom.dof_damping[dofs] * p["joint_damping_scale"]
+        m.dof_frictionloss[dofs] = nom.dof_frictionloss[dofs] * p["joint_friction_scale"]
+        m.dof_armature[dofs] = nom.dof_armature[dofs] * p["armature_scale"]
+        mid = nom.jnt_range[jnts].mean(axis=1)
+        half = 0.5 * (nom.jnt_range[jnts, 1] - nom.jnt_range[jnts, 0]) * p["joint_limit_scale"]
+        m.jnt_range[jnts, 0], m.jnt_range[jnts, 1] = mid - half, mid + half
+        scale = p["object_scale"]
+        mass_ratio = p["object_mass"] / max(nom.body_mass[ob], 1e-12)
+        m.body_mass[ob] = p["object_mass"]
+        m.body_inertia[ob] = nom.body_inertia[ob] * mass_ratio * scale ** 2
+        m.body_ipos[ob] = nom.body_ipos[ob] * scale + p["object_com_offset"]
+        og = self.object_geoms
+        prim = og[nom.geom_type[og] != mujoco.mjtGeom.mjGEOM_MESH]
+        m.geom_size[prim] = nom.geom_size[prim] * scale
+        m.geom_pos[og] = nom.geom_pos[og] * scale
+        m.geom_rbound[og] = nom.geom_rbound[og] * scale
+        m.opt.gravity[2] = nom.opt.gravity[2] + p["gravity_z_offset"]
+
+    def intrinsics(self) -> np.ndarray:
+        """(N, 8) object intrinsics e in INTRINSIC_NAMES order."""
+        p = self.params
+        return np.concatenate([p["object_mass"][:, None], p["object_static_friction"][:, None],
+                               p["object_dynamic_friction"][:, None], p["object_restitution"][:, None],
+                               p["object_com_offset"], p["object_scale"][:, None]], axis=1)
+
+    def robot_params(self) -> np.ndarray:
+        """(N, 13) in ROBOT_PARAM_NAMES order."""
+        return np.stack([self.params[k] for k in ROBOT_PARAM_NAMES], axis=1)

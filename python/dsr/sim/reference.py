@@ -1,0 +1,94 @@
+"""Per-instance reference trajectories tau_hat: any (T, 93) array in the dsr.data.features layout, decoded once
+when it is assigned, so that a policy step only indexes precomputed arrays.
+
+Frame rate: one reference frame per policy step (20 Hz). Fingertips are keypoints 4, 9, 14, 19 (the tips of the
+thumb, index, middle and ring fingers in the dsr25 layout, wrist frame).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from dsr import kernels
+from dsr.data.features import FEATURE_SLICES
+from dsr.data.schema import FEATURE_DIM
+
+__all__ = ["ReferenceBank", "FINGERTIP_KEYPOINTS"]
+
+FINGERTIP_KEYPOINTS = np.array([4, 9, 14, 19])
+
+
+class ReferenceBank:
+    """Decoded references of N instances, padded to the longest (frames past the end repeat the last one).
+
+    Arrays (N, T, ...): wrist_pos (3), wrist_quat (4 wxyz), wrist_rot6d (6), object_pos (3), object_quat (4),
+    object_rot6d (6), tips_wrist (12, wrist frame), tips_world (12); length (N,) int.
+    """
+
+    def __init__(self, num_envs: int, max_len: int = 1):
+        self.num_envs = int(num_envs)
+        self.length = np.ones(self.num_envs, dtype=np.int64)
+        self._alloc(max(1, int(max_len)))
+
+    def _alloc(self, t: int, keep: bool = False):
+        n = self.num_envs
+        shapes = {"wrist_pos": 3, "wrist_quat": 4, "wrist_rot6d": 6, "object_pos": 3, "object_quat": 4,
+                  "object_rot6d": 6, "tips_wrist": 12, "tips_world": 12}
+        for name, d in shapes.items():
+            new = np.zeros((n, t, d))
+            if name.endswith("quat"):
+                new[..., 0] = 1.0
+            if name.endswith("rot6d"):
+                new[..., 0] = new[..., 4] = 1.0
+            if keep:
+                old = getattr(self, name)
+                new[:, :old.shape[1]] = old
+                new[:, old.shape[1]:] = old[:, -1:]
+            setattr(self, name, new)
+        self.max_len = t
+
+    def assign(self, env_ids, refs) -> None:
+        """refs: (M, T, 93) array or a list of M (T_i, 93) arrays for instances env_ids (M,)."""
+        ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        if isinstance(refs, np.ndarray) and refs.ndim == 3:
+            refs = list(refs)
+        if len(refs) != ids.size:
+            raise ValueError(f"references: expected {ids.size} trajectories, got {len(refs)}")
+        arrs = [np.asarray(r, dtype=np.float64) for r in refs]
+        for k, a in enumerate(arrs):
+            if a.ndim != 2 or a.shape[1] != FEATURE_DIM or a.shape[0] < 1 or not np.isfinite(a).all():
+                raise ValueError(f"references[{k}]: expected a finite (T, {FEATURE_DIM}) array, got {a.shape}")
+        t_max = max(a.shape[0] for a in arrs)
+        if t_max > self.max_len:
+            self._alloc(t_max, keep=True)
+        # pad each to max_len by repeating its last frame, then decode all frames in single batched calls
+        T = self.max_len
+        stack = np.empty((ids.size, T, FEATURE_DIM))
+        for k, a in enumerate(arrs):
+            stack[k, :a.shape[0]] = a
+            stack[k, a.shape[0]:] = a[-1]
+        flat = stack.reshape(-1, FEATURE_DIM)
+        wr = np.ascontiguousarray(flat[:, FEATURE_SLICES["wrist_rot6d"]])
+        orr = np.ascontiguousarray(flat[:, FEATURE_SLICES["object_rot6d"]])
+        R_w = kernels.rot6d_to_matrix(wr)
+        R_o = kernels.rot6d_to_matrix(orr)
+        kp = flat[:, FEATURE_SLICES["keypoints"]].reshape(-1, 25, 3)[:, FINGERTIP_KEYPOINTS]  # (M T, 4, 3)
+        w_pos = flat[:, FEATURE_SLICES["wrist_pos"]]
+        tips_world = np.einsum("nij,nkj->nki", R_w, kp) + w_pos[:, None]
+        shape = (ids.size, T)
+        self.wrist_pos[ids] = w_pos.reshape(*shape, 3)
+        self.wrist_quat[ids] = kernels.matrix_to_quat(R_w).reshape(*shape, 4)
+        self.wrist_rot6d[ids] = kernels.matrix_to_rot6d(R_w).reshape(*shape, 6)
+        self.object_pos[ids] = flat[:, FEATURE_SLICES["object_pos"]].reshape(*shape, 3)
+        self.object_quat[ids] = kernels.matrix_to_quat(R_o).reshape(*shape, 4)
+        self.object_rot6d[ids] = kernels.matrix_to_rot6d(R_o).reshape(*shape, 6)
+        self.tips_wrist[ids] = kp.reshape(*shape, 12)
+        self.tips_world[ids] = tips_world.reshape(*shape, 12)
+        self.length[ids] = [a.shape[0] for a in arrs]
+
+    def frame(self, t: np.ndarray) -> dict:
+        """t (N,) int step of every instance (clamped to its length) -> dict of (N, ...) arrays at that frame."""
+        t = np.minimum(np.asarray(t, dtype=np.int64), self.length - 1)
+        rows = np.arange(self.num_envs)
+        return {name: getattr(self, name)[rows, t] for name in
+                ("wrist_pos", "wrist_quat", "wrist_rot6d", "object_pos", "object_quat", "object_rot6d",
+                 "tips_wrist", "tips_world")}
