@@ -67,7 +67,7 @@ class ActionConfig:
 @dataclass
 class ObservationConfig:
     history: int = 30  #: K, student proprioception history length (policy steps)
-    force_scale: float = 10.0  #: N; f = force / force_scale, clipped to [-1, 1] per component
+    force_scale: float = 10.0  #: N; f_k = F_k / max(force_scale, |F_k|) (dsr.sim.scene.read_contacts)
     contact_threshold: float = 0.05  #: N; b_k = 1 when |force_k| > this
 
 
@@ -80,6 +80,7 @@ class RandomizationConfig:
     """Table 9, sampled per instance at reset (uniform). ``enabled: false`` keeps the nominal model."""
 
     enabled: bool = True
+    restitution_via_damping: bool = False  #: map restitution onto the contact damping ratio (see randomization.py)
     robot_mass_scale: tuple = _r(0.5, 1.5)
     robot_static_friction: tuple = _r(0.2, 1.0)
     robot_dynamic_friction: tuple = _r(0.2, 1.0)

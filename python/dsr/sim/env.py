@@ -16,7 +16,8 @@ Frames: world z up; wrist = the hand root frame of docs/conventions.md; fingerti
 Observation blocks (``observe()``, all float64 (N, .)):
 - p_arm (23): arm q (7), wrist position (3), wrist rot6d (6), previous arm joint target (7);
 - p_hand (44): hand q (16), fingertips in the world (12), previous hand joint target (16);
-- b (11): binary contact of the zones (distal 4, medial 4, proximal 3); f (33): force / force_scale, clipped;
+- b (11): |F_k| > contact_threshold for the zones (distal 4, medial 4, proximal 3); f (33): F_k / max(force_scale,
+  |F_k|) (dsr.sim.scene.read_contacts' normalization, norm <= 1), F_k the net force on zone k (world);
 - tau_hat (46): reference wrist pose (3 + 6), reference object pose (3 + 6), reference fingertips in the world
   (12), wrist tracking error (position 3, angle 1), fingertip tracking error (12); errors are reference - actual;
 - e (8): object intrinsics (randomization.INTRINSIC_NAMES); priv (57): object pose (3 + 4), object velocity
@@ -39,7 +40,7 @@ from dsr.kernels.reward import TeacherReward
 from dsr.sim.actions import ReferenceFrame, make_action
 from dsr.sim.backend import PhysicsBackend, RolloutBackend
 from dsr.sim.config import SimConfig
-from dsr.sim.layout import NON_FINGERTIP_ZONES, SceneLayout
+from dsr.sim.layout import SceneLayout
 from dsr.sim.randomization import DomainRandomizer
 from dsr.sim.reference import ReferenceBank
 
@@ -263,7 +264,7 @@ class DexEnv:
             ref_fingertip_pos=fr["tips_world"].reshape(n, 4, 3), wrist_pos=st["wrist_pos"],
             wrist_quat_wxyz=st["wrist_quat"], ref_wrist_pos=fr["wrist_pos"], ref_wrist_quat_wxyz=fr["wrist_quat"],
             palm_pos=st["palm"], object_center=st["obj_center"], object_radius=st["obj_radius"],
-            contact=st["b"], hand_contact_forces=st["forces"][:, NON_FINGERTIP_ZONES],
+            contact=st["b"], hand_contact_forces=st["hand_forces"],
             arm_contact_forces=st["arm_forces"], joint_vel=st["joint_vel"], latch=self.latch) \
             if not bad.any() else self._reward_masked(st, fr, bad)
         reward = np.where(bad, 0.0, reward)
@@ -305,7 +306,7 @@ class DexEnv:
                 wrist_quat_wxyz=sub["wrist_quat"], ref_wrist_pos=frs["wrist_pos"],
                 ref_wrist_quat_wxyz=frs["wrist_quat"], palm_pos=sub["palm"], object_center=sub["obj_center"],
                 object_radius=sub["obj_radius"], contact=sub["b"],
-                hand_contact_forces=sub["forces"][:, NON_FINGERTIP_ZONES], arm_contact_forces=sub["arm_forces"],
+                hand_contact_forces=sub["hand_forces"], arm_contact_forces=sub["arm_forces"],
                 joint_vel=sub["joint_vel"], latch=latch)
             reward[good], terms[good] = r, tm
             self.latch[good] = latch
@@ -332,9 +333,11 @@ class DexEnv:
         sens = np.nan_to_num(self.backend.sensordata())
         forces = lay.forces(sens, lay.zone_force_cols)  # (N, 11, 3)
         arm_forces = lay.forces(sens, lay.arm_force_cols)
+        hand_forces = lay.forces(sens, lay.hand_force_cols)
         oc = self.cfg.observation
-        b = (np.linalg.norm(forces, axis=2) > oc.contact_threshold).astype(np.float64)
-        f = np.clip(forces / oc.force_scale, -1.0, 1.0).reshape(n, 33)
+        mag = np.linalg.norm(forces, axis=2)
+        b = (mag > oc.contact_threshold).astype(np.float64)
+        f = (forces / np.maximum(oc.force_scale, mag)[..., None]).reshape(n, 33)
         joint_vel = np.nan_to_num(np.concatenate([qvel[:, lay.arm_qvel_adr], qvel[:, lay.hand_qvel_adr]], axis=1))
         obj_vel = np.nan_to_num(qvel[:, lay.object_qvel_adr])
         wrist_rot6d = kernels.matrix_to_rot6d(R_w)
@@ -365,7 +368,7 @@ class DexEnv:
             self._pending_history_fill = np.zeros(0, np.int64)
         return {"obj_pos": obj_pos, "obj_quat": obj_quat, "tips_world": tips_world, "wrist_pos": wrist_pos,
                 "wrist_quat": wrist_quat, "palm": palm, "obj_center": obj_center,
-                "obj_radius": lay.object_radius * scale, "b": b, "forces": forces, "arm_forces": arm_forces,
+                "obj_radius": lay.object_radius * scale, "b": b, "forces": forces, "arm_forces": arm_forces, "hand_forces": hand_forces,
                 "joint_vel": joint_vel, "check": check}
 
     def observe(self) -> dict:

@@ -3,7 +3,8 @@
 Mapping onto MuJoCo (whose contact model has one Coulomb coefficient and no restitution coefficient):
 - static friction -> the sliding friction ``geom_friction[:, 0]``; the dynamic friction is sampled and reported
   (intrinsics, privileged state) but has no separate effect in MuJoCo;
-- restitution e -> the contact damping ratio ``geom_solref[:, 1] = 1 - e`` (an underdamped contact bounces);
+- restitution e: sampled and reported; mapped onto the contact damping ratio ``geom_solref[:, 1] = 1 - 0.5 e``
+  only with ``restitution_via_damping: true`` (off by default: it destabilizes the scenes, see RESTITUTION_DAMPING);
 - joint stiffness -> the position actuators' kp (``gainprm[0]``, ``biasprm[1]``); damping -> ``dof_damping``;
   joint friction -> ``dof_frictionloss``; armature -> ``dof_armature``; joint limits -> the range's half width
   about its middle;
@@ -22,10 +23,15 @@ import numpy as np
 from dsr.sim.config import RandomizationConfig
 from dsr.sim.layout import SceneLayout
 
-__all__ = ["DomainRandomizer", "PARAM_NAMES", "INTRINSIC_NAMES", "ROBOT_PARAM_NAMES"]
+#: With ``restitution_via_damping``: contact damping ratio = 1 - RESTITUTION_DAMPING * restitution. Off by
+#: default: on these scenes any contact damping ratio below 1 (even 0.975) makes some instances raise MuJoCo's
+#: "inertia matrix too close to singular" warning within a few seconds (the instance is then reset).
+RESTITUTION_DAMPING = 0.5
+
+__all__ = ["DomainRandomizer", "RESTITUTION_DAMPING", "PARAM_NAMES", "INTRINSIC_NAMES", "ROBOT_PARAM_NAMES"]
 
 #: Sampled parameters, in the order of RandomizationConfig (object_com_offset is 3 values).
-PARAM_NAMES = tuple(f.name for f in dataclasses.fields(RandomizationConfig) if f.name != "enabled")
+PARAM_NAMES = tuple(f.name for f in dataclasses.fields(RandomizationConfig) if isinstance(f.default, tuple))
 #: The object intrinsics e (8): mass, static/dynamic friction, restitution, COM offset (3), scale.
 INTRINSIC_NAMES = ("object_mass", "object_static_friction", "object_dynamic_friction", "object_restitution",
                    "object_com_offset_x", "object_com_offset_y", "object_com_offset_z", "object_scale")
@@ -58,7 +64,7 @@ class DomainRandomizer:
     def _nominal_params(self) -> dict:
         m, lay = self.model, self.layout
         fr = lambda g: float(m.geom_friction[g, 0].mean()) if len(g) else 1.0  # noqa: E731
-        rest = lambda g: float(np.clip(1.0 - m.geom_solref[g, 1].mean(), 0.0, 1.0)) if len(g) else 0.0  # noqa: E731
+        rest = lambda g: float(np.clip((1.0 - m.geom_solref[g, 1].mean()) / RESTITUTION_DAMPING, 0.0, 1.0)) if len(g) else 0.0  # noqa: E731
         return {
             "robot_mass_scale": np.array(1.0), "robot_static_friction": np.array(fr(self.robot_geoms)),
             "robot_dynamic_friction": np.array(fr(self.robot_geoms)), "robot_restitution": np.array(rest(self.robot_geoms)),
@@ -101,7 +107,8 @@ class DomainRandomizer:
         for geoms, pre in ((self.robot_geoms, "robot"), (self.object_geoms, "object"), (self.desk_geoms, "desk")):
             if len(geoms):
                 m.geom_friction[geoms, 0] = p[f"{pre}_static_friction"]
-                m.geom_solref[geoms, 1] = 1.0 - p[f"{pre}_restitution"]
+                if self.cfg.restitution_via_damping:
+                    m.geom_solref[geoms, 1] = 1.0 - RESTITUTION_DAMPING * p[f"{pre}_restitution"]
         act = lay.actuator_ids
         m.actuator_gainprm[act, 0] = nom.actuator_gainprm[act, 0] * p["joint_stiffness_scale"]
         m.actuator_biasprm[act, 1] = nom.actuator_biasprm[act, 1] * p["joint_stiffness_scale"]

@@ -1,0 +1,3 @@
+# App. D baseline: kinematic_retargeting (scales/limits: dsr.sim.config.ActionConfig)
+action:
+  representation: kinematic_retargeting
