@@ -44,18 +44,9 @@ from dsr.sim.layout import SceneLayout
 from dsr.sim.randomization import DomainRandomizer
 from dsr.sim.reference import ReferenceBank
 
-__all__ = ["DexEnv", "OBS_DIMS", "default_success"]
+__all__ = ["DexEnv", "OBS_DIMS"]
 
 OBS_DIMS = {"p_arm": 23, "p_hand": 44, "b": 11, "f": 33, "tau_hat": 46, "e": 8, "priv": 57}
-
-
-def default_success(object_pos, object_quat, ref_object_pos, ref_object_quat, pos_tol: float = 0.05,
-                    angle_tol: float = np.deg2rad(30.0)) -> np.ndarray:
-    """(N,) bool: the object within pos_tol [m] and angle_tol [rad] of the reference's final object pose."""
-    d = np.linalg.norm(object_pos - ref_object_pos, axis=1)
-    ang = kernels.geodesic_angle(kernels.quat_to_matrix(np.ascontiguousarray(object_quat)),
-                                 kernels.quat_to_matrix(np.ascontiguousarray(ref_object_quat)))
-    return (d <= pos_tol) & (ang <= angle_tol)
 
 
 def _rows(x):
@@ -71,8 +62,8 @@ class DexEnv:
         references: the initial references, (N, T, 93) or a list of N (T_i, 93) arrays (dsr.data.features layout).
         reference_sampler: optional callable(env_ids (M,), rng) -> M references, called at every automatic reset
             (None: an instance keeps its reference).
-        success_fn: optional callable(object_pos, object_quat, ref_object_pos, ref_object_quat) -> (N,) bool,
-            the task's success criterion at termination (None: the task config's, else ``default_success``).
+        success_fn: optional callable(object_pos, object_quat, ref_object_pos, ref_object_quat) -> (N,) bool
+            replacing the task's criterion (None: dsr.tasks.success.SuccessTracker with the task's config).
         backend: a PhysicsBackend (None: a RolloutBackend on the scene).
     """
 
@@ -106,7 +97,12 @@ class DexEnv:
         self.rng = np.random.default_rng(cfg.seed)
         self.refs = ReferenceBank(n)
         self.reference_sampler = reference_sampler
-        self.success_fn = success_fn or self._task_success_fn() or default_success
+        self.success_fn = success_fn
+        from dsr.tasks import load_task_config
+        from dsr.tasks.success import SuccessTracker
+
+        self.task_config = load_task_config(cfg.task)
+        self.success_tracker = SuccessTracker(self.task_config, n)
         self.t = np.zeros(n, dtype=np.int64)
         self.latch = np.zeros(n, dtype=np.uint8)
         self.joint_target = np.zeros((n, 23))  # last commanded joint targets (arm 7, hand 16)
@@ -124,14 +120,6 @@ class DexEnv:
         self._compute_state(self.refs.frame(self.t + 1))
 
     # -- helpers ---------------------------------------------------------------------------------------------
-    def _task_success_fn(self):
-        try:
-            from dsr import tasks  # noqa: F401
-            fn = getattr(tasks, "success_fn", None)
-            return fn(self.cfg.task) if callable(fn) else None
-        except Exception:
-            return None
-
     def episode_length(self) -> np.ndarray:
         """(N,) policy steps of each instance's episode."""
         if self.cfg.max_episode_steps > 0:
@@ -189,6 +177,11 @@ class DexEnv:
         self.joint_v0[ids] = 0.0
         self.arm_warm[ids] = arm_q
         self.interp.reset(ids, np.concatenate([wrist_pos, tips], axis=1), wrist_quat)
+        mask = np.zeros(self.num_envs, dtype=bool)
+        mask[ids] = True
+        rest_z = np.zeros(self.num_envs)
+        rest_z[ids] = self.refs.object_pos[ids, 0, 2]
+        self.success_tracker.reset(mask, rest_z)
         fr = {k: v[ids] for k, v in self.refs.frame(np.zeros(self.num_envs, np.int64)).items()}
         self.action.reset(ids, ReferenceFrame(fr["wrist_pos"], fr["wrist_quat"], fr["tips_wrist"],
                                               arm_q, hand_q), arm_q, hand_q)
@@ -272,12 +265,17 @@ class DexEnv:
         time_outs = (self.t >= self.episode_length()) & ~bad
         terminated = (st["obj_center"][:, 2] < self.cfg.physics.object_drop_height) & ~bad
         done = time_outs | terminated | bad
+        obj_vel = np.where(bad[:, None], 0.0, st["obj_vel"])
+        self.success_tracker.update(st["obj_pos"], st["obj_quat"], obj_vel[:, :3], obj_vel[:, 3:])
         success = np.zeros(n, dtype=bool)
         if done.any():
             last = self.refs.length - 1
             rows = np.arange(n)
-            ok = self.success_fn(st["obj_pos"], st["obj_quat"], self.refs.object_pos[rows, last],
-                                 self.refs.object_quat[rows, last])
+            ref_pos, ref_quat = self.refs.object_pos[rows, last], self.refs.object_quat[rows, last]
+            if self.success_fn is not None:
+                ok = self.success_fn(st["obj_pos"], st["obj_quat"], ref_pos, ref_quat)
+            else:
+                ok = self.success_tracker.evaluate(st["obj_pos"], st["obj_quat"], obj_vel[:, :3], ref_pos, ref_quat)
             success = np.asarray(ok, dtype=bool) & (time_outs | terminated)
         ep_ret = np.where(done, self.episode_return, 0.0)
         ids = np.flatnonzero(done)
@@ -369,7 +367,7 @@ class DexEnv:
         return {"obj_pos": obj_pos, "obj_quat": obj_quat, "tips_world": tips_world, "wrist_pos": wrist_pos,
                 "wrist_quat": wrist_quat, "palm": palm, "obj_center": obj_center,
                 "obj_radius": lay.object_radius * scale, "b": b, "forces": forces, "arm_forces": arm_forces, "hand_forces": hand_forces,
-                "joint_vel": joint_vel, "check": check}
+                "joint_vel": joint_vel, "obj_vel": obj_vel, "check": check}
 
     def observe(self) -> dict:
         """The observation blocks (see the module docstring) plus the histories H_full (N, K, 67) and
