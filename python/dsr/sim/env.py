@@ -314,8 +314,10 @@ class DexEnv:
         """Reads the backend, computes every observation block into ``self.obs`` (the rows ids_only, or all)."""
         lay, n = self.layout, self.num_envs
         qpos, qvel = self.backend.qpos(), self.backend.qvel()
-        check = np.concatenate([qpos, qvel], axis=1).sum(axis=1)
-        qpos = np.nan_to_num(qpos)
+        check = qpos.sum(axis=1) + qvel.sum(axis=1)
+        finite = bool(np.isfinite(check).all())
+        clean = (lambda x: x) if finite else np.nan_to_num  # diverged rows are reset right after; keep them finite
+        qpos, qvel = clean(qpos), clean(qvel)
         q_arm, q_hand = _rows(qpos[:, lay.arm_qpos_adr]), _rows(qpos[:, lay.hand_qpos_adr])
         wrist_pos, wrist_quat = self.arm.fk(q_arm)
         R_w = kernels.quat_to_matrix(wrist_quat)
@@ -328,7 +330,9 @@ class DexEnv:
         R_o = kernels.quat_to_matrix(_rows(obj_quat))
         scale = self.randomizer.params["object_scale"]
         obj_center = obj_pos + R_o @ lay.object_center_offset * scale[:, None]
-        sens = np.nan_to_num(self.backend.sensordata())
+        sens = self.backend.sensordata()
+        if not np.isfinite(sens).all():
+            sens = np.nan_to_num(sens)
         forces = lay.forces(sens, lay.zone_force_cols)  # (N, 11, 3)
         arm_forces = lay.forces(sens, lay.arm_force_cols)
         hand_forces = lay.forces(sens, lay.hand_force_cols)
@@ -336,8 +340,8 @@ class DexEnv:
         mag = np.linalg.norm(forces, axis=2)
         b = (mag > oc.contact_threshold).astype(np.float64)
         f = (forces / np.maximum(oc.force_scale, mag)[..., None]).reshape(n, 33)
-        joint_vel = np.nan_to_num(np.concatenate([qvel[:, lay.arm_qvel_adr], qvel[:, lay.hand_qvel_adr]], axis=1))
-        obj_vel = np.nan_to_num(qvel[:, lay.object_qvel_adr])
+        joint_vel = np.concatenate([qvel[:, lay.arm_qvel_adr], qvel[:, lay.hand_qvel_adr]], axis=1)
+        obj_vel = qvel[:, lay.object_qvel_adr]
         wrist_rot6d = kernels.matrix_to_rot6d(R_w)
         ang = kernels.geodesic_angle(R_w, kernels.quat_to_matrix(_rows(fr["wrist_quat"])))
         p_arm = np.concatenate([q_arm, wrist_pos, wrist_rot6d, self.joint_target[:, :7]], axis=1)
@@ -358,7 +362,7 @@ class DexEnv:
         # histories: shift in the new proprioception; freshly reset instances are filled with it
         cur = np.concatenate([p_arm, p_hand], axis=1)
         if ids_only is None:
-            self.history[:, :-1] = self.history[:, 1:].copy()
+            self.history[:, :-1] = self.history[:, 1:]  # numpy buffers the overlapping copy
             self.history[:, -1] = cur
         fill = getattr(self, "_pending_history_fill", np.zeros(0, np.int64))
         if fill.size:
