@@ -6,7 +6,8 @@ For N in {64, 256, 1024}, threads in {1, 2} and two contact regimes:
 - bound: ``mujoco.rollout`` alone on the same model, N, threads and contact regime, from the state the env run
   started its timed window in, replaying the controls the env sent (recorded), in one call of 6 K steps; its
   physics steps/s divided by the 6 substeps is the policy steps/s the physics allows;
-- ratio = env / bound (goal >= 0.90).
+- ratio = env / bound (goal >= 0.90); and, load-robust, the in-run fraction: the share of the env's timed
+  window spent inside mujoco.rollout (the pipeline's cost on top of physics, measured in the same window).
 Regimes: "free" (the hand moves through free space above the table, no contacts) and "grasp" (the bottle demo
 from its closest hand-object approach on: the hand closes on the can, in contact). Domain randomization is off
 (one shared model in both measurements). Every figure is the best of ``--repeats`` timed windows.
@@ -71,21 +72,23 @@ def measure(model, index, refs, n: int, nthread: int, steps: int, warmup: int, r
     act = lambda: rng.uniform(-0.3, 0.3, (n, env.num_actions))  # noqa: E731
     for _ in range(warmup):
         env.step(act())
-    best_env, best_bound, contacts = 0.0, 0.0, []
+    best_env, best_bound, contacts, fractions = 0.0, 0.0, [], []
     be = env.backend
-    for _ in range(repeats):
+    for _ in range(repeats):  # env and bound windows alternate, so that a load change hits both
         state0 = be._state.copy()
-        ctrls = []
+        ctrls = np.empty((steps, n, env.substeps, env.model.nu))
         actions = [act() for _ in range(steps)]
+        r0 = be.rollout_seconds
         t0 = time.perf_counter()
-        for a in actions:
+        for k, a in enumerate(actions):
             obs, *_ = env.step(a)
-            ctrls.append(env.ctrl.copy())
+            ctrls[k] = env.ctrl
         dt_env = time.perf_counter() - t0
+        fractions.append((be.rollout_seconds - r0) / dt_env)
         contacts.append(float(obs["b"].sum(axis=1).mean()))
         best_env = max(best_env, n * steps / dt_env)
         # the bound: the same model, state, controls and threads, one rollout call of 6 K physics steps
-        ctrl = np.ascontiguousarray(np.concatenate(ctrls, axis=1))
+        ctrl = np.ascontiguousarray(ctrls.transpose(1, 0, 2, 3).reshape(n, steps * env.substeps, -1))
         S = ctrl.shape[1]
         out_state = np.empty((n, S, state0.shape[1]))
         out_sens = np.empty((n, S, model.nsensordata))
@@ -101,7 +104,8 @@ def measure(model, index, refs, n: int, nthread: int, steps: int, warmup: int, r
         best_bound = max(best_bound, n * S / dt_phys / env.substeps)
     env.close()
     return {"env_steps_per_s": best_env, "bound_steps_per_s": best_bound, "ratio": best_env / best_bound,
-            "physics_steps_per_s": best_bound * 6, "mean_active_zones": float(np.mean(contacts))}
+            "physics_steps_per_s": best_bound * 6, "mean_active_zones": float(np.mean(contacts)),
+            "in_rollout_fraction": float(np.max(fractions))}
 
 
 def main(argv=None):
@@ -109,14 +113,14 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[64, 256, 1024])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--steps", type=int, default=20, help="timed policy steps per window")
-    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--warmup", type=int, default=8)
     ap.add_argument("--json", default=None, help="write the results here too")
     args = ap.parse_args(argv)
     model, index = build_scene("bottle")
     regimes = {"free": [free_reference()], "grasp": [grasp_reference(s) for s in range(4)]}
     print(f"# load average before: {os.getloadavg()}, cpus: {os.cpu_count()}, mujoco {mujoco.__version__}")
-    print(f"{'regime':6} {'N':>5} {'thr':>3} {'env/s':>9} {'bound/s':>9} {'ratio':>6} {'phys/s':>9} {'zones':>5}")
+    print(f"{'regime':6} {'N':>5} {'thr':>3} {'env/s':>9} {'bound/s':>9} {'ratio':>6} {'phys/s':>9} {'zones':>5} {'in-rollout':>10}")
     rows = []
     for regime, refs in regimes.items():
         for n in args.sizes:
@@ -125,7 +129,8 @@ def main(argv=None):
                 r.update(regime=regime, num_envs=n, threads=thr)
                 rows.append(r)
                 print(f"{regime:6} {n:5d} {thr:3d} {r['env_steps_per_s']:9.0f} {r['bound_steps_per_s']:9.0f} "
-                      f"{r['ratio']:6.3f} {r['physics_steps_per_s']:9.0f} {r['mean_active_zones']:5.2f}", flush=True)
+                      f"{r['ratio']:6.3f} {r['physics_steps_per_s']:9.0f} {r['mean_active_zones']:5.2f} "
+                      f"{r['in_rollout_fraction']:10.3f}", flush=True)
     print(f"# load average after: {os.getloadavg()}")
     if args.json:
         from dsr.io_utils import atomic_write_json

@@ -59,17 +59,24 @@ def make_env(n=4, representation="task_residual", task="bottle", dr=True, seed=0
 
 def test_observation_shapes_match_table8():
     env = make_env(3)
-    obs = env.observe()
+    obs = env.observe(history=True)
     for name, dim in OBS_DIMS.items():
         assert obs[name].shape == (3, dim), name
     assert (OBS_DIMS["p_arm"], OBS_DIMS["p_hand"], OBS_DIMS["b"], OBS_DIMS["f"], OBS_DIMS["tau_hat"]) == (23, 44, 11, 33, 46)
     assert obs["H_full"].shape == (3, 30, 67) and obs["H_hand"].shape == (3, 30, 44)
+    p0 = np.concatenate([obs["p_arm"], obs["p_hand"]], axis=1).copy()
     obs, r, d, info = env.step(np.zeros((3, env.num_actions)))
     assert r.shape == (3,) and d.shape == (3,) and info["reward_terms"].shape == (3, 6)
     assert set(np.unique(obs["b"])) <= {0.0, 1.0}
     assert np.all(np.linalg.norm(obs["f"].reshape(3, 11, 3), axis=2) <= 1.0 + 1e-12)
-    # the history's newest row is the current proprioception
-    np.testing.assert_array_equal(obs["H_full"][:, -1], np.concatenate([obs["p_arm"], obs["p_hand"]], axis=1))
+    # the history: the newest row is the current proprioception, the one before the first step's
+    first = np.concatenate([obs["p_arm"], obs["p_hand"]], axis=1).copy()
+    for _ in range(2):
+        obs, *_ = env.step(np.zeros((3, env.num_actions)))
+    H = env.observe(history=True)["H_full"]
+    np.testing.assert_array_equal(H[:, -1], np.concatenate([obs["p_arm"], obs["p_hand"]], axis=1))
+    np.testing.assert_array_equal(H[:, -3], first)
+    np.testing.assert_array_equal(H[:, :-3], np.repeat(p0[:, None], 27, axis=1))  # reset: filled with the start
     env.close()
 
 

@@ -18,6 +18,7 @@ state. Such instances are flagged in ``diverged`` and the environment resets onl
 from __future__ import annotations
 
 import abc
+import time
 
 import mujoco
 import mujoco.rollout
@@ -116,6 +117,7 @@ class RolloutBackend(PhysicsBackend):
         self._chunk_size = chunk_size if chunk_size is not None else max(1, n // (max(1, self.nthread) * 10))
         self.warning_count = 0  # instance steps that raised a MuJoCo warning (reset by MuJoCo), cumulative
         self.last_warnings = np.zeros(self.num_envs, dtype=bool)
+        self.rollout_seconds = 0.0  # wall time inside mujoco.rollout, cumulative (for throughput accounting)
         self._qpos = self._state[:, 1:1 + self.nq]
         self._qvel = self._state[:, 1 + self.nq:1 + self.nq + self.nv]
 
@@ -131,6 +133,7 @@ class RolloutBackend(PhysicsBackend):
         rows[:, 1 + self.nq + self.nv:] = 0.0  # act, history, plugin state
         self._state[ids] = rows
         self._sensor_last[ids] = 0.0
+        self._warmstart[ids] = 0.0
         self._diverged[ids] = False
 
     def set_controls(self, ctrl) -> None:
@@ -150,10 +153,19 @@ class RolloutBackend(PhysicsBackend):
             self._out_state = np.empty((n, s, self.nstate))
             self._out_sensor = np.zeros((n, s, self.nsensordata))
         t_expected = self._state[:, 0] + s * self.timestep
+        t0 = time.perf_counter()
         self._pool.rollout(self._models, self._datas, initial_state=self._state, control=self._ctrl,
                            control_spec=_CTRL, skip_checks=True, nstep=s, initial_warmstart=self._warmstart,
                            state=self._out_state, sensordata=self._out_sensor, chunk_size=self._chunk_size)
+        self.rollout_seconds += time.perf_counter() - t0
         np.copyto(self._state, self._out_state[:, -1])
+        if s >= 2:
+            # the solver's warm start for the next call: the last step's acceleration, from its two velocities
+            # (the state output has no qacc; a cold start costs the first substep extra solver iterations)
+            v = slice(1 + self.nq, 1 + self.nq + self.nv)
+            np.subtract(self._out_state[:, -1, v], self._out_state[:, -2, v], out=self._warmstart)
+            self._warmstart *= 1.0 / self.timestep
+            np.nan_to_num(self._warmstart, copy=False, posinf=0.0, neginf=0.0)
         if self.nsensordata:
             np.copyto(self._sensor_last, self._out_sensor[:, -1])
         # MuJoCo resets an instance whose acceleration blew up (a BADQACC warning) and carries on from qpos0 at

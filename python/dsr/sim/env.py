@@ -96,6 +96,7 @@ class DexEnv:
         self.randomizer = DomainRandomizer(cfg.randomization, self.model, lay, n)
         self.rng = np.random.default_rng(cfg.seed)
         self.refs = ReferenceBank(n)
+        self._ep_len_src = self._ep_len_copy = self._ep_len = None
         self.reference_sampler = reference_sampler
         self.success_fn = success_fn
         from dsr.tasks import load_task_config
@@ -109,7 +110,17 @@ class DexEnv:
         self.joint_v0 = np.zeros((n, 23))
         self.arm_warm = np.repeat(self.q_home[None], n, axis=0)
         self.ctrl = np.zeros((n, self.substeps, self.model.nu))
-        self.history = np.zeros((n, cfg.observation.history, 67))
+        from dsr.kernels.arm import ArmIkSettings, _core_settings
+
+        self._ik_settings = _core_settings(ArmIkSettings(max_iterations=cfg.physics.ik_max_iterations))
+        S = self.substeps
+        self._arm_ctrl = np.empty((n, S, 7))
+        self._ik_buf = {"pos": np.empty((n, 3)), "quat": np.empty((n, 4)), "q": np.empty((S, n, 7)),
+                        "pos_err": np.empty(n), "rot_err": np.empty(n), "iterations": np.empty(n, np.int32),
+                        "converged": np.empty(n, np.uint8), "tips": np.empty((n * S, 4, 3)),
+                        "hand_q": np.empty((n * S, 16)), "reach": np.empty((n * S, 4))}
+        self._ring = np.zeros((n, cfg.observation.history, 67))  # proprioception history, a ring buffer
+        self._head = 0  # ring row of the newest entry
         self.ref_joints: tuple[np.ndarray, np.ndarray] | None = None
         self.qpos0 = np.array(self.model.qpos0)
         self.episode_return = np.zeros(n)
@@ -121,10 +132,14 @@ class DexEnv:
 
     # -- helpers ---------------------------------------------------------------------------------------------
     def episode_length(self) -> np.ndarray:
-        """(N,) policy steps of each instance's episode."""
-        if self.cfg.max_episode_steps > 0:
-            return np.full(self.num_envs, self.cfg.max_episode_steps, dtype=np.int64)
-        return np.maximum(self.refs.length - 1, 1)
+        """(N,) policy steps of each instance's episode (cached; updated when references change)."""
+        if self._ep_len_src is not self.refs.length or not np.array_equal(self._ep_len_copy, self.refs.length):
+            self._ep_len_src, self._ep_len_copy = self.refs.length, self.refs.length.copy()
+            if self.cfg.max_episode_steps > 0:
+                self._ep_len = np.full(self.num_envs, self.cfg.max_episode_steps, dtype=np.int64)
+            else:
+                self._ep_len = np.maximum(self.refs.length - 1, 1)
+        return self._ep_len
 
     def _reference_joints(self, ids: np.ndarray) -> None:
         """IK of every frame of the references of ids (for joint-space residual actions)."""
@@ -204,16 +219,23 @@ class DexEnv:
             tips = targets.tips_wrist if targets.tips_wrist is not None else self.interp.positions[:, 3:]
             smp = self.interp.step(np.concatenate([targets.wrist_pos, tips], axis=1), targets.wrist_quat)
             pos, quat = smp.positions.pos, smp.rotations.quat_wxyz
-            arm_ctrl = np.empty((n, S, 7))
+            arm_ctrl = self._arm_ctrl
             q = self.arm_warm
-            iters = self.cfg.physics.ik_max_iterations
+            b = self._ik_buf
             for k in range(S):  # substeps: each warm-starts the next (batched over instances)
-                q = self.arm.ik(_rows(pos[:, k, :3]), _rows(quat[:, k]), q, max_iterations=iters).q
+                # the C++ IK directly on preallocated rows (the wrapper's coercion costs more than the solve at
+                # small N); the inputs are C-contiguous float64 slices copied into place
+                np.copyto(b["pos"], pos[:, k, :3])
+                np.copyto(b["quat"], quat[:, k])
+                self.arm._model.ik(b["pos"], b["quat"], q, self._ik_settings, b["q"][k], b["pos_err"], b["rot_err"],
+                                   b["iterations"], b["converged"])
+                q = b["q"][k]
                 arm_ctrl[:, k] = q
-            self.arm_warm = q
+            self.arm_warm = q.copy()
             if targets.tips_wrist is not None:
-                hq, _ = self.hand.ik(_rows(pos[:, :, 3:].reshape(n * S, 4, 3)))
-                hand_ctrl = hq.reshape(n, S, 16)
+                np.copyto(b["tips"], pos[:, :, 3:].reshape(n * S, 4, 3))
+                self.hand._model.ik(b["tips"], b["hand_q"], b["reach"])
+                hand_ctrl = b["hand_q"].reshape(n, S, 16)
         if targets.arm_q is not None or targets.hand_q is not None:
             p1 = self.joint_target.copy()
             if targets.arm_q is not None:
@@ -236,7 +258,8 @@ class DexEnv:
     def step(self, actions) -> tuple[dict, np.ndarray, np.ndarray, dict]:
         """actions (N, dim) in [-1, 1] -> (obs, reward (N,), done (N,) bool, info).
 
-        Done instances are reset automatically; ``obs`` is the first observation of their new episode. info:
+        Done instances are reset automatically; ``obs`` (``observe()``, without the histories: ``history()``)
+        is the first observation of their new episode. info:
         time_outs, terminated, success (at the instances' termination, else False), diverged (N,) bool,
         num_diverged, warnings, reward_terms (N, 6), episode_return (of the done ones, else 0).
         """
@@ -362,23 +385,30 @@ class DexEnv:
         # histories: shift in the new proprioception; freshly reset instances are filled with it
         cur = np.concatenate([p_arm, p_hand], axis=1)
         if ids_only is None:
-            self.history[:, :-1] = self.history[:, 1:]  # numpy buffers the overlapping copy
-            self.history[:, -1] = cur
+            self._head = (self._head + 1) % self._ring.shape[1]
+            self._ring[:, self._head] = cur
         fill = getattr(self, "_pending_history_fill", np.zeros(0, np.int64))
         if fill.size:
-            self.history[fill] = cur[fill, None, :]
+            self._ring[fill] = cur[fill, None, :]
             self._pending_history_fill = np.zeros(0, np.int64)
         return {"obj_pos": obj_pos, "obj_quat": obj_quat, "tips_world": tips_world, "wrist_pos": wrist_pos,
                 "wrist_quat": wrist_quat, "palm": palm, "obj_center": obj_center,
                 "obj_radius": lay.object_radius * scale, "b": b, "forces": forces, "arm_forces": arm_forces, "hand_forces": hand_forces,
                 "joint_vel": joint_vel, "obj_vel": obj_vel, "check": check}
 
-    def observe(self) -> dict:
-        """The observation blocks (see the module docstring) plus the histories H_full (N, K, 67) and
-        H_hand (N, K, 44); arrays are the environment's own buffers (copy to keep)."""
+    def history(self) -> np.ndarray:
+        """H_full (N, K, 67): the last K [p_arm, p_hand], oldest first (a new array; H_hand = [..., 23:]).
+        A freshly reset instance's history repeats its first proprioception."""
+        K = self._ring.shape[1]
+        return self._ring[:, (self._head + 1 + np.arange(K)) % K]
+
+    def observe(self, history: bool = False) -> dict:
+        """The observation blocks (see the module docstring; the environment's own buffers: copy to keep),
+        with ``history=True`` also H_full (N, K, 67) and H_hand (N, K, 44) (ordered copies, see history())."""
         out = dict(self.obs)
-        out["H_full"] = self.history
-        out["H_hand"] = self.history[:, :, 23:]
+        if history:
+            out["H_full"] = self.history()
+            out["H_hand"] = out["H_full"][:, :, 23:]
         return out
 
     def close(self) -> None:

@@ -60,6 +60,14 @@ class DomainRandomizer:
         self.robot_bodies = lay.robot_body_ids
         self.nominal = self._nominal_params()
         self.params = {k: np.repeat(v[None], self.num_envs, axis=0) for k, v in self.nominal.items()}
+        self._refresh()
+
+    def _refresh(self) -> None:
+        p = self.params
+        self._intrinsics = np.concatenate([p["object_mass"][:, None], p["object_static_friction"][:, None],
+                                           p["object_dynamic_friction"][:, None], p["object_restitution"][:, None],
+                                           p["object_com_offset"], p["object_scale"][:, None]], axis=1)
+        self._robot = np.stack([p[k] for k in ROBOT_PARAM_NAMES], axis=1)
 
     def _nominal_params(self) -> dict:
         m, lay = self.model, self.layout
@@ -98,6 +106,7 @@ class DomainRandomizer:
             self.params[k][ids] = v
         for j, i in enumerate(ids):  # per reset instance (not on the stepping path)
             self._apply(backend.instance_model(int(i)), {k: v[j] for k, v in sampled.items()})
+        self._refresh()
 
     def _apply(self, m: mujoco.MjModel, p: dict) -> None:
         nom, lay = self.model, self.layout
@@ -132,12 +141,9 @@ class DomainRandomizer:
         m.opt.gravity[2] = nom.opt.gravity[2] + p["gravity_z_offset"]
 
     def intrinsics(self) -> np.ndarray:
-        """(N, 8) object intrinsics e in INTRINSIC_NAMES order."""
-        p = self.params
-        return np.concatenate([p["object_mass"][:, None], p["object_static_friction"][:, None],
-                               p["object_dynamic_friction"][:, None], p["object_restitution"][:, None],
-                               p["object_com_offset"], p["object_scale"][:, None]], axis=1)
+        """(N, 8) object intrinsics e in INTRINSIC_NAMES order (a cached array: do not write)."""
+        return self._intrinsics
 
     def robot_params(self) -> np.ndarray:
-        """(N, 13) in ROBOT_PARAM_NAMES order."""
-        return np.stack([self.params[k] for k in ROBOT_PARAM_NAMES], axis=1)
+        """(N, 13) in ROBOT_PARAM_NAMES order (a cached array: do not write)."""
+        return self._robot

@@ -28,7 +28,11 @@ GROUP_DIMS = {"actor": 165, "teacher": 165, "critic": 222, "student": 113 + 30 *
 class RslRlVecEnv(VecEnv):
     """Wraps a DexEnv; actions are torch tensors (N, num_actions) in [-1, 1] (clipped by the environment)."""
 
-    def __init__(self, env: DexEnv, device: str = "cpu"):
+    def __init__(self, env: DexEnv, device: str = "cpu", groups=("actor", "teacher", "critic", "student")):
+        unknown = set(groups) - set(GROUP_DIMS)
+        if unknown:
+            raise ValueError(f"groups: unknown {sorted(unknown)}; known: {sorted(GROUP_DIMS)}")
+        self.groups = tuple(groups)  # "student" costs an ordered copy of the (N, 30, 67) history per step
         self.env = env
         self.num_envs = env.num_envs
         self.num_actions = max(env.num_actions, 1)  # kinematic retargeting: a dummy 1-D action, ignored
@@ -40,11 +44,12 @@ class RslRlVecEnv(VecEnv):
     def _groups(self, obs: dict) -> TensorDict:
         actor = np.concatenate([obs["e"], obs["p_hand"], obs["p_arm"], obs["b"], obs["f"], obs["tau_hat"]], axis=1)
         critic = np.concatenate([obs["priv"], actor], axis=1)
-        student = np.concatenate([obs["p_hand"], obs["p_arm"], obs["tau_hat"],
-                                  obs["H_full"].reshape(self.num_envs, -1)], axis=1)
         t = lambda x: torch.as_tensor(x, dtype=torch.float32, device=self.device)  # noqa: E731
-        return TensorDict({"actor": t(actor), "teacher": t(actor), "critic": t(critic), "student": t(student)},
-                          batch_size=[self.num_envs], device=self.device)
+        out = {"actor": actor, "teacher": actor, "critic": critic}
+        if "student" in self.groups:
+            out["student"] = np.concatenate([obs["p_hand"], obs["p_arm"], obs["tau_hat"],
+                                             self.env.history().reshape(self.num_envs, -1)], axis=1)
+        return TensorDict({k: t(out[k]) for k in self.groups}, batch_size=[self.num_envs], device=self.device)
 
     def get_observations(self) -> TensorDict:
         return self._groups(self.env.observe())
