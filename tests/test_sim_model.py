@@ -189,6 +189,9 @@ def test_read_contacts_normalizes_and_batches(bottle_scene):
     assert b[0].sum() == 0 and b[1].tolist() == [0, 0, 1] + [0] * 8 and b[2].sum() == 0
     np.testing.assert_allclose(f[1, 6:9], [0, 0, 1.0])  # norm clipped to 1, the force on the zone (+z)
     np.testing.assert_allclose(f[2, 31], -0.002)
+    b3, f3 = read_contacts(np.stack([s, s]), idx)  # (N, T, nsensordata) as mujoco.rollout returns it
+    assert b3.shape == (2, 3, 11) and f3.shape == (2, 3, 33)
+    np.testing.assert_array_equal(f3[1], f)
     assert len(CONTACT_ZONES) == 11
 
 
@@ -227,6 +230,17 @@ def test_bad_contact_settings_name_the_key(kw, key):
         ContactSettings(**kw)
 
 
+def test_contact_settings_from_a_config_mapping():
+    from dsr.sim.scene import contact_settings_from_dict
+
+    assert contact_settings_from_dict({"cone": "elliptic", "condim": 4}) == ContactSettings(cone="elliptic", condim=4)
+    assert contact_settings_from_dict(None) == ContactSettings()
+    with pytest.raises(ValueError, match=r"sim\.contact\.cones"):
+        contact_settings_from_dict({"cones": "elliptic"}, "sim.contact")
+    with pytest.raises(ValueError, match=r"sim\.contact\.condim"):
+        contact_settings_from_dict({"condim": 5}, "sim.contact")
+
+
 def test_contact_settings_reach_the_model():
     cs = ContactSettings(solver="CG", cone="elliptic", condim=4, impratio=5.0, iterations=7, ls_iterations=3)
     model, idx = build_scene("book", contact=cs)
@@ -234,6 +248,22 @@ def test_contact_settings_reach_the_model():
     assert model.opt.impratio == 5.0 and model.opt.iterations == 7 and model.opt.ls_iterations == 3
     assert np.all(model.geom_condim[idx.object_geom_ids] == 4) and np.all(model.geom_condim[idx.fingertip_geom_ids] == 4)
     assert model.opt.timestep == pytest.approx(1 / 120)
+
+
+def test_without_self_collision_the_robot_still_touches_the_scene():
+    model, idx = build_scene("book", contact=ContactSettings(self_collision=False))
+    robot = np.concatenate([idx.arm_geom_ids, idx.hand_nontip_geom_ids, idx.fingertip_geom_ids])
+    ct, ca = model.geom_contype, model.geom_conaffinity
+
+    def pair(a, b):
+        return bool((ct[a] & ca[b]) or (ct[b] & ca[a]))
+
+    assert not any(pair(a, b) for a in robot for b in robot)
+    for other in (idx.table_geom_id, idx.partition_geom_id, idx.object_geom_ids[0]):
+        assert all(pair(a, other) for a in robot)
+    assert pair(idx.object_geom_ids[0], idx.table_geom_id)
+    with pytest.raises(ValueError, match=r"contact\.self_collision"):
+        ContactSettings(self_collision=1)
 
 
 # ------------------------------------------------------------------------------------- success criteria
@@ -304,5 +334,39 @@ def test_menagerie_visuals_are_optional_and_collision_free():
     assert np.all(model.geom_contype[mesh] == 0) and np.all(model.geom_conaffinity[mesh] == 0)
     assert model.nbody == plain.nbody and model.nsensordata == plain.nsensordata
     np.testing.assert_allclose(model.body_mass, plain.body_mass)
+    # the palm mesh sits on the palm collision box (the root frame is the Menagerie palm frame moved along z)
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    mujoco.mj_forward(model, data)
+    hand_root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand_root")
+    palm_mesh = [g for g in np.flatnonzero(mesh) if model.geom_bodyid[g] == hand_root]
+    palm_box = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "palm_col")
+    assert len(palm_mesh) == 1
+    assert np.linalg.norm(data.geom_xpos[palm_mesh[0]] - data.geom_xpos[palm_box]) < 0.015
     with pytest.raises(FileNotFoundError, match="menagerie_dir"):
         scene_xml("book", menagerie_dir=root / "nope")
+
+
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_initial_poses_rest_on_the_table_inside_the_region(task, rng):
+    from dsr.tasks.initial import sample_initial_poses
+
+    cfg = load_task_config(task)
+    pos, quat = sample_initial_poses(cfg, rng, 64)
+    assert pos.shape == (64, 3) and quat.shape == (64, 4)
+    assert np.all((pos[:, 0] >= cfg.init.x[0]) & (pos[:, 0] <= cfg.init.x[1]))
+    assert np.all((pos[:, 1] >= cfg.init.y[0]) & (pos[:, 1] <= cfg.init.y[1]))
+    model, idx = build_scene(cfg)
+    data = mujoco.MjData(model)
+    for k in range(3):  # placed there, the object stays put: it rests on the table
+        mujoco.mj_resetDataKeyframe(model, data, 0)
+        data.qpos[idx.object_qpos_adr] = np.concatenate([pos[k], quat[k]])
+        for _ in range(60):
+            mujoco.mj_step(model, data)
+        np.testing.assert_allclose(data.qpos[idx.object_qpos_adr[:3]], pos[k], atol=2e-3)
+        R = kernels.quat_to_matrix(data.qpos[idx.object_qpos_adr[3:]])
+        assert kernels.geodesic_angle(R, kernels.quat_to_matrix(quat[k])) < 0.02
+    # the yaw turns the object about world z: its up axis (rest orientation) is unchanged
+    R_all = kernels.quat_to_matrix(quat)
+    np.testing.assert_allclose(R_all[:, 2, :], np.broadcast_to(kernels.quat_to_matrix(idx.object_rest_quat)[2], (64, 3)),
+                               atol=1e-12)
