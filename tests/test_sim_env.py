@@ -255,6 +255,8 @@ def test_randomization_off_keeps_the_nominal_model():
     ({"observation": {"histroy": 30}}, "sim.observation.histroy"),
     ({"num_envs": 0}, "sim.num_envs"),
     ({"physics": {"nthread": "two"}}, "sim.physics.nthread"),
+    ({"contact": {"cone": "round"}}, "sim.contact"),
+    ({"contact": {"condimm": 3}}, "sim.contact.condimm"),
 ])
 def test_bad_configs_fail_naming_the_key(overrides, key):
     with pytest.raises(ValueError, match=key.replace(".", r"\.")):

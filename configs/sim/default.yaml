@@ -1,5 +1,6 @@
 # Batched simulation environment (dsr.sim.config.SimConfig). Every key is optional; unknown keys are rejected.
 # Defaults: Table 6 (task-space residual action), Table 9 (domain randomization), 20 Hz policy / 120 Hz physics.
+# contact: dsr.sim.scene.ContactSettings fields (empty: the contact study's chosen settings).
 task: bottle
 num_envs: 64
 seed: 0
@@ -46,3 +47,4 @@ randomization:
   desk_dynamic_friction: [0.5, 1.1]
   desk_restitution: [0.0, 0.4]
   gravity_z_offset: [0.0, 0.5]
+contact: {}

@@ -124,6 +124,8 @@ class SimConfig:
     action: ActionConfig = field(default_factory=ActionConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    #: MuJoCo solver/contact options (dsr.sim.scene.ContactSettings fields; empty: the study's chosen defaults)
+    contact: dict = field(default_factory=dict)
 
     def __post_init__(self):
         validate(self)
@@ -177,6 +179,9 @@ def validate(cfg: SimConfig, where: str = "sim") -> None:
         _fail(f"{w}.history", f"must be an integer >= 1, got {o.history!r}")
     _positive(f"{w}.force_scale", o.force_scale)
     _positive(f"{w}.contact_threshold", o.contact_threshold, allow_zero=True)
+    from dsr.sim.scene import contact_settings_from_dict
+
+    contact_settings_from_dict(cfg.contact, f"{where}.contact")
     r, w = cfg.randomization, f"{where}.randomization"
     for name, (lo_b, hi_b) in _RANGE_BOUNDS.items():
         v = getattr(r, name)
@@ -206,6 +211,10 @@ def _coerce(where: str, default: Any, v: Any) -> Any:
         if not isinstance(v, str):
             _fail(where, f"expected a string, got {v!r}")
         return v
+    if isinstance(default, dict):
+        if not isinstance(v, dict):
+            _fail(where, f"expected a mapping, got {v!r}")
+        return dict(v)
     if isinstance(default, tuple):
         if not isinstance(v, (list, tuple)) or len(v) != len(default) or \
                 not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
@@ -224,7 +233,7 @@ def _build(cls, d: Any, where: str):
     defaults = {f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory()) for f in fields(cls)}
     kw = {}
     for k, v in d.items():
-        if dataclasses.is_dataclass(defaults[k]):
+        if dataclasses.is_dataclass(defaults[k]) and not isinstance(defaults[k], type):
             kw[k] = _build(type(defaults[k]), v, f"{where}.{k}")
         else:
             kw[k] = _coerce(f"{where}.{k}", defaults[k], v)

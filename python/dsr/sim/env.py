@@ -74,9 +74,9 @@ class DexEnv:
         self.substeps = cfg.physics.substeps
         self.dt = cfg.physics.policy_dt
         if model is None:
-            from dsr.sim.scene import build_scene
+            from dsr.sim.scene import build_scene, contact_settings_from_dict
 
-            model, index = build_scene(cfg.task)
+            model, index = build_scene(cfg.task, contact=contact_settings_from_dict(cfg.contact, "sim.contact"))
         self.model = copy.copy(model)
         self.model.opt.timestep = self.dt / self.substeps
         self.index = index
