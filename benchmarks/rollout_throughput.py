@@ -6,8 +6,10 @@ For N in {64, 256, 1024}, threads in {1, 2} and two contact regimes:
 - bound: ``mujoco.rollout`` alone on the same model, N, threads and contact regime, from the state the env run
   started its timed window in, replaying the controls the env sent (recorded), in one call of 6 K steps; its
   physics steps/s divided by the 6 substeps is the policy steps/s the physics allows;
-- ratio = env / bound (goal >= 0.90); and, load-robust, the in-run fraction: the share of the env's timed
-  window spent inside mujoco.rollout (the pipeline's cost on top of physics, measured in the same window).
+- ratio = env / bound (goal >= 0.90), from wall-clock time; and two load-robust variants: the in-run fraction
+  (the share of the env's timed window spent inside mujoco.rollout, measured in the same window) and the CPU
+  ratio (process CPU time of the bound window / of the env window, same work; with 2 threads it compares total
+  CPU work, not wall time).
 Regimes: "free" (the hand moves through free space above the table, no contacts) and "grasp" (the bottle demo
 from its closest hand-object approach on: the hand closes on the can, in contact). Domain randomization is off
 (one shared model in both measurements). Every figure is the best of ``--repeats`` timed windows.
@@ -17,7 +19,6 @@ Usage: PYTHONPATH=python python benchmarks/rollout_throughput.py [--steps 20] [-
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 
@@ -73,17 +74,19 @@ def measure(model, index, refs, n: int, nthread: int, steps: int, warmup: int, r
     for _ in range(warmup):
         env.step(act())
     best_env, best_bound, contacts, fractions = 0.0, 0.0, [], []
+    cpu_env, cpu_bound = np.inf, np.inf  # process CPU seconds (all threads) per window: robust to other load
     be = env.backend
     for _ in range(repeats):  # env and bound windows alternate, so that a load change hits both
         state0 = be._state.copy()
         ctrls = np.empty((steps, n, env.substeps, env.model.nu))
         actions = [act() for _ in range(steps)]
         r0 = be.rollout_seconds
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         for k, a in enumerate(actions):
             obs, *_ = env.step(a)
             ctrls[k] = env.ctrl
         dt_env = time.perf_counter() - t0
+        cpu_env = min(cpu_env, time.process_time() - c0)
         fractions.append((be.rollout_seconds - r0) / dt_env)
         contacts.append(float(obs["b"].sum(axis=1).mean()))
         best_env = max(best_env, n * steps / dt_env)
@@ -96,16 +99,17 @@ def measure(model, index, refs, n: int, nthread: int, steps: int, warmup: int, r
             datas = [mujoco.MjData(env.model) for _ in range(max(1, nthread))]
             models = [env.model] * n
             warm = np.zeros((n, env.model.nv))
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             pool.rollout(models, datas, initial_state=state0, control=ctrl,
                          control_spec=mujoco.mjtState.mjSTATE_CTRL.value, skip_checks=True, nstep=S,
                          initial_warmstart=warm, state=out_state, sensordata=out_sens, chunk_size=be._chunk_size)
             dt_phys = time.perf_counter() - t0
+            cpu_bound = min(cpu_bound, time.process_time() - c0)
         best_bound = max(best_bound, n * S / dt_phys / env.substeps)
     env.close()
     return {"env_steps_per_s": best_env, "bound_steps_per_s": best_bound, "ratio": best_env / best_bound,
             "physics_steps_per_s": best_bound * 6, "mean_active_zones": float(np.mean(contacts)),
-            "in_rollout_fraction": float(np.max(fractions))}
+            "in_rollout_fraction": float(np.max(fractions)), "cpu_ratio": float(cpu_bound / cpu_env)}
 
 
 def main(argv=None):
@@ -120,7 +124,7 @@ def main(argv=None):
     model, index = build_scene("bottle")
     regimes = {"free": [free_reference()], "grasp": [grasp_reference(s) for s in range(4)]}
     print(f"# load average before: {os.getloadavg()}, cpus: {os.cpu_count()}, mujoco {mujoco.__version__}")
-    print(f"{'regime':6} {'N':>5} {'thr':>3} {'env/s':>9} {'bound/s':>9} {'ratio':>6} {'phys/s':>9} {'zones':>5} {'in-rollout':>10}")
+    print(f"{'regime':6} {'N':>5} {'thr':>3} {'env/s':>9} {'bound/s':>9} {'ratio':>6} {'phys/s':>9} {'zones':>5} {'in-rollout':>10} {'cpu ratio':>9}")
     rows = []
     for regime, refs in regimes.items():
         for n in args.sizes:
@@ -130,7 +134,7 @@ def main(argv=None):
                 rows.append(r)
                 print(f"{regime:6} {n:5d} {thr:3d} {r['env_steps_per_s']:9.0f} {r['bound_steps_per_s']:9.0f} "
                       f"{r['ratio']:6.3f} {r['physics_steps_per_s']:9.0f} {r['mean_active_zones']:5.2f} "
-                      f"{r['in_rollout_fraction']:10.3f}", flush=True)
+                      f"{r['in_rollout_fraction']:10.3f} {r['cpu_ratio']:9.3f}", flush=True)
     print(f"# load average after: {os.getloadavg()}")
     if args.json:
         from dsr.io_utils import atomic_write_json

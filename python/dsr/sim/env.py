@@ -28,7 +28,7 @@ Observation blocks (``observe()``, all float64 (N, .)):
 from __future__ import annotations
 
 import copy
-from typing import Callable, Sequence
+from typing import Callable
 
 import numpy as np
 
