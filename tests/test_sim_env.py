@@ -322,3 +322,32 @@ def test_rslrl_adapter_groups_and_one_ppo_iteration(tmp_path):
         a = runner.get_inference_policy("cpu")(venv.get_observations())
     assert tuple(a.shape) == (4, 18) and torch.isfinite(a).all()
     venv.env.close()
+
+
+def test_rslrl_distillation_uses_the_student_and_teacher_groups(tmp_path):
+    torch = pytest.importorskip("torch")
+    from rsl_rl.runners import DistillationRunner
+
+    from dsr.sim.rslrl import RslRlVecEnv
+
+    venv = RslRlVecEnv(make_env(2))
+    cfg = {
+        "num_steps_per_env": 3, "save_interval": 1000,
+        "obs_groups": {"student": ["student"], "teacher": ["teacher"]},
+        "student": {"class_name": "MLPModel", "hidden_dims": [16], "obs_normalization": True,
+                    "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 0.1}},
+        "teacher": {"class_name": "MLPModel", "hidden_dims": [16], "obs_normalization": True,
+                    "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 0.1}},
+        "algorithm": {"class_name": "Distillation", "num_learning_epochs": 1, "gradient_length": 3,
+                      "learning_rate": 1e-3, "loss_type": "mse"},
+        "logger": "tensorboard",
+    }
+    runner = DistillationRunner(venv, cfg, log_dir=str(tmp_path), device="cpu")
+    runner.alg.teacher_loaded = True  # an untrained teacher is enough to exercise the data path
+    runner.learn(1)
+    with torch.inference_mode():
+        a = runner.get_inference_policy("cpu")(venv.get_observations())
+    assert tuple(a.shape) == (2, 18) and torch.isfinite(a).all()
+    with pytest.raises(ValueError, match="groups"):
+        RslRlVecEnv(venv.env, groups=("actor", "bogus"))
+    venv.env.close()
