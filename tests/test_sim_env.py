@@ -351,3 +351,26 @@ def test_rslrl_distillation_uses_the_student_and_teacher_groups(tmp_path):
     with pytest.raises(ValueError, match="groups"):
         RslRlVecEnv(venv.env, groups=("actor", "bogus"))
     venv.env.close()
+
+
+def test_contact_blocks_equal_the_scene_reading_in_a_grasp():
+    """b and f are dsr.sim.scene.read_contacts of the last substep's sensors (with the env's threshold/scale),
+    and a retargeted grasp of the can does touch it."""
+    from dsr.sim.reference import ReferenceBank
+    from dsr.sim.scene import read_contacts
+
+    x = to_features(make_demo("bottle", yaw=0.0, seed=0))
+    bank = ReferenceBank(1)
+    bank.assign([0], [x])
+    g = int(np.argmin(np.linalg.norm(bank.tips_world[0].reshape(-1, 4, 3).mean(axis=1) - bank.object_pos[0], axis=1)))
+    env = make_env(2, "kinematic_retargeting", dr=False, refs=[x[max(0, g - 5):]] * 2)
+    touched = 0.0
+    for _ in range(10):
+        obs, *_ = env.step(None)
+        touched = max(touched, obs["b"].sum(axis=1).min())
+    oc = env.cfg.observation
+    b, f = read_contacts(env.backend.sensordata(), env.index, force_scale=oc.force_scale, threshold=oc.contact_threshold)
+    np.testing.assert_array_equal(obs["b"], b)
+    np.testing.assert_allclose(obs["f"], f, atol=1e-15)
+    assert touched >= 1
+    env.close()
