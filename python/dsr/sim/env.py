@@ -32,7 +32,7 @@ from typing import Callable
 
 import numpy as np
 
-from dsr import kernels
+from dsr import _core, kernels
 from dsr.kernels.arm import ArmKinematics
 from dsr.kernels.hand import HandKinematics
 from dsr.kernels.quintic import QuinticInterpolator, quintic_positions
@@ -93,6 +93,10 @@ class DexEnv:
         self.num_actions = self.action.dim
         self.interp = QuinticInterpolator(n, 15, self.dt, self.substeps)
         self.reward_fn = TeacherReward()
+        self._reward_total, self._reward_terms = np.empty(n), np.empty((n, 6))
+        act = lay.actuator_ids  # as slices when consecutive (the scenes' case): a strided copy, not a scatter
+        as_slice = lambda ids: slice(int(ids[0]), int(ids[-1]) + 1) if np.all(np.diff(ids) == 1) else ids  # noqa: E731
+        self._act_arm, self._act_hand = as_slice(act[:7]), as_slice(act[7:])
         self.randomizer = DomainRandomizer(cfg.randomization, self.model, lay, n)
         self.rng = np.random.default_rng(cfg.seed)
         self.refs = ReferenceBank(n)
@@ -249,9 +253,8 @@ class DexEnv:
                 self.arm_warm = np.ascontiguousarray(targets.arm_q)
             if targets.hand_q is not None:
                 hand_ctrl = qp.pos[:, :, 7:]
-        act = self.layout.actuator_ids
-        self.ctrl[:, :, act[:7]] = arm_ctrl
-        self.ctrl[:, :, act[7:]] = hand_ctrl
+        self.ctrl[:, :, self._act_arm] = arm_ctrl
+        self.ctrl[:, :, self._act_hand] = hand_ctrl
         self.joint_target[:, :7] = arm_ctrl[:, -1]
         self.joint_target[:, 7:] = hand_ctrl[:, -1]
 
@@ -274,15 +277,24 @@ class DexEnv:
         diverged = self.backend.diverged().copy()
         st = self._compute_state(fr)
         bad = diverged | ~np.isfinite(st["check"])
-        reward, terms, _ = self.reward_fn.compute(
-            object_pos=st["obj_pos"], object_quat_wxyz=st["obj_quat"], ref_object_pos=fr["object_pos"],
-            ref_object_quat_wxyz=fr["object_quat"], fingertip_pos=st["tips_world"].reshape(n, 4, 3),
-            ref_fingertip_pos=fr["tips_world"].reshape(n, 4, 3), wrist_pos=st["wrist_pos"],
-            wrist_quat_wxyz=st["wrist_quat"], ref_wrist_pos=fr["wrist_pos"], ref_wrist_quat_wxyz=fr["wrist_quat"],
-            palm_pos=st["palm"], object_center=st["obj_center"], object_radius=st["obj_radius"],
-            contact=st["b"], hand_contact_forces=st["hand_forces"],
-            arm_contact_forces=st["arm_forces"], joint_vel=st["joint_vel"], latch=self.latch) \
-            if not bad.any() else self._reward_masked(st, fr, bad)
+        if bad.any():
+            reward, terms, _ = self._reward_masked(st, fr, bad)
+        else:
+            # the C++ kernel directly: every array here is already float64, C-contiguous, (N, ...) (the wrapper's
+            # coercion of 17 arguments costs as much as the kernel at small N); the binding still checks them
+            reward, terms = self._reward_total, self._reward_terms
+            c = np.ascontiguousarray  # a no-op for the arrays that already are
+            _core.teacher_reward(
+                self.reward_fn._core_params, object_pos=c(st["obj_pos"]), object_quat_wxyz=c(st["obj_quat"]),
+                ref_object_pos=c(fr["object_pos"]), ref_object_quat_wxyz=c(fr["object_quat"]),
+                fingertip_pos=c(st["tips_world"]).reshape(n, 4, 3),
+                ref_fingertip_pos=c(fr["tips_world"]).reshape(n, 4, 3), wrist_pos=c(st["wrist_pos"]),
+                wrist_quat_wxyz=c(st["wrist_quat"]), ref_wrist_pos=c(fr["wrist_pos"]),
+                ref_wrist_quat_wxyz=c(fr["wrist_quat"]), palm_pos=c(st["palm"]), object_center=c(st["obj_center"]),
+                object_radius=c(st["obj_radius"]), contact=c(st["b"]), hand_contact_forces=c(st["hand_forces"]),
+                arm_contact_forces=c(st["arm_forces"]), joint_vel=c(st["joint_vel"]), latch=self.latch,
+                total=reward, terms=terms)
+            reward, terms = reward.copy(), terms.copy()
         reward = np.where(bad, 0.0, reward)
         self.episode_return += reward
         time_outs = (self.t >= self.episode_length()) & ~bad
