@@ -320,11 +320,12 @@ class DexEnv:
             self._compute_state(self.refs.frame(self.t + 1), ids_only=ids)
         obs = self.observe()
         info = {"time_outs": time_outs, "terminated": terminated, "success": success, "diverged": bad,
-                "num_diverged": int(bad.sum()), "warnings": int(np.sum(getattr(self.backend, "last_warnings", 0))), "reward_terms": terms, "episode_return": ep_ret}
+                "num_diverged": int(bad.sum()), "warnings": int(np.sum(getattr(self.backend, "last_warnings", 0))),
+                "reward_terms": terms, "episode_return": ep_ret}
         return obs, reward, done, info
 
     def _reward_masked(self, st, fr, bad):
-        """The reward with the diverged rows replaced by a harmless copy of a good row (or zeros)."""
+        """The reward of the good rows only (diverged rows get 0 and keep their latch: they are reset anyway)."""
         n = self.num_envs
         good = np.flatnonzero(~bad)
         reward, terms = np.zeros(n), np.zeros((n, 6))
@@ -405,7 +406,8 @@ class DexEnv:
             self._pending_history_fill = np.zeros(0, np.int64)
         return {"obj_pos": obj_pos, "obj_quat": obj_quat, "tips_world": tips_world, "wrist_pos": wrist_pos,
                 "wrist_quat": wrist_quat, "palm": palm, "obj_center": obj_center,
-                "obj_radius": lay.object_radius * scale, "b": b, "forces": forces, "arm_forces": arm_forces, "hand_forces": hand_forces,
+                "obj_radius": lay.object_radius * scale, "b": b, "forces": forces, "arm_forces": arm_forces,
+                "hand_forces": hand_forces,
                 "joint_vel": joint_vel, "obj_vel": obj_vel, "check": check}
 
     def history(self) -> np.ndarray:
