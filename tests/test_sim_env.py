@@ -277,6 +277,15 @@ def test_yaml_configs_load(tmp_path):
         load_sim_config(bad)
 
 
+def test_resolved_config_round_trips(tmp_path):
+    from dsr.sim.config import save_sim_config, sim_config_to_dict
+
+    cfg = load_sim_config(task="book", num_envs=3, action={"representation": "object_centric", "alpha": 0.5},
+                          randomization={"object_mass": [0.2, 0.3]}, contact={"cone": "elliptic"})
+    path = save_sim_config(cfg, tmp_path / "run" / "sim.yaml")
+    assert sim_config_to_dict(load_sim_config(path)) == sim_config_to_dict(cfg)
+
+
 def test_reference_bank_decodes_the_feature_layout():
     x = handmade_reference(10)
     bank = ReferenceBank(2)

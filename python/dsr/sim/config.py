@@ -15,6 +15,7 @@ from typing import Any
 __all__ = [
     "ACTION_REPRESENTATIONS", "KNOWN_TASKS", "Range", "PhysicsConfig", "ActionConfig", "ObservationConfig",
     "RandomizationConfig", "SimConfig", "load_sim_config", "sim_config_from_dict", "sim_config_to_dict",
+    "save_sim_config",
 ]
 
 #: The six action representations of App. D (``kinematic_retargeting`` has no policy: zero-dimensional action).
@@ -278,3 +279,13 @@ def sim_config_to_dict(cfg: SimConfig) -> dict:
         return x
 
     return conv(dataclasses.asdict(cfg))
+
+
+def save_sim_config(cfg: SimConfig, path: str | Path) -> Path:
+    """Writes the resolved config as YAML (atomically), loadable with ``load_sim_config(path)``."""
+    import yaml
+
+    from dsr.io_utils import atomic_write_text
+
+    text = "# resolved dsr.sim.config.SimConfig\n" + yaml.safe_dump({"sim": sim_config_to_dict(cfg)}, sort_keys=False)
+    return atomic_write_text(path, text)
