@@ -19,6 +19,12 @@ from dsr.sim.scene import build_scene
 _SCENES: dict = {}
 
 
+@pytest.fixture(autouse=True)
+def _in_tmp_dir(tmp_path, monkeypatch):
+    """MuJoCo appends its warnings (the divergence tests provoke some) to MUJOCO_LOG.TXT in the working dir."""
+    monkeypatch.chdir(tmp_path)
+
+
 def scene(task="bottle"):
     if task not in _SCENES:
         _SCENES[task] = build_scene(task)
