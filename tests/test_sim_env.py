@@ -55,9 +55,10 @@ def handmade_reference(num_frames: int = 40, shift=(0.0, 0.0)) -> np.ndarray:
     return x
 
 
-def make_env(n=4, representation="task_residual", task="bottle", dr=True, seed=0, nthread=0, refs=None, **kw):
+def make_env(n=4, representation="task_residual", task="bottle", dr=True, seed=0, nthread=0, refs=None,
+             randomization=None, **kw):
     cfg = load_sim_config(task=task, num_envs=n, seed=seed, action={"representation": representation},
-                          randomization={"enabled": dr}, physics={"nthread": nthread}, **kw)
+                          randomization={"enabled": dr, **(randomization or {})}, physics={"nthread": nthread}, **kw)
     refs = refs if refs is not None else [handmade_reference(40, (0.01 * i, 0.0)) for i in range(n)]
     model, index = scene(task)
     return DexEnv(cfg, refs, model=model, index=index)
@@ -240,6 +241,31 @@ def test_randomized_parameters_stay_in_table9_ranges():
     for name, (lo, hi) in table9.items():
         v = env.randomizer.params[name]
         assert v.min() >= lo and v.max() <= hi, name
+    env.close()
+
+
+def test_each_instance_steps_with_its_own_randomized_model():
+    """Identical references and actions: with randomization the instances' physics differ, without it they do
+    not (the rollout gets the per-instance model list)."""
+    ref = [handmade_reference(40)] * 3
+    for dr in (False, True):
+        env = make_env(3, "kinematic_retargeting", dr=dr, refs=ref)
+        for _ in range(5):
+            env.step(None)
+        q = env.backend.qpos()
+        same = np.array_equal(q[0], q[1]) and np.array_equal(q[1], q[2])
+        assert same == (not dr)
+        env.close()
+
+
+def test_restitution_mapping_is_opt_in():
+    env = make_env(2, randomization={"restitution_via_damping": True})
+    m0, p = env.backend.instance_model(0), env.randomizer.params
+    g = env.layout.object_geom_ids
+    np.testing.assert_allclose(m0.geom_solref[g, 1], 1.0 - 0.5 * p["object_restitution"][0])
+    env.close()
+    env = make_env(2)
+    np.testing.assert_array_equal(env.backend.instance_model(0).geom_solref, env.model.geom_solref)
     env.close()
 
 
