@@ -27,6 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
     data_sub = data.add_subparsers(dest="data_command", required=True)
     commands.register(data_sub)
     calibrate_commands.register(data_sub)
+
+    from dsr.prior import commands as prior_commands
+    prior_commands.register(sub)
     return parser
 
 

@@ -1,0 +1,142 @@
+"""``dsr prior train|sample|eval|bank``."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from dsr.prior import METHODS
+
+
+def _methods(s: str):
+    ms = list(METHODS) if s == "all" else s.split(",")
+    for m in ms:
+        if m not in METHODS:
+            raise argparse.ArgumentTypeError(f"unknown method {m!r}; choose from {', '.join(METHODS)} or all")
+    return ms
+
+
+def _train(args) -> int:
+    import numpy as np
+
+    from dsr.io_utils import atomic_write_json
+    from dsr.prior.config import load_config
+    from dsr.prior.dataset import load_augmented
+    from dsr.prior.text import embed_texts
+    from dsr.prior.train import train_method
+
+    cfg = load_config(args.config)
+    if args.epochs is not None:
+        cfg.train.epochs = args.epochs
+    if args.seed is not None:
+        cfg.train.seed = args.seed
+    cfg.validate()
+    t0 = time.perf_counter()
+    data = load_augmented(args.data, cfg.train.max_per_task)
+    texts = sorted(set(data.texts))
+    table = dict(zip(texts, embed_texts(texts)))
+    t_data = time.perf_counter() - t0
+    print(f"data: {len(data)} trajectories, {len(texts)} tasks, T={data.x.shape[1]} ({t_data:.1f} s incl. text encoder)")
+    times = {}
+    for m in args.methods:
+        t = time.perf_counter()
+        train_method(m, cfg, data, args.out, table, device=args.device, resume=not args.restart,
+                     progress=not args.no_progress)
+        times[m] = time.perf_counter() - t
+    total = time.perf_counter() - t0
+    atomic_write_json(Path(args.out) / f"train_times_{'_'.join(args.methods)}.json",
+                      {"methods_s": times, "data_and_text_s": t_data, "total_s": total, "profile": cfg.profile,
+                       "num_trajectories": len(data)})
+    print("training times: " + ", ".join(f"{m} {s:.1f} s" for m, s in times.items()) + f"; total {total:.1f} s")
+    return 0
+
+
+def _sample(args) -> int:
+    import numpy as np
+
+    from dsr.data.io import save_shard
+    from dsr.prior.api import Prior
+    from dsr.prior.metrics import nominal_o0, sweep_o0
+
+    prior = Prior.load(args.checkpoint, device=args.device)
+    task = args.task
+    text = next((t for t, n in prior.task_names.items() if n == task), task)
+    o0 = np.repeat(nominal_o0(prior.task_names.get(text, task))[None], args.num, axis=0)
+    t = time.perf_counter()
+    x = prior.sample(text, o0, seed=args.seed, steps=args.steps, solver=args.solver)
+    dt = time.perf_counter() - t
+    trajs = prior.to_trajectories(x, text)
+    save_shard(args.out, trajs, {"prior": prior.method, "checkpoint": str(args.checkpoint), "task_text": text,
+                                 "o0": o0, "seed": args.seed})
+    print(f"sampled {args.num} '{text}' trajectories with {prior.method} in {dt:.2f} s -> {args.out}")
+    return 0
+
+
+def _bank(args) -> int:
+    from dsr.prior.bank import generate_bank
+
+    path = generate_bank(args.checkpoint, args.out, args.num, args.task, seed=args.seed, device=args.device,
+                         d_range_m=args.d_range, yaw_range_deg=args.yaw_range)
+    print(f"wrote a bank of {args.num} references -> {path}")
+    return 0
+
+
+def _eval(args) -> int:
+    from dsr.prior.report import run_evaluation
+
+    run_evaluation(args.runs, args.out, methods=args.methods, xy_step_cm=args.xy_step_cm, yaw_step_deg=args.yaw_step_deg,
+                   grid=args.grid, seed=args.seed, device=args.device, images=args.images)
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add the ``prior`` command group to ``dsr``'s subparsers."""
+    p = subparsers.add_parser("prior", help="motion priors: HOI-MMFP, TC-VAE, DiT-Full (train, sample, eval, bank)")
+    sub = p.add_subparsers(dest="prior_command", required=True)
+
+    t = sub.add_parser("train", help="train priors on the augmented data (resumes an interrupted run)")
+    t.add_argument("--data", default="data", help="data root holding augmented/ (default: data)")
+    t.add_argument("--out", default="runs/prior", help="run folder; one sub-folder per method (default runs/prior)")
+    t.add_argument("--config", default="cpu", help="profile name (cpu, paper) or YAML path (default cpu)")
+    t.add_argument("--methods", type=_methods, default=list(METHODS), help="comma list of mmfp,tcvae,ditfull or all")
+    t.add_argument("--epochs", type=int, default=None, help="override train.epochs")
+    t.add_argument("--seed", type=int, default=None, help="override train.seed")
+    t.add_argument("--device", default="cpu")
+    t.add_argument("--restart", action="store_true", help="ignore an existing checkpoint and start over")
+    t.add_argument("--no-progress", action="store_true", help="no progress bars")
+    t.set_defaults(func=_train)
+
+    s = sub.add_parser("sample", help="sample N trajectories for a task at its nominal object pose")
+    s.add_argument("checkpoint")
+    s.add_argument("--task", required=True, help="task name (bottle, hammer, ...) or task text")
+    s.add_argument("--num", type=int, default=8)
+    s.add_argument("--out", required=True, help="output shard .npz")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--steps", type=int, default=None)
+    s.add_argument("--solver", choices=("heun", "euler"), default=None)
+    s.add_argument("--device", default="cpu")
+    s.set_defaults(func=_sample)
+
+    b = sub.add_parser("bank", help="write M references with their o0 (random object x, y, yaw) for the RL stage")
+    b.add_argument("checkpoint")
+    b.add_argument("--task", required=True)
+    b.add_argument("--num", type=int, default=1024)
+    b.add_argument("--out", required=True, help="output .npz")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--d-range", type=float, default=0.20, help="object x, y offsets ~ U(-d, d) [m]")
+    b.add_argument("--yaw-range", type=float, default=30.0, help="object yaw offsets ~ U(-a, a) [deg]")
+    b.add_argument("--device", default="cpu")
+    b.set_defaults(func=_bank)
+
+    e = sub.add_parser("eval", help="Table 1 (left), jerk, Fig. 3/8-style plots for trained runs")
+    e.add_argument("runs", help="run folder of `dsr prior train` (holds <method>/checkpoint.pt)")
+    e.add_argument("--out", default=None, help="folder for the markdown/json results (default: <runs>/eval)")
+    e.add_argument("--methods", type=_methods, default=list(METHODS))
+    e.add_argument("--xy-step-cm", type=float, default=1.0, help="x, y sweep step [cm] over +/-20 cm")
+    e.add_argument("--yaw-step-deg", type=float, default=5.0, help="yaw sweep step [deg] over +/-30 deg")
+    e.add_argument("--grid", action="store_true", help="full x-y-yaw grid instead of one-axis sweeps")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--device", default="cpu")
+    e.add_argument("--images", default=None, help="folder for the PNG figures (default: <out>)")
+    e.set_defaults(func=_eval)

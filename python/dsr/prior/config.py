@@ -1,0 +1,162 @@
+"""Typed configuration of the motion priors. YAML files (configs/prior/<profile>.yaml) may set any field; unknown
+keys are rejected with the dotted key named in the error. The resolved config is saved next to every run and inside
+every checkpoint."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+__all__ = ["ModelConfig", "AEConfig", "TCVAEConfig", "TrainConfig", "SampleConfig", "PriorConfig", "load_config",
+           "config_from_dict", "config_diff", "CONFIG_DIR"]
+
+CONFIG_DIR = Path(__file__).resolve().parents[3] / "configs" / "prior"
+
+
+@dataclass
+class ModelConfig:
+    """Shared backbone (App. B.1) and the networks' sizes."""
+    num_frames: int = 220        #: T
+    feature_dim: int = 93        #: D
+    text_dim: int = 384          #: dim of u (all-MiniLM-L6-v2)
+    o0_dim: int = 9              #: initial object pose: position 3 + rot6d 6
+    d_model: int = 256           #: d_h
+    num_heads: int = 4
+    num_layers: int = 3          #: Transformer / DiT layers of every network
+    mlp_ratio: float = 4.0
+    dropout: float = 0.1         #: AE / VAE Transformers (the DiT blocks have none, as in DiT)
+    latent_dim: int = 16         #: z* (HOI-MMFP) and h (TC-VAE)
+    time_embed_dim: int = 256    #: sinusoidal time embedding size
+    time_scale: float = 1000.0   #: s in [0, 1] is scaled by this before the sinusoids
+    frame_patch: int = 1         #: frames per sequence token; 1 = one token per time step (the paper)
+
+
+@dataclass
+class AEConfig:
+    """HOI-MMFP stage 1 loss: L_recon + eta L_norm + delta L_smooth, alpha ~ U(alpha_min, alpha_max)."""
+    eta: float = 1e-3
+    delta: float = 1e-2
+    alpha_min: float = -0.4
+    alpha_max: float = 1.4
+
+
+@dataclass
+class TCVAEConfig:
+    beta: float = 8.0            #: KL weight (Noseworthy et al.)
+    alpha: float = 0.05          #: weight of the adversarial term -alpha L_aux (tuned on validation in the paper)
+    aux_hidden: int = 256        #: width of the 3-layer auxiliary MLP f_W
+
+
+@dataclass
+class TrainConfig:
+    epochs: int = 1000           #: epochs of every method (HOI-MMFP: of each stage)
+    flow_epochs: int | None = None  #: HOI-MMFP stage 2 epochs; None: ``epochs``
+    batch_size: int = 256
+    lr: float = 3e-4
+    weight_decay: float = 1e-4
+    grad_clip: float = 1.0
+    val_fraction: float = 0.05   #: the 95/5 split
+    seed: int = 0
+    bf16: bool = True            #: bf16 autocast on GPU (ignored on CPU)
+    max_per_task: int | None = None  #: use at most this many trajectories per task (None: all)
+    checkpoint_every: int = 10   #: epochs between checkpoints (and always at the end of a stage)
+    num_threads: int | None = None  #: torch CPU threads (None: torch's default)
+
+
+@dataclass
+class SampleConfig:
+    steps: int = 50
+    solver: str = "heun"         #: "heun" or "euler"
+
+
+@dataclass
+class PriorConfig:
+    profile: str = "paper"
+    model: ModelConfig = field(default_factory=ModelConfig)
+    ae: AEConfig = field(default_factory=AEConfig)
+    tcvae: TCVAEConfig = field(default_factory=TCVAEConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    sample: SampleConfig = field(default_factory=SampleConfig)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def validate(self) -> "PriorConfig":
+        m = self.model
+        if m.d_model % m.num_heads:
+            raise ValueError(f"model.d_model ({m.d_model}) must be divisible by model.num_heads ({m.num_heads})")
+        if m.frame_patch < 1 or m.num_frames % m.frame_patch:
+            raise ValueError(f"model.frame_patch ({m.frame_patch}) must divide model.num_frames ({m.num_frames})")
+        if self.sample.solver not in ("heun", "euler"):
+            raise ValueError(f"sample.solver: expected 'heun' or 'euler', got {self.sample.solver!r}")
+        if self.sample.steps < 1 or self.train.epochs < 0 or self.train.batch_size < 1:
+            raise ValueError("sample.steps and train.batch_size must be >= 1, train.epochs >= 0")
+        if not 0.0 < self.train.val_fraction < 1.0:
+            raise ValueError(f"train.val_fraction: expected in (0, 1), got {self.train.val_fraction}")
+        return self
+
+
+def _build(cls, d, where: str, prefix: str = ""):
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: {prefix or 'config'}: expected a mapping, got {type(d).__name__}")
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(d) - set(known))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {', '.join(repr(prefix + k) for k in unknown)}; "
+                         f"known in {prefix.rstrip('.') or 'the top level'}: {sorted(known)}")
+    default_obj = cls()
+    kw = {}
+    for k, v in d.items():
+        default = getattr(default_obj, k)
+        key = f"{where}: {prefix}{k}"
+        if hasattr(default, "__dataclass_fields__"):
+            kw[k] = _build(type(default), v, where, f"{prefix}{k}.")
+            continue
+        ftype = str(known[k].type)
+        if v is None:
+            if "None" not in ftype:
+                raise ValueError(f"{key}: may not be null")
+        elif isinstance(default, bool) or ftype == "bool":
+            if not isinstance(v, bool):
+                raise ValueError(f"{key}: expected a bool, got {v!r}")
+        elif ftype.startswith("int"):
+            if not isinstance(v, int) or isinstance(v, bool):
+                raise ValueError(f"{key}: expected an int, got {v!r}")
+        elif ftype.startswith("float"):
+            if not isinstance(v, (int, float)) or isinstance(v, bool):
+                raise ValueError(f"{key}: expected a number, got {v!r}")
+            v = float(v)
+        elif ftype.startswith("str") and not isinstance(v, str):
+            raise ValueError(f"{key}: expected a string, got {v!r}")
+        kw[k] = v
+    return cls(**kw)
+
+
+def config_from_dict(d: dict, where: str = "config") -> PriorConfig:
+    return _build(PriorConfig, d, where).validate()
+
+
+def load_config(profile_or_path: str | Path = "cpu") -> PriorConfig:
+    """A profile name ("cpu", "paper": configs/prior/<name>.yaml) or a YAML path -> validated PriorConfig."""
+    import yaml
+
+    p = Path(profile_or_path)
+    if not p.suffix:
+        p = CONFIG_DIR / f"{profile_or_path}.yaml"
+    if not p.is_file():
+        raise FileNotFoundError(f"prior config {p} not found (profiles: "
+                                f"{sorted(q.stem for q in CONFIG_DIR.glob('*.yaml'))})")
+    with open(p) as f:
+        d = yaml.safe_load(f) or {}
+    return config_from_dict(d, str(p))
+
+
+def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ between two config dicts, as 'key: a != b'."""
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k, "<missing>"), b.get(k, "<missing>")
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += config_diff(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            out.append(f"{prefix}{k}: {va!r} != {vb!r}")
+    return out
