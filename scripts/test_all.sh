@@ -10,7 +10,9 @@ if [ ! -f /usr/include/gtest/gtest.h ]; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libgtest-dev >/dev/null
 fi
 
-echo "== pip install .[test]"
+echo "== pip install torch==2.13.0, then .[test]"
+# torch first, pinned: otherwise resolving the package's torch requirement may pull a multi-GB CUDA build
+python -m pip install -q --disable-pip-version-check torch==2.13.0
 python -m pip install -q --disable-pip-version-check ".[test]"
 
 echo "== C++ core: build and ctest"

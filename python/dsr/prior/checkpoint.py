@@ -15,6 +15,8 @@ __all__ = ["FORMAT", "VERSION", "CheckpointError", "save_checkpoint", "load_chec
 
 FORMAT = "dsr-prior-checkpoint"
 VERSION = 1
+#: config keys that do not change what is trained (a resumed run may change them)
+RUNTIME_KEYS = ("train.num_threads", "train.checkpoint_every")
 _REQUIRED = ("format", "version", "method", "config", "normalizer", "texts", "model")
 
 
@@ -64,7 +66,7 @@ def load_checkpoint(path: str | os.PathLike, method: str | None = None, config=N
     except ValueError as e:
         raise CheckpointError(f"config mismatch between checkpoint and code: {e}") from None
     if config is not None:
-        diff = config_diff(ck["config"], config.to_dict())
+        diff = [d for d in config_diff(ck["config"], config.to_dict()) if d.split(":")[0] not in RUNTIME_KEYS]
         if diff:
             raise CheckpointError(f"{where}: config mismatch between checkpoint and the given config: " + "; ".join(diff))
     ck["cfg"] = cfg

@@ -31,6 +31,8 @@ def _train(args) -> int:
         cfg.train.epochs = args.epochs
     if args.seed is not None:
         cfg.train.seed = args.seed
+    if args.threads is not None:
+        cfg.train.num_threads = args.threads
     cfg.validate()
     t0 = time.perf_counter()
     data = load_augmented(args.data, cfg.train.max_per_task)
@@ -103,6 +105,7 @@ def register(subparsers) -> None:
     t.add_argument("--epochs", type=int, default=None, help="override train.epochs")
     t.add_argument("--seed", type=int, default=None, help="override train.seed")
     t.add_argument("--device", default="cpu")
+    t.add_argument("--threads", type=int, default=None, help="torch CPU threads (train.num_threads)")
     t.add_argument("--restart", action="store_true", help="ignore an existing checkpoint and start over")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
     t.set_defaults(func=_train)

@@ -130,7 +130,8 @@ def train_method(method: str, cfg: PriorConfig, data: PriorData, out_dir: str | 
         st.update({k: ts[k] for k in st})
         g_order.set_state(ts["g_order"])
         g_noise.set_state(ts["g_noise"])
-        torch.set_rng_state(ts["torch_rng"])  # dropout draws from the global generator
+        if "torch_rng" in ts:
+            torch.set_rng_state(ts["torch_rng"])  # dropout draws from the global generator
         opts = make_opts(stages[st["stage"]][0])
         for k, o in opts.items():
             o.load_state_dict(ts["opts"][k])
