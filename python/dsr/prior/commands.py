@@ -88,7 +88,7 @@ def _eval(args) -> int:
     from dsr.prior.report import run_evaluation
 
     run_evaluation(args.runs, args.out, methods=args.methods, xy_step_cm=args.xy_step_cm, yaw_step_deg=args.yaw_step_deg,
-                   grid=args.grid, seed=args.seed, device=args.device, images=args.images)
+                   grid=args.grid, seed=args.seed, device=args.device, images=args.images, data_dir=args.data)
     return 0
 
 
@@ -142,4 +142,5 @@ def register(subparsers) -> None:
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--device", default="cpu")
     e.add_argument("--images", default=None, help="folder for the PNG figures (default: <out>)")
+    e.add_argument("--data", default=None, help="data root: add the augmented data as a reference row")
     e.set_defaults(func=_eval)

@@ -85,7 +85,10 @@ def plot_fig3(results_by_method: dict, task: str, path, num: int = 6) -> None:
             row[0].plot(xi[:, 9], xi[:, 10], color=c, lw=1.0, ls="--")
             row[0].plot(xi[0, 9], xi[0, 10], "s", color=c, ms=5)
             row[1].plot(np.arange(T), xi[:, 2], color=c, lw=1.2)
-        row[0].plot(xi[0, 0], xi[0, 1], "r*", ms=12, label="canonical start")
+        from dsr.data.demos import canonical_start_pose
+
+        p_start = canonical_start_pose()[0]
+        row[0].plot(p_start[0], p_start[1], "r*", ms=12, label="canonical wrist start")
         row[0].set_aspect("equal", adjustable="datalim")
         row[0].set_title(f"{NAMES[m]}: top view (wrist solid, object dashed)")
         row[0].set_xlabel("x [m]"), row[0].set_ylabel("y [m]")
