@@ -71,7 +71,8 @@ def main(argv=None) -> int:
     for n in batches:
         text = next(iter(priors["mmfp"].texts))
         reps = args.repeats * (3 if n == 1 else 1)
-        _time(priors["mmfp"], text, min(n, 8), args.device, 1)  # warm-up
+        for p in priors.values():  # warm-up (first calls at a new shape are slow)
+            _time(p, next(iter(p.texts)), min(n, 256), args.device, 1)
         t = {m: _time(p, next(iter(p.texts)), n, args.device, reps) / n * 1e3 for m, p in priors.items()}
         print(f"| {n} | {t['mmfp']:.3f} | {t['ditfull']:.3f} | {t['ditfull'] / t['mmfp']:.1f}x |", flush=True)
     return 0
