@@ -128,6 +128,12 @@ def test_cli_train_sample_bank_eval(tiny_data, tmp_path, fake_text_cache, capsys
     assert metrics["summary"]["mmfp"]["n"] == 5 * (5 + 5 + 3)
     assert (tmp_path / "eval" / "prior_fig3_trajectories.png").is_file()
     assert (tmp_path / "eval" / "prior_fig8_latent.png").is_file()
+    # the full-grid mode (coarse here) writes the same outputs
+    assert main(["prior", "eval", str(runs), "--methods", "mmfp,tcvae", "--grid", "--xy-step-cm", "20",
+                 "--yaw-step-deg", "30", "--out", str(tmp_path / "eval_grid")]) == 0
+    grid = json.loads((tmp_path / "eval_grid" / "metrics.json").read_text())
+    assert grid["summary"]["tcvae"]["n"] == 5 * 3 * 3 * 3 and "DiT-Full" not in (tmp_path / "eval_grid" / "table1_left.md").read_text()
+    assert (tmp_path / "eval_grid" / "prior_fig3_trajectories.png").is_file()
     # a corrupt checkpoint is reported, not a traceback from deep inside torch
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"\x00" * 64)

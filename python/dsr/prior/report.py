@@ -74,13 +74,16 @@ def plot_fig3(results_by_method: dict, task: str, path, num: int = 6) -> None:
     fig, axs = plt.subplots(len(methods), 3, figsize=(14, 3.6 * len(methods)), squeeze=False)
     for row, m in zip(axs, methods):
         r = results_by_method[m]["per_task"][task]
-        sel = np.where(r["labels"] == "x")[0]
-        sel = sel[np.linspace(0, len(sel) - 1, num).astype(int)]
+        # the x sweep (y = yaw = 0); on a grid, its points with y = yaw = 0
+        sel = np.where((r["offsets"][:, 1] == 0) & (r["offsets"][:, 2] == 0))[0]
+        if len(sel) == 0:
+            sel = np.arange(len(r["offsets"]))
+        sel = np.unique(sel[np.linspace(0, len(sel) - 1, num).astype(int)])
         cmap = plt.get_cmap("viridis")
         T = r["x"].shape[1]
         for i, s in enumerate(sel):
             xi = r["x"][s]
-            c = cmap(i / max(num - 1, 1))
+            c = cmap(i / max(len(sel) - 1, 1))
             row[0].plot(xi[:, 0], xi[:, 1], color=c, lw=1.5)
             row[0].plot(xi[:, 9], xi[:, 10], color=c, lw=1.0, ls="--")
             row[0].plot(xi[0, 9], xi[0, 10], "s", color=c, ms=5)
