@@ -38,8 +38,7 @@ def test_shapes_all_methods(patch):
     assert m.flow(z, torch.rand(3), u, o0).shape == (3, 16)
     xs, zs = m.sample(u, o0, steps=2, return_latent=True)
     assert xs.shape == x.shape and zs.shape == (3, 16)
-    for name in ("mmfp",):
-        assert set(m.ae.loss(x)) == {"loss", "recon", "norm", "smooth"}
+    assert set(m.ae.loss(x)) == {"loss", "recon", "norm", "smooth"}
     v = build_model("tcvae", cfg).eval()
     mu, logvar = v.encode(x)
     assert mu.shape == logvar.shape == (3, 16)

@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dsr.prior.checkpoint import CheckpointError
 from dsr.prior.dataset import Normalizer
 
 __all__ = ["Prior", "o0_from_pose"]

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -18,8 +17,6 @@ def _methods(s: str):
 
 
 def _train(args) -> int:
-    import numpy as np
-
     from dsr.io_utils import atomic_write_json
     from dsr.prior.config import load_config
     from dsr.prior.dataset import load_augmented
@@ -59,7 +56,7 @@ def _sample(args) -> int:
 
     from dsr.data.io import save_shard
     from dsr.prior.api import Prior
-    from dsr.prior.metrics import nominal_o0, sweep_o0
+    from dsr.prior.metrics import nominal_o0
 
     prior = Prior.load(args.checkpoint, device=args.device)
     task = args.task

@@ -198,7 +198,8 @@ def run_evaluation(runs, out=None, methods=METHODS, xy_step_cm=1.0, yaw_step_deg
     atomic_write_json(out / "metrics.json", {"summary": {m: {k: v for k, v in r.items() if k not in ("per_task", "fps")}
                                                          for m, r in table_rows.items()},
                                              "per_task": per_task, "eval_time_s": timing, "sweep": sweep})
-    task = "hammer" if "hammer" in next(iter(results.values()))["per_task"] else next(iter(results.values()))["per_task"].__iter__().__next__()
+    evaluated = list(next(iter(results.values()))["per_task"])
+    task = "hammer" if "hammer" in evaluated else evaluated[0]
     plot_fig3(results, task, images / "prior_fig3_trajectories.png")
     how = plot_fig8(results["mmfp"], images / "prior_fig8_latent.png") if "mmfp" in results else None
     log(table)

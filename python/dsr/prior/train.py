@@ -20,7 +20,7 @@ from dsr.prior.config import PriorConfig
 from dsr.prior.dataset import Normalizer, PriorData, split_indices
 from dsr.prior.models import build_model
 
-__all__ = ["train_method", "prepare_tensors"]
+__all__ = ["train_method", "prepare_tensors", "load_trained"]
 
 
 def prepare_tensors(data: PriorData, norm: Normalizer, text_table: dict, device) -> dict:
