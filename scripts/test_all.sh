@@ -11,6 +11,7 @@ if [ ! -f /usr/include/gtest/gtest.h ]; then
 fi
 
 echo "== pip install torch==2.13.0, then .[test]"
+# torch first, pinned: otherwise resolving the package's torch requirement may pull a multi-GB CUDA build
 python -m pip install -q --disable-pip-version-check torch==2.13.0
 python -m pip install -q --disable-pip-version-check ".[test]"
 
