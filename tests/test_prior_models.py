@@ -195,15 +195,3 @@ def test_config_profiles_and_validation(tmp_path):
         load_config("nonexistent_profile")
 
 
-def test_builtin_profiles_match_the_yaml_files(monkeypatch):
-    import yaml
-
-    from dsr.prior import config as config_mod
-
-    if not config_mod.CONFIG_DIR.is_dir():
-        pytest.skip(f"{config_mod.CONFIG_DIR} absent (installed package): only the built-in profiles exist")
-    for name, d in config_mod.BUILTIN_PROFILES.items():
-        with open(config_mod.CONFIG_DIR / f"{name}.yaml") as f:
-            assert yaml.safe_load(f) == d, name
-    monkeypatch.setattr(config_mod, "CONFIG_DIR", config_mod.CONFIG_DIR / "nowhere")
-    assert load_config("cpu") == config_from_dict(config_mod.BUILTIN_PROFILES["cpu"])

@@ -6,26 +6,12 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
+from dsr.paths import config_dir
+
 __all__ = ["ModelConfig", "AEConfig", "TCVAEConfig", "TrainConfig", "SampleConfig", "PriorConfig", "load_config",
            "config_from_dict", "config_diff", "CONFIG_DIR"]
 
-CONFIG_DIR = Path(__file__).resolve().parents[3] / "configs" / "prior"
-#: The profiles of configs/prior/*.yaml, built in so that an installed package (without the repository's configs/)
-#: has them too; a test keeps the two identical.
-BUILTIN_PROFILES = {
-    "paper": {"profile": "paper",
-              "model": {"d_model": 256, "num_heads": 4, "num_layers": 3, "mlp_ratio": 4.0, "dropout": 0.1,
-                        "latent_dim": 16, "frame_patch": 1},
-              "train": {"epochs": 1000, "batch_size": 256, "lr": 3.0e-4, "weight_decay": 1.0e-4, "grad_clip": 1.0,
-                        "checkpoint_every": 10},
-              "sample": {"steps": 50, "solver": "heun"}},
-    "cpu": {"profile": "cpu",
-            "model": {"d_model": 96, "num_heads": 4, "num_layers": 3, "mlp_ratio": 4.0, "dropout": 0.1,
-                      "latent_dim": 16, "frame_patch": 5},
-            "train": {"epochs": 30, "batch_size": 64, "lr": 1.0e-3, "weight_decay": 1.0e-4, "grad_clip": 1.0,
-                      "checkpoint_every": 5},
-            "sample": {"steps": 50, "solver": "heun"}},
-}
+CONFIG_DIR = config_dir("prior")
 
 
 @dataclass
@@ -158,11 +144,8 @@ def load_config(profile_or_path: str | Path = "cpu") -> PriorConfig:
     p = Path(profile_or_path)
     if not p.suffix:
         p = CONFIG_DIR / f"{profile_or_path}.yaml"
-        if not p.is_file() and str(profile_or_path) in BUILTIN_PROFILES:
-            return config_from_dict(BUILTIN_PROFILES[str(profile_or_path)], f"profile {profile_or_path}")
     if not p.is_file():
-        raise FileNotFoundError(f"prior config {p} not found (profiles: "
-                                f"{sorted(set(BUILTIN_PROFILES) | {q.stem for q in CONFIG_DIR.glob('*.yaml')})})")
+        raise FileNotFoundError(f"prior config {p} not found (profiles: {sorted(q.stem for q in CONFIG_DIR.glob('*.yaml'))})")
     with open(p) as f:
         d = yaml.safe_load(f) or {}
     return config_from_dict(d, str(p))
