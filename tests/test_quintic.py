@@ -249,3 +249,21 @@ def test_output_aliasing_is_rejected():
     buf = np.zeros((4, 5))
     with pytest.raises(ValueError, match="share memory"):
         _core_pos(p0=buf, v1=buf)
+
+
+def test_wrappers_write_into_out():
+    from dsr.kernels.quintic import QuinticPositions, QuinticRotations, quintic_positions, quintic_rotations
+
+    rng = np.random.default_rng(7)
+    n, d = 5, 15
+    p0, v0, p1 = (rng.normal(size=(n, d)) for _ in range(3))
+    out = QuinticPositions(np.empty((n, 6, d)), np.empty((n, 6, d)), np.empty((n, 6, d)), np.empty((n, d)))
+    res = quintic_positions(p0, v0, p1, out=out)
+    assert all(a is b for a, b in zip(res, out))
+    np.testing.assert_array_equal(res.pos, quintic_positions(p0, v0, p1).pos)
+    q0, q1, w0 = rng.normal(size=(n, 4)), rng.normal(size=(n, 4)), rng.normal(size=(n, 3))
+    rout = QuinticRotations(np.empty((n, 6, 4)), np.empty((n, 6, 3)), np.empty((n, 3)))
+    rres = quintic_rotations(q0, w0, q1, out=rout)
+    assert all(a is b for a, b in zip(rres, rout))
+    with pytest.raises(ValueError, match="out.pos"):
+        quintic_positions(p0, v0, p1, out=QuinticPositions(np.empty((n, 5, d)), *out[1:]))

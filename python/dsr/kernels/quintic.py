@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from dsr import _core
-from dsr.kernels._common import as_batch
+from dsr.kernels._common import as_batch, prepare_out
 
 __all__ = ["QuinticPositions", "QuinticRotations", "QuinticSamples", "quintic_positions", "quintic_rotations", "QuinticInterpolator"]
 
@@ -42,8 +42,10 @@ def _positive_int(x, name: str) -> int:
     return int(x)
 
 
-def quintic_positions(p0, v0, p1, duration: float = 0.05, substeps: int = 6) -> QuinticPositions:
-    """p0 (N, D) start, v0 (N, D) start velocity, p1 (N, D) target -> QuinticPositions."""
+def quintic_positions(p0, v0, p1, duration: float = 0.05, substeps: int = 6,
+                      out: QuinticPositions | None = None) -> QuinticPositions:
+    """p0 (N, D) start, v0 (N, D) start velocity, p1 (N, D) target -> QuinticPositions (written into ``out`` when
+    given: preallocated arrays of the documented shapes)."""
     substeps = _positive_int(substeps, "substeps")
     a = np.asarray(p0)
     if a.ndim != 2:
@@ -52,20 +54,26 @@ def quintic_positions(p0, v0, p1, duration: float = 0.05, substeps: int = 6) -> 
     a, _ = as_batch(a, "p0", (dim,))
     v, _ = as_batch(v0, "v0", (dim,), n=n)
     b, _ = as_batch(p1, "p1", (dim,), n=n)
-    pos, vel, acc = (np.empty((n, substeps, dim)) for _ in range(3))
-    v1 = np.empty((n, dim))
+    o = out if out is not None else QuinticPositions(None, None, None, None)
+    pos, vel, acc = (prepare_out(x, f"out.{name}", (n, substeps, dim)) for x, name in zip(o[:3], ("pos", "vel", "acc")))
+    v1 = prepare_out(o.v1, "out.v1", (n, dim))
     _core.quintic_positions(a, v, b, float(duration), substeps, pos, vel, v1, acc)
     return QuinticPositions(pos, vel, acc, v1)
 
 
-def quintic_rotations(q0_wxyz, w0, q1_wxyz, duration: float = 0.05, substeps: int = 6) -> QuinticRotations:
-    """q0_wxyz (N, 4) start, w0 (N, 3) start body angular velocity (rad/s), q1_wxyz (N, 4) target -> QuinticRotations."""
+def quintic_rotations(q0_wxyz, w0, q1_wxyz, duration: float = 0.05, substeps: int = 6,
+                      out: QuinticRotations | None = None) -> QuinticRotations:
+    """q0_wxyz (N, 4) start, w0 (N, 3) start body angular velocity (rad/s), q1_wxyz (N, 4) target ->
+    QuinticRotations (written into ``out`` when given)."""
     substeps = _positive_int(substeps, "substeps")
     q0, _ = as_batch(q0_wxyz, "q0_wxyz", (4,))
     n = q0.shape[0]
     w, _ = as_batch(w0, "w0", (3,), n=n)
     q1, _ = as_batch(q1_wxyz, "q1_wxyz", (4,), n=n)
-    quat, ang_vel, w1 = np.empty((n, substeps, 4)), np.empty((n, substeps, 3)), np.empty((n, 3))
+    o = out if out is not None else QuinticRotations(None, None, None)
+    quat = prepare_out(o.quat_wxyz, "out.quat_wxyz", (n, substeps, 4))
+    ang_vel = prepare_out(o.ang_vel, "out.ang_vel", (n, substeps, 3))
+    w1 = prepare_out(o.w1, "out.w1", (n, 3))
     _core.quintic_rotations(q0, w, q1, float(duration), substeps, quat, ang_vel, w1)
     return QuinticRotations(quat, ang_vel, w1)
 
