@@ -286,3 +286,17 @@ def test_wrist_frame_is_flange_composed_with_the_hand_mount(rng):
     R_f = quat_to_matrix(q_f)
     np.testing.assert_allclose(p_w, p_f + R_f @ mount.pos, atol=1e-12)
     np.testing.assert_allclose(quat_to_matrix(q_w), R_f @ quat_to_matrix(mount.quat_wxyz), atol=1e-12)
+
+
+def test_ik_writes_into_out(rng):
+    arm = ArmKinematics.from_description()
+    q_true = rng.uniform(arm.q_min + 0.1, arm.q_max - 0.1, size=(20, 7))
+    pos, quat = arm.fk(q_true)
+    n = len(q_true)
+    out = ref.ArmIkResult(q=np.empty((n, 7)), pos_err=np.empty(n), rot_err=np.empty(n),
+                          iterations=np.empty(n, np.int32), converged=np.empty(n, np.uint8))
+    res = arm.ik(pos, quat, q_true, out=out)
+    assert res is out
+    np.testing.assert_array_equal(out.q, arm.ik(pos, quat, q_true).q)
+    with pytest.raises(ValueError, match="out.iterations"):
+        arm.ik(pos, quat, q_true, out=dataclasses.replace(out, iterations=np.empty(n, np.int64)))

@@ -108,10 +108,12 @@ class ArmKinematics:
             return J[0]
         return J
 
-    def ik(self, target_pos, target_quat, q_init, settings: ArmIkSettings | None = None, **overrides) -> ArmIkResult:
+    def ik(self, target_pos, target_quat, q_init, settings: ArmIkSettings | None = None,
+           out: ArmIkResult | None = None, **overrides) -> ArmIkResult:
         """Damped-least-squares IK of the tool frame to target_pos (N, 3) [m], target_quat (N, 4) wxyz (world),
         warm-started at q_init (N, 7). ``settings`` (default ArmIkSettings()) may be overridden per field by
-        keyword, e.g. ``ik(..., max_iterations=20)``.
+        keyword, e.g. ``ik(..., max_iterations=20)``. ``out`` (batched calls): an ArmIkResult of preallocated
+        arrays to write into.
 
         Returns:
             ArmIkResult with q (N, 7) within the joint limits, pos_err (N,) [m], rot_err (N,) [rad],
@@ -124,12 +126,16 @@ class ArmKinematics:
         n = p.shape[0]
         qt, _ = as_batch(target_quat, "target_quat", (4,), n=n)
         q0, _ = as_batch(q_init, "q_init", (NUM_JOINTS,), n=n)
-        q = np.empty((n, NUM_JOINTS))
-        pos_err, rot_err = np.empty(n), np.empty(n)
-        iterations = np.empty(n, dtype=np.int32)
-        converged = np.empty(n, dtype=np.uint8)
+        o = None if single else out
+        q = prepare_out(o.q if o else None, "out.q", (n, NUM_JOINTS))
+        pos_err = prepare_out(o.pos_err if o else None, "out.pos_err", (n,))
+        rot_err = prepare_out(o.rot_err if o else None, "out.rot_err", (n,))
+        iterations = prepare_out(o.iterations if o else None, "out.iterations", (n,), np.int32)
+        converged = prepare_out(o.converged if o else None, "out.converged", (n,), np.uint8)
         self._model.ik(p, qt, q0, _core_settings(s), q, pos_err, rot_err, iterations, converged)
         if single:
             return ArmIkResult(q=q[0], pos_err=pos_err[0], rot_err=rot_err[0], iterations=iterations[0],
                                converged=converged[0])
+        if o is not None:
+            return o
         return ArmIkResult(q=q, pos_err=pos_err, rot_err=rot_err, iterations=iterations, converged=converged)
