@@ -35,13 +35,9 @@ inline std::string actual_shape(const py::array& a) {
   return shape_string(shape);
 }
 
-/// Checks one array against an expected shape, where kBatch entries must equal n (n < 0: take it from here).
-inline void check_array(const py::array& a, const char* name, const std::vector<py::ssize_t>& expected,
-                        py::ssize_t& n) {
-  if (!py::isinstance<py::array_t<double>>(a) || a.dtype().kind() != 'f' || a.itemsize() != 8) {
-    throw py::value_error(std::string(name) + ": expected a float64 array of shape " + shape_string(expected) +
-                          ", got dtype " + std::string(py::str(a.dtype())));
-  }
+/// Checks shape and layout against an expected shape, where kBatch entries must equal n (n < 0: take it from here).
+inline void check_shape_and_layout(const py::array& a, const char* name, const std::vector<py::ssize_t>& expected,
+                                   py::ssize_t& n) {
   bool ok = a.ndim() == static_cast<py::ssize_t>(expected.size());
   for (size_t i = 0; ok && i < expected.size(); ++i) {
     if (expected[i] == kBatch) {
@@ -60,6 +56,16 @@ inline void check_array(const py::array& a, const char* name, const std::vector<
     throw py::value_error(std::string(name) + ": expected a C-contiguous (row-major) array of shape " +
                           shape_string(expected) + "; use numpy.ascontiguousarray");
   }
+}
+
+/// Checks a float64 array's dtype, shape and layout.
+inline void check_array(const py::array& a, const char* name, const std::vector<py::ssize_t>& expected,
+                        py::ssize_t& n) {
+  if (!py::isinstance<py::array_t<double>>(a) || a.dtype().kind() != 'f' || a.itemsize() != 8) {
+    throw py::value_error(std::string(name) + ": expected a float64 array of shape " + shape_string(expected) +
+                          ", got dtype " + std::string(py::str(a.dtype())));
+  }
+  check_shape_and_layout(a, name, expected, n);
 }
 
 /// A read-only float64 input; rejects NaN and infinity unless allow_nonfinite.
@@ -94,17 +100,7 @@ inline T* output_as(py::array& a, const char* name, std::vector<py::ssize_t> exp
                           std::string(py::str(py::dtype::of<T>())) + " and shape " + shape_string(expected) +
                           ", got dtype " + std::string(py::str(a.dtype())));
   }
-  bool ok = a.ndim() == static_cast<py::ssize_t>(expected.size());
-  for (size_t i = 0; ok && i < expected.size(); ++i) {
-    if (expected[i] == kBatch) {
-      if (n < 0) n = a.shape(i);
-      ok = a.shape(i) == n;
-    } else {
-      ok = a.shape(i) == expected[i];
-    }
-  }
-  if (!ok) throw py::value_error(std::string(name) + ": expected shape " + shape_string(expected) + ", got " + actual_shape(a));
-  if (!(a.flags() & py::array::c_style)) throw py::value_error(std::string(name) + ": expected a C-contiguous array");
+  check_shape_and_layout(a, name, expected, n);
   if (!a.writeable()) throw py::value_error(std::string(name) + ": output array is read-only");
   return static_cast<T*>(a.mutable_data());
 }
