@@ -1,4 +1,4 @@
-"""``dsr prior train|sample|eval|bank``."""
+"""``dsr prior train|tune-tcvae|sample|eval|bank``."""
 from __future__ import annotations
 
 import argparse
@@ -49,6 +49,43 @@ def _train(args) -> int:
                        "num_trajectories": len(data)})
     print("training times: " + ", ".join(f"{m} {s:.1f} s" for m, s in times.items()) + f"; total {total:.1f} s")
     return 0
+
+
+def _tune_tcvae(args) -> int:
+    from dsr.io_utils import atomic_write_json
+    from dsr.prior.config import load_config
+    from dsr.prior.dataset import load_augmented
+    from dsr.prior.text import embed_texts
+    from dsr.prior.tune import tune_tcvae
+
+    cfg = load_config(args.config)
+    if args.epochs is not None:
+        cfg.train.epochs = args.epochs
+    if args.seed is not None:
+        cfg.train.seed = args.seed
+    if args.threads is not None:
+        cfg.train.num_threads = args.threads
+    cfg.validate()
+    t0 = time.perf_counter()
+    data = load_augmented(args.data, cfg.train.max_per_task)
+    texts = sorted(set(data.texts))
+    table = dict(zip(texts, embed_texts(texts)))
+    rec = tune_tcvae(cfg, data, args.out, table, alphas=args.alphas, sweep_epochs=args.sweep_epochs,
+                     final=not args.no_final, device=args.device, progress=not args.no_progress)
+    total = time.perf_counter() - t0
+    times = {"sweep_s": rec["sweep_s"], "final_s": rec.get("final", {}).get("wall_s"), "total_s": total,
+             "best_alpha": rec["best_alpha"], "profile": cfg.profile, "num_trajectories": len(data)}
+    atomic_write_json(Path(args.out) / "train_times_tune_tcvae.json", times)
+    print(f"tune-tcvae: best alpha {rec['best_alpha']:g}; sweep {rec['sweep_s']:.1f} s"
+          + (f", final {times['final_s']:.1f} s" if times["final_s"] is not None else "") + f"; total {total:.1f} s")
+    return 0
+
+
+def _alphas(s: str):
+    try:
+        return [float(a) for a in s.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--alphas: expected a comma list of numbers, got {s!r}") from None
 
 
 def _sample(args) -> int:
@@ -106,6 +143,20 @@ def register(subparsers) -> None:
     t.add_argument("--restart", action="store_true", help="ignore an existing checkpoint and start over")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
     t.set_defaults(func=_train)
+
+    v = sub.add_parser("tune-tcvae", help="tune TC-VAE's alpha on validation (short sweep), then train it")
+    v.add_argument("--data", default="data", help="data root holding augmented/ (default: data)")
+    v.add_argument("--out", default="runs/prior", help="run folder: <out>/tune_tcvae/ (sweep), <out>/tcvae/ (final)")
+    v.add_argument("--config", default="cpu", help="profile name (cpu, paper) or YAML path (default cpu)")
+    v.add_argument("--alphas", type=_alphas, default=[0.0, 0.01, 0.05, 0.2, 1.0], help="comma list (default 0,0.01,0.05,0.2,1)")
+    v.add_argument("--sweep-epochs", type=int, default=6, help="epochs per alpha in the sweep (default 6)")
+    v.add_argument("--epochs", type=int, default=None, help="override train.epochs of the final model")
+    v.add_argument("--seed", type=int, default=None, help="override train.seed")
+    v.add_argument("--device", default="cpu")
+    v.add_argument("--threads", type=int, default=None, help="torch CPU threads (train.num_threads)")
+    v.add_argument("--no-final", action="store_true", help="only sweep and record; do not train <out>/tcvae")
+    v.add_argument("--no-progress", action="store_true", help="no progress bars")
+    v.set_defaults(func=_tune_tcvae)
 
     s = sub.add_parser("sample", help="sample N trajectories for a task at its nominal object pose")
     s.add_argument("checkpoint")

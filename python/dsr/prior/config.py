@@ -52,6 +52,10 @@ class TCVAEConfig:
 class TrainConfig:
     epochs: int = 1000           #: epochs of every method (HOI-MMFP: of each stage)
     flow_epochs: int | None = None  #: HOI-MMFP stage 2 epochs; None: ``epochs``
+    ae_epochs: int | None = None    #: HOI-MMFP stage 1 (autoencoder) epochs; None: ``epochs``
+    ae_lr_schedule: str = "constant"  #: HOI-MMFP stage 1: "constant" or "cosine" (linear warmup, cosine decay)
+    ae_warmup_epochs: int = 0       #: linear warmup of the "cosine" schedule [epochs]
+    ae_min_lr_ratio: float = 0.0    #: the "cosine" schedule ends at lr * this
     batch_size: int = 256
     lr: float = 3e-4
     weight_decay: float = 1e-4
@@ -92,6 +96,10 @@ class PriorConfig:
             raise ValueError(f"sample.solver: expected 'heun' or 'euler', got {self.sample.solver!r}")
         if self.sample.steps < 1 or self.train.epochs < 0 or self.train.batch_size < 1:
             raise ValueError("sample.steps and train.batch_size must be >= 1, train.epochs >= 0")
+        if self.train.ae_lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"train.ae_lr_schedule: expected 'constant' or 'cosine', got {self.train.ae_lr_schedule!r}")
+        if self.train.ae_warmup_epochs < 0 or not 0.0 <= self.train.ae_min_lr_ratio <= 1.0:
+            raise ValueError("train.ae_warmup_epochs must be >= 0 and train.ae_min_lr_ratio in [0, 1]")
         if not 0.0 < self.train.val_fraction < 1.0:
             raise ValueError(f"train.val_fraction: expected in (0, 1), got {self.train.val_fraction}")
         return self

@@ -20,7 +20,7 @@ from dsr.prior.config import PriorConfig
 from dsr.prior.dataset import Normalizer, PriorData, split_indices
 from dsr.prior.models import build_model
 
-__all__ = ["train_method", "prepare_tensors", "load_trained"]
+__all__ = ["train_method", "prepare_tensors", "load_trained", "ae_lr"]
 
 
 def prepare_tensors(data: PriorData, norm: Normalizer, text_table: dict, device) -> dict:
@@ -104,8 +104,8 @@ def train_method(method: str, cfg: PriorConfig, data: PriorData, out_dir: str | 
             "task_fps": {t: float(np.median(data.fps[[i for i, s in enumerate(data.texts) if s == t]])) for t in texts},
             "task_names": {t: data.tasks[data.texts.index(t)] for t in texts},
             "split": {"train": tr_idx.tolist(), "val": va_idx.tolist()}}
-    E1 = cfg.train.epochs
-    E2 = cfg.train.flow_epochs if cfg.train.flow_epochs is not None else E1
+    E1 = cfg.train.ae_epochs if (method == "mmfp" and cfg.train.ae_epochs is not None) else cfg.train.epochs
+    E2 = cfg.train.flow_epochs if cfg.train.flow_epochs is not None else cfg.train.epochs
     stages = [("ae", E1), ("flow", E2)] if method == "mmfp" else [("main", E1)]
 
     g_order = torch.Generator().manual_seed(cfg.train.seed)
@@ -161,13 +161,18 @@ def train_method(method: str, cfg: PriorConfig, data: PriorData, out_dir: str | 
             n = src["x"].shape[0]
             bar = tqdm(total=n_epochs, initial=st["epoch"], desc=f"{method}:{stage}", disable=not progress,
                        dynamic_ncols=True)
+            steps_per_epoch = -(-n // cfg.train.batch_size)
             while st["epoch"] < n_epochs:
                 model.train()
                 if stage == "flow":
                     model.ae.eval()
                 sums = {}
-                for b in _batches(n, cfg.train.batch_size, g_order):
+                for i_b, b in enumerate(_batches(n, cfg.train.batch_size, g_order)):
                     b = b.to(device)
+                    if stage == "ae" and cfg.train.ae_lr_schedule != "constant":
+                        lr = ae_lr(cfg, st["epoch"] * steps_per_epoch + i_b, n_epochs * steps_per_epoch, steps_per_epoch)
+                        for grp in opts["main"].param_groups:
+                            grp["lr"] = lr
                     with _autocast(device, cfg):
                         if stage == "ae":
                             out = model.ae.loss(src["x"][b], generator=g_noise)
@@ -216,6 +221,20 @@ def train_method(method: str, cfg: PriorConfig, data: PriorData, out_dir: str | 
         logger.close()
     log(f"{method}: trained in {st['elapsed_s']:.1f} s -> {ck_path}")
     return ck_path
+
+
+def ae_lr(cfg: PriorConfig, step: int, total_steps: int, steps_per_epoch: int) -> float:
+    """Learning rate of HOI-MMFP's stage 1 at ``step`` (0-based) of ``total_steps`` under the "cosine" schedule:
+    linear warmup from lr / warmup_steps to lr over ``ae_warmup_epochs``, then a cosine from lr to
+    lr * ``ae_min_lr_ratio`` at the last step. A pure function of the step, so resuming needs no extra state."""
+    import math
+
+    t = cfg.train
+    warm = t.ae_warmup_epochs * steps_per_epoch
+    if step < warm:
+        return t.lr * (step + 1) / warm
+    frac = (step - warm) / max(total_steps - warm - 1, 1)
+    return t.lr * (t.ae_min_lr_ratio + (1.0 - t.ae_min_lr_ratio) * 0.5 * (1.0 + math.cos(math.pi * min(frac, 1.0))))
 
 
 @torch.no_grad()
