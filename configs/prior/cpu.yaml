@@ -3,8 +3,6 @@
 #   d_model 256 -> 96 (4 heads of 24), frame_patch 1 -> 5 (5 consecutive frames per sequence token: 44 tokens
 #   instead of 220; the latent flow's 16 tokens are unchanged), epochs 1000 -> 30, batch 256 -> 64 (more steps
 #   per epoch), lr 3e-4 -> 1e-3 (the short schedule), checkpoints every 5 epochs.
-#   HOI-MMFP's autoencoder gets 45 epochs (not 30) with a 2-epoch linear warmup and a cosine decay to 2 % of lr:
-#   with 30 constant-lr epochs it was no better than a 16-component PCA (docs/prior.md).
 profile: cpu
 model:
   d_model: 96
@@ -21,10 +19,6 @@ train:
   weight_decay: 1.0e-4
   grad_clip: 1.0
   checkpoint_every: 5
-  ae_epochs: 45
-  ae_lr_schedule: cosine
-  ae_warmup_epochs: 2
-  ae_min_lr_ratio: 0.02
 sample:
   steps: 50
   solver: heun
