@@ -19,6 +19,10 @@ train:
   weight_decay: 1.0e-4
   grad_clip: 1.0
   checkpoint_every: 5
+tcvae:
+  # tuned on validation by `dsr prior tune-tcvae` (alphas 0, 0.01, 0.05, 0.2, 1; 6-epoch sweep; docs/prior.md):
+  # 0 scored best, within 1 % of 0.01-0.2 (one seed), 1.0 clearly worse.
+  alpha: 0.0
 sample:
   steps: 50
   solver: heun
