@@ -16,12 +16,11 @@ def _methods(s: str):
     return ms
 
 
-def _train(args) -> int:
-    from dsr.io_utils import atomic_write_json
+def _config_and_data(args):
+    """The resolved config (profile plus --epochs/--seed/--threads), the augmented data and its text embeddings."""
     from dsr.prior.config import load_config
     from dsr.prior.dataset import load_augmented
     from dsr.prior.text import embed_texts
-    from dsr.prior.train import train_method
 
     cfg = load_config(args.config)
     if args.epochs is not None:
@@ -31,12 +30,19 @@ def _train(args) -> int:
     if args.threads is not None:
         cfg.train.num_threads = args.threads
     cfg.validate()
-    t0 = time.perf_counter()
     data = load_augmented(args.data, cfg.train.max_per_task)
     texts = sorted(set(data.texts))
-    table = dict(zip(texts, embed_texts(texts)))
+    return cfg, data, dict(zip(texts, embed_texts(texts)))
+
+
+def _train(args) -> int:
+    from dsr.io_utils import atomic_write_json
+    from dsr.prior.train import train_method
+
+    t0 = time.perf_counter()
+    cfg, data, table = _config_and_data(args)
     t_data = time.perf_counter() - t0
-    print(f"data: {len(data)} trajectories, {len(texts)} tasks, T={data.x.shape[1]} ({t_data:.1f} s incl. text encoder)")
+    print(f"data: {len(data)} trajectories, {len(table)} tasks, T={data.x.shape[1]} ({t_data:.1f} s incl. text encoder)")
     times = {}
     for m in args.methods:
         t = time.perf_counter()
@@ -53,23 +59,10 @@ def _train(args) -> int:
 
 def _tune_tcvae(args) -> int:
     from dsr.io_utils import atomic_write_json
-    from dsr.prior.config import load_config
-    from dsr.prior.dataset import load_augmented
-    from dsr.prior.text import embed_texts
     from dsr.prior.tune import tune_tcvae
 
-    cfg = load_config(args.config)
-    if args.epochs is not None:
-        cfg.train.epochs = args.epochs
-    if args.seed is not None:
-        cfg.train.seed = args.seed
-    if args.threads is not None:
-        cfg.train.num_threads = args.threads
-    cfg.validate()
     t0 = time.perf_counter()
-    data = load_augmented(args.data, cfg.train.max_per_task)
-    texts = sorted(set(data.texts))
-    table = dict(zip(texts, embed_texts(texts)))
+    cfg, data, table = _config_and_data(args)
     rec = tune_tcvae(cfg, data, args.out, table, alphas=args.alphas, sweep_epochs=args.sweep_epochs,
                      final=not args.no_final, device=args.device, progress=not args.no_progress)
     total = time.perf_counter() - t0
