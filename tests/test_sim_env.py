@@ -258,15 +258,44 @@ def test_each_instance_steps_with_its_own_randomized_model():
         env.close()
 
 
-def test_restitution_mapping_is_opt_in():
-    env = make_env(2, randomization={"restitution_via_damping": True})
+def test_restitution_maps_onto_the_contact_damping_by_default():
+    from dsr.sim.randomization import restitution_solref
+
+    env = make_env(2)
     m0, p = env.backend.instance_model(0), env.randomizer.params
     g = env.layout.object_geom_ids
-    np.testing.assert_allclose(m0.geom_solref[g, 1], 1.0 - 0.5 * p["object_restitution"][0])
+    np.testing.assert_allclose(m0.geom_solref[g], np.broadcast_to(restitution_solref(p["object_restitution"][0]), (len(g), 2)))
     env.close()
-    env = make_env(2)
+    env = make_env(2, randomization={"restitution_via_damping": False})
     np.testing.assert_array_equal(env.backend.instance_model(0).geom_solref, env.model.geom_solref)
     env.close()
+
+
+def test_restitution_solref_gives_the_rebound_it_names():
+    """Drop the bowl on the table with both contact sides at restitution e: the measured rebound coefficient
+    (upward over downward speed at the bounce) grows with e and stays near it (MuJoCo's discrete soft contact adds
+    a small rebound of its own at e = 0)."""
+    from dsr.sim.randomization import restitution_solref
+    from dsr.sim.scene import build_scene
+
+    model, index = build_scene("bowl")  # a private model: the test writes its solref
+    data = mujoco.MjData(model)
+    geoms = np.concatenate([np.asarray(index.object_geom_ids), np.atleast_1d(index.table_geom_id)])
+    z_adr = int(np.asarray(index.object_qpos_adr)[2])
+    measured = []
+    for e in (0.0, 0.2, 0.4):
+        model.geom_solref[geoms] = restitution_solref(e)
+        mujoco.mj_resetDataKeyframe(model, data, 0)
+        data.qpos[z_adr] += 0.15
+        z = []
+        for _ in range(120):
+            mujoco.mj_step(model, data)
+            z.append(data.qpos[z_adr])
+        vz = np.diff(z) / model.opt.timestep
+        i = int(np.argmin(vz[:60]))
+        measured.append(-vz[i:i + 30].max() / vz[i])
+    assert measured[0] < measured[1] < measured[2]
+    np.testing.assert_allclose(measured, [0.0, 0.2, 0.4], atol=0.12)
 
 
 def test_randomization_off_keeps_the_nominal_model():

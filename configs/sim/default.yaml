@@ -27,7 +27,7 @@ action:
 observation: {history: 30, force_scale: 10.0, contact_threshold: 0.05}
 randomization:
   enabled: true
-  restitution_via_damping: false
+  restitution_via_damping: true
   robot_mass_scale: [0.5, 1.5]
   robot_static_friction: [0.2, 1.0]
   robot_dynamic_friction: [0.2, 1.0]

@@ -81,7 +81,7 @@ class RandomizationConfig:
     """Table 9, sampled per instance at reset (uniform). ``enabled: false`` keeps the nominal model."""
 
     enabled: bool = True
-    restitution_via_damping: bool = False  #: map restitution onto the contact damping ratio (see randomization.py)
+    restitution_via_damping: bool = True  #: map restitution onto the contacts' damping (see randomization.py)
     robot_mass_scale: tuple = _r(0.5, 1.5)
     robot_static_friction: tuple = _r(0.2, 1.0)
     robot_dynamic_friction: tuple = _r(0.2, 1.0)

@@ -3,8 +3,12 @@
 Mapping onto MuJoCo (whose contact model has one Coulomb coefficient and no restitution coefficient):
 - static friction -> the sliding friction ``geom_friction[:, 0]``; the dynamic friction is sampled and reported
   (intrinsics, privileged state) but has no separate effect in MuJoCo;
-- restitution e: sampled and reported; mapped onto the contact damping ratio ``geom_solref[:, 1] = 1 - 0.5 e``
-  only with ``restitution_via_damping: true`` (off by default: it destabilizes the scenes, see RESTITUTION_DAMPING);
+- restitution e: sampled and reported; with ``restitution_via_damping: true`` mapped onto the contact's
+  spring-damper through a direct (negative) ``geom_solref = (-k, -b)``: the stiffness k = 1 / timeconst^2 of the
+  nominal solref is kept and only the damping is lowered, b = 2 zeta(e) sqrt(k) with the damping ratio of a
+  linear spring-damper that rebounds with coefficient e, zeta = -ln e / sqrt(pi^2 + ln^2 e) (restitution_solref).
+  Lowering MuJoCo's positive dampratio instead also raises the stiffness (k ~ 1 / dampratio^2), which
+  destabilized grasps at this time step;
 - joint stiffness -> the position actuators' kp (``gainprm[0]``, ``biasprm[1]``); damping -> ``dof_damping``;
   joint friction -> ``dof_frictionloss``; armature -> ``dof_armature``; joint limits -> the range's half width
   about its middle;
@@ -23,12 +27,25 @@ import numpy as np
 from dsr.sim.config import RandomizationConfig
 from dsr.sim.layout import SceneLayout
 
-#: With ``restitution_via_damping``: contact damping ratio = 1 - RESTITUTION_DAMPING * restitution. Off by
-#: default: on these scenes any contact damping ratio below 1 (even 0.975) makes some instances raise MuJoCo's
-#: "inertia matrix too close to singular" warning within a few seconds (the instance is then reset).
-RESTITUTION_DAMPING = 0.5
+#: Nominal contact time constant [s] when a geom's solref is already in direct (negative) form.
+NOMINAL_TIMECONST = 0.02
 
-__all__ = ["DomainRandomizer", "RESTITUTION_DAMPING", "PARAM_NAMES", "INTRINSIC_NAMES", "ROBOT_PARAM_NAMES"]
+
+def restitution_damping_ratio(e: np.ndarray) -> np.ndarray:
+    """Damping ratio zeta of a linear spring-damper whose rebound coefficient is e in [0, 1) (zeta = 1 at e = 0)."""
+    e = np.asarray(e, dtype=np.float64)
+    log_e = np.log(np.clip(e, 1e-12, 1.0))
+    return np.where(e <= 0.0, 1.0, -log_e / np.sqrt(np.pi**2 + log_e**2))
+
+
+def restitution_solref(e, timeconst=NOMINAL_TIMECONST) -> np.ndarray:
+    """Direct solref (-k, -b) (..., 2) for restitution e (broadcast with timeconst): the nominal stiffness
+    k = 1 / timeconst^2 is kept and the damping lowered to b = 2 zeta(e) sqrt(k)."""
+    k = 1.0 / np.asarray(timeconst, dtype=np.float64) ** 2
+    b = 2.0 * restitution_damping_ratio(e) * np.sqrt(k)
+    return np.stack(np.broadcast_arrays(-k, -b), axis=-1)
+
+__all__ = ["DomainRandomizer", "restitution_solref", "restitution_damping_ratio", "PARAM_NAMES", "INTRINSIC_NAMES", "ROBOT_PARAM_NAMES"]
 
 #: Sampled parameters, in the order of RandomizationConfig (object_com_offset is 3 values).
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(RandomizationConfig) if isinstance(f.default, tuple))
@@ -72,7 +89,7 @@ class DomainRandomizer:
     def _nominal_params(self) -> dict:
         m, lay = self.model, self.layout
         fr = lambda g: float(m.geom_friction[g, 0].mean()) if len(g) else 1.0  # noqa: E731
-        rest = lambda g: float(np.clip((1.0 - m.geom_solref[g, 1].mean()) / RESTITUTION_DAMPING, 0.0, 1.0)) if len(g) else 0.0  # noqa: E731
+        rest = lambda g: 0.0  # noqa: E731  (MuJoCo's nominal contacts are critically damped: no rebound)
         return {
             "robot_mass_scale": np.array(1.0), "robot_static_friction": np.array(fr(self.robot_geoms)),
             "robot_dynamic_friction": np.array(fr(self.robot_geoms)), "robot_restitution": np.array(rest(self.robot_geoms)),
@@ -117,7 +134,9 @@ class DomainRandomizer:
             if len(geoms):
                 m.geom_friction[geoms, 0] = p[f"{pre}_static_friction"]
                 if self.cfg.restitution_via_damping:
-                    m.geom_solref[geoms, 1] = 1.0 - RESTITUTION_DAMPING * p[f"{pre}_restitution"]
+                    tc = nom.geom_solref[geoms, 0]
+                    m.geom_solref[geoms] = restitution_solref(p[f"{pre}_restitution"],
+                                                              np.where(tc > 0.0, tc, NOMINAL_TIMECONST))
         act = lay.actuator_ids
         m.actuator_gainprm[act, 0] = nom.actuator_gainprm[act, 0] * p["joint_stiffness_scale"]
         m.actuator_biasprm[act, 1] = nom.actuator_biasprm[act, 1] * p["joint_stiffness_scale"]
