@@ -41,3 +41,20 @@ def menagerie_model(relative: str):
         pytest.skip(f"Menagerie model not found at {path}: set DSR_MENAGERIE_DIR to a mujoco_menagerie checkout "
                     f"(the folder that holds {relative})")
     return path
+
+
+@pytest.fixture
+def fake_text_cache(tmp_path, monkeypatch):
+    """A text encoder whose disk cache already holds unit vectors for the task texts (no model load in CI)."""
+    from dsr.data.demos import TASKS
+    from dsr.prior import text
+
+    enc = text.TextEncoder(cache_dir=tmp_path / "textcache")
+    rng = np.random.default_rng(0)
+    for spec in TASKS.values():
+        e = rng.normal(size=384).astype(np.float32)
+        p = enc._disk_path(spec.text)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        np.save(p, e / np.linalg.norm(e))
+    monkeypatch.setattr(text, "_DEFAULT", enc)
+    return enc

@@ -8,7 +8,6 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from dsr.cli import main  # noqa: E402
-from dsr.prior import text  # noqa: E402
 from dsr.prior.config import config_from_dict  # noqa: E402
 from dsr.prior.tune import RECORD_NAME, pick_alpha, tune_tcvae  # noqa: E402
 
@@ -51,23 +50,14 @@ def test_pick_alpha_ties_go_to_the_smaller_alpha_and_nan_is_skipped():
         tune_tcvae(config_from_dict(TINY), None, "/nonexistent", {}, alphas=[-1.0])
 
 
-def test_cli_tune_tcvae_real_quick_sweep(tmp_path, monkeypatch):
+def test_cli_tune_tcvae_real_quick_sweep(tmp_path, fake_text_cache):
     import yaml
 
-    from dsr.data.demos import TASKS
     from dsr.prior.checkpoint import load_checkpoint
 
     root = tmp_path / "data"
     assert main(["data", "demos", "--out", str(root)]) == 0
     assert main(["data", "augment", "--out", str(root), "--num-per-task", "2"]) == 0
-    enc = text.TextEncoder(cache_dir=tmp_path / "textcache")  # pre-filled cache: no model load in CI
-    rng = np.random.default_rng(0)
-    for spec in TASKS.values():
-        e = rng.normal(size=384).astype(np.float32)
-        p = enc._disk_path(spec.text)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        np.save(p, e / np.linalg.norm(e))
-    monkeypatch.setattr(text, "_DEFAULT", enc)
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(yaml.safe_dump({**TINY, "train": {**TINY["train"], "epochs": 1}}))
     runs = tmp_path / "runs"

@@ -16,6 +16,18 @@ def _methods(s: str):
     return ms
 
 
+def _add_training_args(p, out_help: str, epochs_help: str) -> None:
+    """The arguments _config_and_data reads, shared by `train` and `tune-tcvae`."""
+    p.add_argument("--data", default="data", help="data root holding augmented/ (default: data)")
+    p.add_argument("--out", default="runs/prior", help=out_help)
+    p.add_argument("--config", default="cpu", help="profile name (cpu, paper) or YAML path (default cpu)")
+    p.add_argument("--epochs", type=int, default=None, help=epochs_help)
+    p.add_argument("--seed", type=int, default=None, help="override train.seed")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (train.num_threads)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
 def _config_and_data(args):
     """The resolved config (profile plus --epochs/--seed/--threads), the augmented data and its text embeddings."""
     from dsr.prior.config import load_config
@@ -125,30 +137,18 @@ def register(subparsers) -> None:
     sub = p.add_subparsers(dest="prior_command", required=True)
 
     t = sub.add_parser("train", help="train priors on the augmented data (resumes an interrupted run)")
-    t.add_argument("--data", default="data", help="data root holding augmented/ (default: data)")
-    t.add_argument("--out", default="runs/prior", help="run folder; one sub-folder per method (default runs/prior)")
-    t.add_argument("--config", default="cpu", help="profile name (cpu, paper) or YAML path (default cpu)")
+    _add_training_args(t, out_help="run folder; one sub-folder per method (default runs/prior)",
+                       epochs_help="override train.epochs")
     t.add_argument("--methods", type=_methods, default=list(METHODS), help="comma list of mmfp,tcvae,ditfull or all")
-    t.add_argument("--epochs", type=int, default=None, help="override train.epochs")
-    t.add_argument("--seed", type=int, default=None, help="override train.seed")
-    t.add_argument("--device", default="cpu")
-    t.add_argument("--threads", type=int, default=None, help="torch CPU threads (train.num_threads)")
     t.add_argument("--restart", action="store_true", help="ignore an existing checkpoint and start over")
-    t.add_argument("--no-progress", action="store_true", help="no progress bars")
     t.set_defaults(func=_train)
 
     v = sub.add_parser("tune-tcvae", help="tune TC-VAE's alpha on validation (short sweep), then train it")
-    v.add_argument("--data", default="data", help="data root holding augmented/ (default: data)")
-    v.add_argument("--out", default="runs/prior", help="run folder: <out>/tune_tcvae/ (sweep), <out>/tcvae/ (final)")
-    v.add_argument("--config", default="cpu", help="profile name (cpu, paper) or YAML path (default cpu)")
+    _add_training_args(v, out_help="run folder: <out>/tune_tcvae/ (sweep), <out>/tcvae/ (final)",
+                       epochs_help="override train.epochs of the final model")
     v.add_argument("--alphas", type=_alphas, default=[0.0, 0.01, 0.05, 0.2, 1.0], help="comma list (default 0,0.01,0.05,0.2,1)")
     v.add_argument("--sweep-epochs", type=int, default=6, help="epochs per alpha in the sweep (default 6)")
-    v.add_argument("--epochs", type=int, default=None, help="override train.epochs of the final model")
-    v.add_argument("--seed", type=int, default=None, help="override train.seed")
-    v.add_argument("--device", default="cpu")
-    v.add_argument("--threads", type=int, default=None, help="torch CPU threads (train.num_threads)")
     v.add_argument("--no-final", action="store_true", help="only sweep and record; do not train <out>/tcvae")
-    v.add_argument("--no-progress", action="store_true", help="no progress bars")
     v.set_defaults(func=_tune_tcvae)
 
     s = sub.add_parser("sample", help="sample N trajectories for a task at its nominal object pose")
