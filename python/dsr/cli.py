@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-__all__ = ["main"]
+__all__ = ["main", "run"]
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -41,5 +41,15 @@ def main(argv: list[str] | None = None) -> int:
     return args.func(args)
 
 
+def run() -> int:
+    """The console entry point: ``main`` with bad input (a bad file, config or value) reported as one line
+    ``dsr: error: ...`` and exit status 2 instead of a traceback. ``main`` itself raises, for programmatic use."""
+    try:
+        return main()
+    except (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError) as e:
+        print(f"dsr: error: {e}", file=sys.stderr)
+        return 2
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run())
