@@ -15,10 +15,12 @@ __all__ = ["generate_bank", "load_bank"]
 
 
 def generate_bank(checkpoint, out, num: int, task: str, seed: int = 0, device: str = "cpu", d_range_m: float = 0.20,
-                  yaw_range_deg: float = 30.0, batch_size: int = 4096) -> Path:
+                  yaw_range_deg: float = 30.0, batch_size: int = 4096, o0: np.ndarray | None = None) -> Path:
+    """``num`` prior samples for initial object poses ``o0`` (num, 9), or, when None, offsets uniform within
+    +/- d_range_m and +/- yaw_range_deg of the task's nominal pose."""
     from dsr.io_utils import atomic_save_npz
     from dsr.prior.api import Prior
-    from dsr.prior.metrics import apply_offsets, nominal_o0
+    from dsr.prior.metrics import apply_offsets, nominal_o0, offsets_from_o0
 
     if num < 1:
         raise ValueError(f"num: expected >= 1, got {num}")
@@ -27,10 +29,17 @@ def generate_bank(checkpoint, out, num: int, task: str, seed: int = 0, device: s
     name = prior.task_names.get(text)
     if name is None:
         raise ValueError(f"task: {task!r} is not a training task of {checkpoint} ({sorted(prior.task_names.values())})")
-    rng = np.random.default_rng(seed)
-    off = np.stack([rng.uniform(-d_range_m, d_range_m, num), rng.uniform(-d_range_m, d_range_m, num),
-                    np.deg2rad(rng.uniform(-yaw_range_deg, yaw_range_deg, num))], 1)
-    o0 = apply_offsets(nominal_o0(name), off)
+    nominal = nominal_o0(name)
+    if o0 is None:
+        rng = np.random.default_rng(seed)
+        off = np.stack([rng.uniform(-d_range_m, d_range_m, num), rng.uniform(-d_range_m, d_range_m, num),
+                        np.deg2rad(rng.uniform(-yaw_range_deg, yaw_range_deg, num))], 1)
+        o0 = apply_offsets(nominal, off)
+    else:
+        o0 = np.asarray(o0, dtype=np.float64)
+        if o0.shape != (num, 9):
+            raise ValueError(f"o0: expected ({num}, 9) [position, rot6d], got {o0.shape}")
+        off = offsets_from_o0(nominal, o0)
     x = prior.sample(text, o0, seed=seed, batch_size=batch_size)
     trajs = prior.to_trajectories(x, text)
     stack = lambda k: np.stack([getattr(t, k) for t in trajs])  # noqa: E731

@@ -17,7 +17,7 @@ import numpy as np
 from dsr import kernels
 from dsr.data.features import FEATURE_SLICES
 
-__all__ = ["nominal_o0", "sweep_offsets", "sweep_o0", "apply_offsets", "first_frame_wrist_error", "wrist_jerk",
+__all__ = ["nominal_o0", "sweep_offsets", "sweep_o0", "apply_offsets", "offsets_from_o0", "first_frame_wrist_error", "wrist_jerk",
            "jerk_summary"]
 
 
@@ -52,6 +52,14 @@ def apply_offsets(o0: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     R0 = kernels.rot6d_to_matrix(np.ascontiguousarray(o0[None, 3:9]))[0]
     R = rot_z(offsets[:, 2]) @ R0
     return np.concatenate([p, kernels.matrix_to_rot6d(np.ascontiguousarray(R))], 1)
+
+
+def offsets_from_o0(o0_nominal: np.ndarray, o0: np.ndarray) -> np.ndarray:
+    """The inverse of apply_offsets for poses turned about world z: (9,), (M, 9) -> (M, 3) [dx, dy, yaw]."""
+    R0 = kernels.rot6d_to_matrix(np.ascontiguousarray(o0_nominal[None, 3:9]))[0]
+    R = kernels.rot6d_to_matrix(np.ascontiguousarray(o0[:, 3:9]))
+    dR = R @ R0.T
+    return np.stack([o0[:, 0] - o0_nominal[0], o0[:, 1] - o0_nominal[1], np.arctan2(dR[:, 1, 0], dR[:, 0, 0])], 1)
 
 
 def sweep_o0(task: str, **kw):

@@ -349,7 +349,9 @@ def build_robot_mjcf(desc: RobotDescription | None = None, gains: ActuatorGains 
     # the thumb knuckle, the hand against the wrist links): never a real collision.
     excludes = [(HAND_ROOT_BODY, f"{fn}_{seg}") for fn in hand.finger_names for seg in ("proximal",)]
     excludes += [(HAND_ROOT_BODY, "link6"), ("link5", "link7"), ("link7", f"{hand.finger_names[0]}_base"),
-                 (f"{hand.finger_names[0]}_base", f"{hand.finger_names[0]}_medial")]
+                 (f"{hand.finger_names[0]}_base", f"{hand.finger_names[0]}_medial"),
+                 # the adducted thumb's medial capsule overlaps the palm box at the rule-based hand IK's poses
+                 (HAND_ROOT_BODY, f"{hand.finger_names[0]}_medial")]
     contact = "".join(f'<exclude body1="{a}" body2="{b}"/>' for a, b in excludes)
     return RobotMjcf(assets=mesh_assets, worldbody=worldbody, actuators=actuators, sensors=sensors, contact=contact,
                      joint_names=joint_names, zone_bodies=zone_bodies, zone_sensors=zone_sensors,

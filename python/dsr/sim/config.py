@@ -216,6 +216,12 @@ def _coerce(where: str, default: Any, v: Any) -> Any:
         if not isinstance(v, dict):
             _fail(where, f"expected a mapping, got {v!r}")
         return dict(v)
+    if isinstance(default, tuple) and default and all(isinstance(x, int) for x in default):
+        # integer lists (layer widths) may have any non-zero length
+        if not isinstance(v, (list, tuple)) or len(v) == 0 or \
+                not all(isinstance(x, int) and not isinstance(x, bool) for x in v):
+            _fail(where, f"expected a non-empty list of integers, got {v!r}")
+        return tuple(int(x) for x in v)
     if isinstance(default, tuple):
         if not isinstance(v, (list, tuple)) or len(v) != len(default) or \
                 not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):

@@ -264,7 +264,9 @@ class DexEnv:
         Done instances are reset automatically; ``obs`` (``observe()``, without the histories: ``history()``)
         is the first observation of their new episode. info:
         time_outs, terminated, success (at the instances' termination, else False), diverged (N,) bool,
-        num_diverged, warnings, reward_terms (N, 6), episode_return (of the done ones, else 0).
+        num_diverged, warnings, reward_terms (N, 6), episode_return (of the done ones, else 0), object_pos_err (m)
+        and object_rot_err (rad; symmetric objects: the symmetry axes' angle) against the reference frame of this
+        step (N,) (NaN for diverged instances).
         """
         n = self.num_envs
         actions = np.zeros((n, 0)) if self.num_actions == 0 and actions is None else actions
@@ -312,6 +314,10 @@ class DexEnv:
             else:
                 ok = self.success_tracker.evaluate(st["obj_pos"], st["obj_quat"], obj_vel[:, :3], ref_pos, ref_quat)
             success = np.asarray(ok, dtype=bool) & (time_outs | terminated)
+        # the evaluation metrics of this step (OTE, OOE before averaging over the episode), against frame t
+        pos_err = np.linalg.norm(st["obj_pos"] - fr["object_pos"], axis=1)
+        rot_err = self.success_tracker.orientation_error(kernels.quat_to_matrix(_rows(st["obj_quat"])),
+                                                         kernels.quat_to_matrix(_rows(fr["object_quat"])))
         ep_ret = np.where(done, self.episode_return, 0.0)
         ids = np.flatnonzero(done)
         self.num_diverged_total += int(bad.sum())
@@ -321,7 +327,8 @@ class DexEnv:
         obs = self.observe()
         info = {"time_outs": time_outs, "terminated": terminated, "success": success, "diverged": bad,
                 "num_diverged": int(bad.sum()), "warnings": int(np.sum(getattr(self.backend, "last_warnings", 0))),
-                "reward_terms": terms, "episode_return": ep_ret}
+                "reward_terms": terms, "episode_return": ep_ret, "object_pos_err": np.where(bad, np.nan, pos_err),
+                "object_rot_err": np.where(bad, np.nan, rot_err)}
         return obs, reward, done, info
 
     def _reward_masked(self, st, fr, bad):

@@ -67,6 +67,7 @@ class DomainRandomizer:
     """
 
     def __init__(self, cfg: RandomizationConfig, model: mujoco.MjModel, layout: SceneLayout, num_envs: int):
+        self._setconst_data = None
         self.cfg = cfg
         self.model = model
         self.layout = layout
@@ -158,6 +159,12 @@ class DomainRandomizer:
         m.geom_pos[og] = nom.geom_pos[og] * scale
         m.geom_rbound[og] = nom.geom_rbound[og] * scale
         m.opt.gravity[2] = nom.opt.gravity[2] + p["gravity_z_offset"]
+        # the constraint solver's impedance uses the compile-time inverse weights (body/dof_invweight0): with new
+        # masses and inertias they must be recomputed, or contacts on a heavier/lighter object are mis-scaled and
+        # blow up (seen: 10 of 16 bowl episodes diverged with the object mass randomized)
+        if self._setconst_data is None:  # scratch data: every instance model has the nominal model's sizes
+            self._setconst_data = mujoco.MjData(nom)
+        mujoco.mj_setConst(m, self._setconst_data)
 
     def intrinsics(self) -> np.ndarray:
         """(N, 8) object intrinsics e in INTRINSIC_NAMES order (a cached array: do not write)."""

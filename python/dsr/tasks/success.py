@@ -85,6 +85,14 @@ class SuccessTracker:
             v_head = v + np.einsum("nij,nj->ni", R, np.cross(w, self._head))
             self.struck |= lifted & (v_head[:, 2] <= -s.strike_speed)
 
+    def orientation_error(self, R: np.ndarray, R_ref: np.ndarray) -> np.ndarray:
+        """(N,) rad between object orientations R, R_ref (N, 3, 3): the geodesic angle, or for an object with a
+        symmetry axis (bottle, bowl) the angle between the two symmetry axes (a spin about it is no error)."""
+        if self._axis is None:
+            return kernels.geodesic_angle(R, R_ref)
+        a, b = R @ self._axis, R_ref @ self._axis
+        return np.arccos(np.clip(np.sum(a * b, axis=1), -1.0, 1.0))
+
     def conditions(self, obj_pos, obj_quat, obj_linvel, ref_final_pos, ref_final_quat) -> dict:
         """Each condition of the criterion, (N,) bool, at termination (see the module docstring)."""
         n, s = self.n, self.cfg.success
@@ -94,11 +102,7 @@ class SuccessTracker:
         p_ref = _rows(ref_final_pos, "ref_final_pos", (3,), n)
         R_ref = kernels.quat_to_matrix(_rows(ref_final_quat, "ref_final_quat", (4,), n))
         out = {"pos": np.linalg.norm(p - p_ref, axis=1) <= s.pos_tol}
-        if self._axis is None:
-            angle = kernels.geodesic_angle(R, R_ref)
-        else:
-            a, b = R @ self._axis, R_ref @ self._axis
-            angle = np.arccos(np.clip(np.sum(a * b, axis=1), -1.0, 1.0))
+        angle = self.orientation_error(R, R_ref)
         out["angle"] = angle <= np.deg2rad(s.angle_tol_deg)
         if s.upright_tol_deg < 180.0:
             up_z = R[:, 2, 2]  # world z of the object's +z axis

@@ -1,0 +1,164 @@
+"""``dsr rl train|eval|table|plot|play|bank``: the teacher, the evaluation harness and its tables."""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from dsr.sim.config import ACTION_REPRESENTATIONS
+from dsr.tasks.config import TASK_NAMES
+
+
+def _train(args) -> int:
+    from dsr.rl.config import load_rl_config
+    from dsr.rl.train import latest_checkpoint, train
+
+    refs = {k: v for k, v in (("source", args.references), ("bank", args.bank),
+                              ("prior_checkpoint", args.prior)) if v is not None}
+    out = Path(args.out or f"runs/rl/{args.task}_{args.action}_{args.profile}_s{args.seed or 0}")
+    if args.resume and (out / "config.yaml").is_file() and latest_checkpoint(out) is not None:
+        cfg = load_rl_config(out / "config.yaml", iterations=args.iterations)
+        print(f"resuming {out} from {latest_checkpoint(out).name}")
+    else:
+        cfg = load_rl_config(args.profile, task=args.task, action=args.action, seed=args.seed,
+                             num_envs=args.num_envs, iterations=args.iterations, threads=args.threads,
+                             device=args.device, references=refs or None)
+        if latest_checkpoint(out) is not None and not args.resume:
+            raise ValueError(f"--out: {out} already holds checkpoints; pass --resume to continue it or choose "
+                             "another folder")
+    t0 = time.perf_counter()
+    ckpt = train(cfg, out, ablation=args.ablation, progress=not args.no_progress)
+    print(f"trained {cfg.task}/{cfg.action} ({cfg.profile}, seed {cfg.seed}) in {time.perf_counter() - t0:.1f} s: "
+          f"{ckpt}")
+    return 0
+
+
+def _eval(args) -> int:
+    from dsr.io_utils import atomic_write_json
+    from dsr.rl.evaluate import evaluate, write_tables
+    from dsr.rl.train import latest_checkpoint
+
+    results = []
+    refs = {k: v for k, v in (("source", args.references), ("bank", args.bank)) if v is not None}
+    for target in args.runs:
+        p = Path(target)
+        ckpt = latest_checkpoint(p) if p.is_dir() else p
+        if ckpt is None or not ckpt.is_file():
+            raise FileNotFoundError(f"eval: {target}: no checkpoint (a run folder with model_*.pt, or a .pt file)")
+        results.append(evaluate(None, None, checkpoint=ckpt, num_envs=args.num_envs, trials=args.trials,
+                                seeds=range(args.seeds), references=refs or None, progress=not args.no_progress))
+    for method in args.baseline or []:
+        if not args.task:
+            raise ValueError("--baseline needs --task")
+        results.append(evaluate(args.task, method, num_envs=args.num_envs, trials=args.trials,
+                                seeds=range(args.seeds), references=refs or None, profile=args.profile,
+                                progress=not args.no_progress))
+    if not results:
+        raise ValueError("eval: give run folders/checkpoints and/or --task T --baseline kinematic_retargeting")
+    for r in results:
+        print(f"{r.task:>12} {r.label:<22} SR {100 * r.sr:5.1f}%  OTE {r.ote_m:.3f} m  OOE {r.ooe_deg:5.1f} deg  "
+              f"({r.episodes} episodes, {r.diverged} diverged, {r.wall_s:.0f} s)")
+    if args.out:
+        out = Path(args.out)
+        atomic_write_json(out.with_suffix(".json"), [r.to_json() for r in results])
+        print(write_tables(results, out.with_suffix(".md"), out.with_suffix(".csv")))
+    return 0
+
+
+def _table(args) -> int:
+    from dsr.rl.evaluate import load_results, write_tables
+
+    print(write_tables(load_results(args.results), Path(args.out).with_suffix(".md"),
+                       Path(args.out).with_suffix(".csv"), title=args.title or ""))
+    return 0
+
+
+def _plot(args) -> int:
+    from dsr.rl.plots import plot_training_curves
+
+    print(plot_training_curves(args.runs, args.out, labels=args.labels))
+    return 0
+
+
+def _play(args) -> int:
+    from dsr.rl.play import play
+
+    print(play(args.run, args.out, seed=args.seed, steps=args.steps))
+    return 0
+
+
+def _bank(args) -> int:
+    from dsr.rl.references import generate_task_bank
+
+    t0 = time.perf_counter()
+    path = generate_task_bank(args.prior, args.out, args.task, args.num, seed=args.seed, device=args.device)
+    print(f"wrote {args.num} {args.task} references for initial poses in the task's region to {path} "
+          f"({time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def register(sub) -> None:
+    rl = sub.add_parser("rl", help="teacher PPO, evaluation harness, tables, rollouts")
+    rs = rl.add_subparsers(dest="rl_command", required=True)
+
+    t = rs.add_parser("train", help="train (or --resume) a privileged teacher with PPO")
+    t.add_argument("--task", choices=TASK_NAMES, default="bowl")
+    t.add_argument("--action", choices=ACTION_REPRESENTATIONS, default="task_residual")
+    t.add_argument("--profile", default="cpu", help="cpu, paper, tiny, or a YAML path (default cpu)")
+    t.add_argument("--out", default=None, help="run folder (default runs/rl/<task>_<action>_<profile>_s<seed>)")
+    t.add_argument("--iterations", type=int, default=None)
+    t.add_argument("--num-envs", type=int, default=None)
+    t.add_argument("--seed", type=int, default=None)
+    t.add_argument("--threads", type=int, default=None)
+    t.add_argument("--device", default=None)
+    t.add_argument("--references", choices=("bank", "prior", "data"), default=None)
+    t.add_argument("--bank", default=None, help="a reference bank .npz (dsr rl bank)")
+    t.add_argument("--prior", default=None, help="a prior checkpoint (to generate the bank or query at reset)")
+    t.add_argument("--ablation", choices=("full", "no_contact", "no_dynamics"), default="full")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    t.add_argument("--no-progress", action="store_true")
+    t.set_defaults(func=_train)
+
+    e = rs.add_parser("eval", help="SR / OTE / OOE over N envs x trials x seeds; Table 2-style md and csv")
+    e.add_argument("runs", nargs="*", help="run folders (their last checkpoint) or checkpoint files")
+    e.add_argument("--task", choices=TASK_NAMES, default=None, help="task of the --baseline methods")
+    e.add_argument("--baseline", action="append", choices=ACTION_REPRESENTATIONS,
+                   help="evaluate a representation with zero actions (kinematic_retargeting: no policy)")
+    e.add_argument("--profile", default="cpu", help="config profile of the baselines (default cpu)")
+    e.add_argument("--num-envs", type=int, default=100)
+    e.add_argument("--trials", type=int, default=10)
+    e.add_argument("--seeds", type=int, default=10, help="seeds 0..K-1 (default 10)")
+    e.add_argument("--references", choices=("bank", "prior", "data"), default=None)
+    e.add_argument("--bank", default=None, help="evaluate every method on this bank's references")
+    e.add_argument("--out", default=None, help="writes OUT.json, OUT.md and OUT.csv")
+    e.add_argument("--no-progress", action="store_true")
+    e.set_defaults(func=_eval)
+
+    tb = rs.add_parser("table", help="merge eval .json results into one Table 2-style md/csv")
+    tb.add_argument("results", nargs="+")
+    tb.add_argument("--out", required=True)
+    tb.add_argument("--title", default=None)
+    tb.set_defaults(func=_table)
+
+    pl = rs.add_parser("plot", help="reward and success curves of training runs (Figure 4 style)")
+    pl.add_argument("runs", nargs="+")
+    pl.add_argument("--out", required=True, help="PNG path")
+    pl.add_argument("--labels", nargs="*", default=None)
+    pl.set_defaults(func=_plot)
+
+    py = rs.add_parser("play", help="render one rollout of a run's policy to mp4 (where rendering works)")
+    py.add_argument("run", help="run folder or checkpoint")
+    py.add_argument("--out", required=True, help="mp4 path")
+    py.add_argument("--seed", type=int, default=0)
+    py.add_argument("--steps", type=int, default=None)
+    py.set_defaults(func=_play)
+
+    b = rs.add_parser("bank", help="prior references for initial poses drawn from the task's initial region")
+    b.add_argument("--prior", required=True, help="prior checkpoint (e.g. runs/prior/mmfp/checkpoint.pt)")
+    b.add_argument("--task", choices=TASK_NAMES, required=True)
+    b.add_argument("--num", type=int, default=1024)
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--device", default="cpu")
+    b.add_argument("--out", required=True)
+    b.set_defaults(func=_bank)

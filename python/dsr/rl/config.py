@@ -1,0 +1,236 @@
+"""Typed config of a teacher PPO run (``configs/rl/<profile>.yaml``), validated on load.
+
+Every key is optional; unknown keys, wrong types and out-of-range values raise ``RlConfigError`` naming the key.
+The environment is the action representation's sim config (``configs/sim/<action>.yaml``, or ``default.yaml``
+for ``task_residual``) with ``sim`` overrides on top; ``num_envs``, ``seed``, ``task`` and the physics threads
+come from this config, and the episode lasts the task's ``episode_s``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from dsr.sim.config import ACTION_REPRESENTATIONS, SimConfig, _build, load_sim_config
+
+__all__ = ["RlConfig", "NetworkConfig", "PPOConfig", "ReferenceConfig", "RlConfigError", "load_rl_config",
+           "rl_config_from_dict", "rl_config_to_dict", "save_rl_config", "make_sim_config", "REFERENCE_SOURCES"]
+
+REFERENCE_SOURCES = ("bank", "prior", "data")
+
+
+class RlConfigError(ValueError):
+    """A bad RL config: the message names the key, what was expected and what was given."""
+
+
+@dataclass
+class NetworkConfig:
+    """Table 7: the actor and critic MLPs, the intrinsic encoder mu(e) -> z_dyna, the initial noise std."""
+    actor_hidden_dims: tuple = (1024, 512, 256, 128)
+    critic_hidden_dims: tuple = (1024, 512, 256, 128)
+    encoder_hidden_dims: tuple = (128, 64)
+    latent_dim: int = 16
+    activation: str = "elu"
+    init_noise_std: float = 1.0
+
+
+@dataclass
+class PPOConfig:
+    """Table 5 (right)."""
+    value_loss_coef: float = 1.0
+    use_clipped_value_loss: bool = True
+    clip_param: float = 0.2
+    entropy_coef: float = 0.005
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 8
+    learning_rate: float = 5.0e-4
+    schedule: str = "adaptive"
+    gamma: float = 0.99
+    lam: float = 0.95
+    desired_kl: float = 0.01
+    max_grad_norm: float = 1.0
+
+
+@dataclass
+class ReferenceConfig:
+    """Where the episodes' references come from (docs/rl.md):
+
+    - ``bank``: drawn at every reset from a bank of ``bank_size`` references that the prior generated for initial
+      object poses sampled in the task's initial region (``bank``: a ``dsr prior bank``/``dsr rl bank`` file, or
+      empty to generate it from ``prior_checkpoint`` into the run folder);
+    - ``prior``: the prior is queried, batched, for the reset instances' freshly sampled initial poses;
+    - ``data``: a demonstration trajectory of the task (``data``: a folder of ``.npz`` trajectories, or empty for
+      the scripted demonstrations generated in memory) -- no prior needed (tests, kinematic baselines).
+    The object is placed at exactly the reference's first object pose o0.
+    """
+    source: str = "bank"
+    bank: str = ""
+    prior_checkpoint: str = ""
+    bank_size: int = 1024
+    data: str = ""
+
+
+@dataclass
+class RlConfig:
+    profile: str = "cpu"
+    task: str = "bowl"
+    action: str = "task_residual"
+    num_envs: int = 128
+    iterations: int = 400
+    num_steps_per_env: int = 24
+    save_interval: int = 50
+    seed: int = 0
+    threads: int = 2  #: physics threads (mujoco.rollout)
+    #: torch intra-op threads: 1 by default, as the small MLP updates gain nothing from a second thread and lose
+    #: up to 6x when the physics or another job holds the other core (measured on this 2-core machine)
+    torch_threads: int = 1
+    device: str = "cpu"
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    references: ReferenceConfig = field(default_factory=ReferenceConfig)
+    #: overrides of the sim config (dsr.sim.config.SimConfig keys, e.g. {randomization: {enabled: false}})
+    sim: dict = field(default_factory=dict)
+
+
+def _check(cfg: RlConfig, where: str) -> RlConfig:
+    from dsr.tasks.config import TASK_NAMES
+
+    def bad(key, expected, got):
+        raise RlConfigError(f"{where}.{key}: expected {expected}, got {got!r}")
+
+    if cfg.task not in TASK_NAMES:
+        bad("task", f"one of {list(TASK_NAMES)}", cfg.task)
+    if cfg.action not in ACTION_REPRESENTATIONS:
+        bad("action", f"one of {list(ACTION_REPRESENTATIONS)}", cfg.action)
+    for key in ("num_envs", "iterations", "num_steps_per_env", "save_interval", "threads", "torch_threads"):
+        if getattr(cfg, key) < 1:
+            bad(key, "an integer >= 1", getattr(cfg, key))
+    if not cfg.device.startswith(("cpu", "cuda")):
+        bad("device", "'cpu' or 'cuda[:k]'", cfg.device)
+    n = cfg.network
+    for key in ("actor_hidden_dims", "critic_hidden_dims", "encoder_hidden_dims"):
+        dims = getattr(n, key)
+        if len(dims) == 0 or any(int(d) < 1 for d in dims):
+            bad(f"network.{key}", "a non-empty list of positive widths", list(dims))
+    if n.latent_dim < 1:
+        bad("network.latent_dim", ">= 1", n.latent_dim)
+    if n.activation not in ("elu", "relu", "tanh", "selu", "lrelu", "silu", "gelu"):
+        bad("network.activation", "an rsl-rl activation name (elu, relu, tanh, ...)", n.activation)
+    if not n.init_noise_std > 0:
+        bad("network.init_noise_std", "> 0", n.init_noise_std)
+    p = cfg.ppo
+    for key in ("clip_param", "learning_rate", "desired_kl", "max_grad_norm", "value_loss_coef"):
+        if not getattr(p, key) > 0:
+            bad(f"ppo.{key}", "> 0", getattr(p, key))
+    for key in ("gamma", "lam"):
+        if not 0 < getattr(p, key) <= 1:
+            bad(f"ppo.{key}", "in (0, 1]", getattr(p, key))
+    if p.entropy_coef < 0:
+        bad("ppo.entropy_coef", ">= 0", p.entropy_coef)
+    if p.num_learning_epochs < 1 or p.num_mini_batches < 1:
+        bad("ppo.num_learning_epochs/num_mini_batches", ">= 1", (p.num_learning_epochs, p.num_mini_batches))
+    if p.schedule not in ("adaptive", "fixed"):
+        bad("ppo.schedule", "'adaptive' or 'fixed'", p.schedule)
+    r = cfg.references
+    if r.source not in REFERENCE_SOURCES:
+        bad("references.source", f"one of {list(REFERENCE_SOURCES)}", r.source)
+    if r.bank_size < 1:
+        bad("references.bank_size", ">= 1", r.bank_size)
+    if r.source == "prior" and not r.prior_checkpoint:
+        bad("references.prior_checkpoint", "a prior checkpoint path for source 'prior'", r.prior_checkpoint)
+    if r.source == "bank" and not (r.bank or r.prior_checkpoint):
+        bad("references.bank", "a bank file, or references.prior_checkpoint to generate one, for source 'bank'",
+            r.bank)
+    try:
+        make_sim_config(cfg, where)  # the sim overrides are validated by the sim config
+    except ValueError as e:
+        raise RlConfigError(f"{where}.sim: {e}") from None
+    return cfg
+
+
+def rl_config_from_dict(d: dict, where: str = "rl") -> RlConfig:
+    try:
+        cfg = _build(RlConfig, d or {}, where)  # the sim config's builder: unknown keys rejected, types coerced
+    except ValueError as e:
+        raise RlConfigError(str(e)) from None
+    return _check(cfg, where)
+
+
+def load_rl_config(profile_or_path: str | Path = "cpu", **overrides) -> RlConfig:
+    """A shipped profile (``cpu``, ``paper``, ``tiny``) or a YAML path, then top-level ``overrides`` (None values
+    are ignored, nested sections merge: ``references={"source": "data"}``)."""
+    import yaml
+
+    from dsr.paths import config_dir
+
+    p = Path(profile_or_path)
+    if not p.suffix:
+        p = config_dir("rl", f"{profile_or_path}.yaml")
+        if not p.is_file():
+            known = sorted(f.stem for f in config_dir("rl").glob("*.yaml"))
+            raise RlConfigError(f"profile: unknown {profile_or_path!r}; known profiles: {known} (or a YAML path)")
+    if not p.is_file():
+        raise RlConfigError(f"config: no such file {p}")
+    with open(p) as f:
+        d = yaml.safe_load(f) or {}
+    if not isinstance(d, dict):
+        raise RlConfigError(f"{p}: expected a mapping at the top level, got {type(d).__name__}")
+    for k, v in overrides.items():
+        if v is None:
+            continue
+        if isinstance(v, dict) and isinstance(d.get(k), dict):
+            d[k] = {**d[k], **v}
+        else:
+            d[k] = v
+    return rl_config_from_dict(d, f"{p}: rl")
+
+
+def make_sim_config(cfg: RlConfig, where: str = "rl") -> SimConfig:
+    """The environment's SimConfig: the action representation's sim file, the ``sim`` overrides, then the run's
+    task, N, seed, physics threads and episode length (the task's ``episode_s`` at the policy rate)."""
+    from dsr.paths import config_dir
+    from dsr.tasks import load_task_config
+
+    name = "default" if cfg.action == "task_residual" else cfg.action
+    base = config_dir("sim", f"{name}.yaml")
+    import yaml
+
+    with open(base) as f:
+        d = yaml.safe_load(f) or {}
+    d = _merge(d, cfg.sim or {})
+    phys = dict(d.get("physics", {}))
+    phys.setdefault("nthread", cfg.threads)
+    d["physics"] = phys
+    sim = load_sim_config(None, **{**d, "task": cfg.task, "num_envs": cfg.num_envs, "seed": cfg.seed})
+    if sim.max_episode_steps == 0:
+        task = load_task_config(cfg.task)
+        sim.max_episode_steps = int(round(task.episode_s / sim.physics.policy_dt))
+    return sim
+
+
+def _merge(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def rl_config_to_dict(cfg: RlConfig) -> dict:
+    def conv(x):
+        if isinstance(x, dict):
+            return {k: conv(v) for k, v in x.items()}
+        if isinstance(x, (tuple, list)):
+            return [conv(v) for v in x]
+        return x
+
+    return conv(dataclasses.asdict(cfg))
+
+
+def save_rl_config(cfg: RlConfig, path: str | Path) -> Path:
+    """The resolved config as YAML (atomically), loadable with ``load_rl_config(path)``."""
+    import yaml
+
+    from dsr.io_utils import atomic_write_text
+
+    return atomic_write_text(path, "# resolved dsr.rl.config.RlConfig\n"
+                             + yaml.safe_dump(rl_config_to_dict(cfg), sort_keys=False))

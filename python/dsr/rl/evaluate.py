@@ -1,0 +1,207 @@
+"""The evaluation harness: success rate, object translation and orientation errors, over N environments x trials
+x seeds (the paper: 100 x 10 x 10), for a trained policy or for kinematic retargeting (no policy).
+
+Metrics (per episode, then averaged over all episodes of all seeds):
+- SR: the task's success criterion (dsr.tasks.success) at termination (time-out or object drop);
+- OTE (m): |p_obj(t) - p_ref(t)| averaged over the episode's steps;
+- OOE (deg): the orientation error to the reference's object orientation at the same step, averaged over the
+  episode (symmetric objects, bottle and bowl: the angle between the symmetry axes).
+Each seed seeds the domain randomization, the references drawn and the initial poses; the policy acts with its
+mean action (deterministic).
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+__all__ = ["EvalResult", "evaluate", "load_policy", "write_tables", "load_results", "run_episodes"]
+
+
+@dataclass
+class EvalResult:
+    task: str
+    method: str  #: the action representation, or "kinematic_retargeting"
+    sr: float
+    ote_m: float
+    ooe_deg: float
+    episodes: int
+    num_envs: int
+    trials: int
+    seeds: list
+    sr_per_seed: list = field(default_factory=list)
+    checkpoint: str = ""
+    diverged: int = 0
+    wall_s: float = 0.0
+    env_steps: int = 0
+    label: str = ""
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def load_policy(checkpoint, vec_env, device: str = "cpu"):
+    """The deterministic actor of a teacher checkpoint, for an environment built from the same config."""
+    from dsr.rl.config import rl_config_from_dict
+    from dsr.rl.train import ppo_train_cfg
+
+    from rsl_rl.runners import OnPolicyRunner
+
+    ck = torch.load(checkpoint, map_location=device, weights_only=False)
+    if "dsr_config" not in ck:
+        raise ValueError(f"{checkpoint}: not a dsr teacher checkpoint (no 'dsr_config')")
+    cfg = rl_config_from_dict(ck["dsr_config"], f"{checkpoint}: dsr_config")
+    with contextlib.redirect_stdout(io.StringIO()):
+        runner = OnPolicyRunner(vec_env, ppo_train_cfg(cfg, ck.get("dsr_ablation", "full")), log_dir=None,
+                                device=device)
+    runner.alg.actor.load_state_dict(ck["actor_state_dict"])
+    return runner.get_inference_policy(device)
+
+
+def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None) -> dict:
+    """Runs every instance for ``trials`` episodes (extra episodes are discarded); returns per-episode arrays
+    success (E,), ote (E,) m, ooe (E,) rad, and the env steps taken."""
+    n = env.num_envs
+    count = np.zeros(n, dtype=np.int64)
+    pos_sum, rot_sum, steps = np.zeros(n), np.zeros(n), np.zeros(n)
+    success, ote, ooe = [], [], []
+    diverged = 0
+    obs = vec_env.get_observations()
+    limit = max_steps or trials * int(env.episode_length().max()) * 3
+    taken = 0
+    while (count < trials).any():
+        if taken >= limit:
+            raise RuntimeError(f"evaluate: {int((count < trials).sum())} instances did not finish {trials} episodes "
+                               f"in {limit} steps")
+        with torch.inference_mode():
+            actions = policy(obs) if policy is not None else torch.zeros(n, vec_env.num_actions)
+        obs, _, dones, extras = vec_env.step(actions)
+        info = vec_env.last_info
+        taken += 1
+        ok = np.isfinite(info["object_pos_err"])
+        pos_sum += np.where(ok, info["object_pos_err"], 0.0)
+        rot_sum += np.where(ok, info["object_rot_err"], 0.0)
+        steps += ok
+        done = dones.numpy().astype(bool)
+        diverged += int(info["num_diverged"])
+        for i in np.flatnonzero(done & (count < trials)):
+            if info["diverged"][i]:
+                continue  # a diverged episode is not scored (counted in ``diverged``), the instance runs another
+            success.append(bool(info["success"][i]))
+            ote.append(pos_sum[i] / max(steps[i], 1))
+            ooe.append(rot_sum[i] / max(steps[i], 1))
+            count[i] += 1
+        pos_sum[done], rot_sum[done], steps[done] = 0.0, 0.0, 0.0
+    return {"success": np.array(success), "ote": np.array(ote), "ooe": np.array(ooe), "steps": taken * n,
+            "diverged": diverged}
+
+
+def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trials: int = 10, seeds=range(10),
+             references: dict | None = None, profile: str = "cpu", progress: bool = True, label: str = "",
+             sim: dict | None = None) -> EvalResult:
+    """Evaluates a checkpoint (its config gives the task, action representation and references) or, with
+    ``checkpoint=None``, the action representation ``method`` with zero actions (``kinematic_retargeting``:
+    the reference through IK). ``references`` overrides the config's references section (e.g. the bank the
+    teacher was trained on, so that every method sees the same references)."""
+    import time
+
+    from dsr.rl.config import load_rl_config, rl_config_from_dict, rl_config_to_dict
+    from dsr.rl.train import make_env
+
+    if checkpoint is not None:
+        ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        base = ck["dsr_config"]
+    else:
+        base = rl_config_to_dict(load_rl_config(profile, task=task, action=method, references=references))
+    seeds = list(seeds)
+    res = {"success": [], "ote": [], "ooe": []}
+    per_seed, diverged, steps = [], 0, 0
+    t0 = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(seeds), desc=f"eval {task}/{label or method}", unit="seed")
+    for s in seeds:
+        d = dict(base)
+        d.update(num_envs=num_envs, seed=int(s))
+        if references:
+            d["references"] = {**d["references"], **references}
+        if sim:
+            d["sim"] = {**d.get("sim", {}), **sim}
+        cfg = rl_config_from_dict(d, "eval")
+        env, vec = make_env(cfg, run_dir=Path(checkpoint).parent if checkpoint else None)
+        torch.manual_seed(int(s))
+        policy = load_policy(checkpoint, vec) if checkpoint is not None else None
+        out = run_episodes(env, vec, policy, trials)
+        env.close()
+        for k in res:
+            res[k].append(out[k])
+        per_seed.append(float(out["success"].mean()))
+        diverged += out["diverged"]
+        steps += out["steps"]
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(sr=f"{np.mean(per_seed):.3f}")
+    if bar is not None:
+        bar.close()
+    sr = np.concatenate(res["success"])
+    return EvalResult(task=cfg.task, method=cfg.action, sr=float(sr.mean()), ote_m=float(np.concatenate(res["ote"]).mean()),
+                      ooe_deg=float(np.rad2deg(np.concatenate(res["ooe"]).mean())), episodes=int(sr.size),
+                      num_envs=num_envs, trials=trials, seeds=[int(s) for s in seeds], sr_per_seed=per_seed,
+                      checkpoint=str(checkpoint or ""), diverged=diverged, wall_s=time.perf_counter() - t0,
+                      env_steps=steps, label=label or cfg.action)
+
+
+METHOD_ORDER = ("kinematic_retargeting", "joint_absolute", "joint_residual", "task_absolute", "object_centric",
+                "task_residual")
+METHOD_NAMES = {"kinematic_retargeting": "Kinematic retargeting", "joint_absolute": "Joint-space absolute",
+                "joint_residual": "Joint-space residual", "task_absolute": "Task-space absolute",
+                "object_centric": "Object-centric hybrid", "task_residual": "Task-space residual (ours)"}
+
+
+def load_results(paths) -> list[EvalResult]:
+    out = []
+    for p in paths:
+        d = json.loads(Path(p).read_text())
+        for r in (d if isinstance(d, list) else [d]):
+            out.append(EvalResult(**r))
+    return out
+
+
+def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "") -> str:
+    """A Table 2-style markdown (rows: methods, columns: per task SR / OTE / OOE) and a long-format CSV."""
+    from dsr.io_utils import atomic_write_text
+
+    tasks = [t for t in ("bottle", "hammer", "watering_can", "book", "bowl") if any(r.task == t for r in results)]
+    labels = sorted({r.label for r in results},
+                    key=lambda m: (METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER), m))
+    by = {(r.label, r.task): r for r in results}
+    head = "| method | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |"
+    lines = ([f"{title}", ""] if title else []) + [head, "|---|" + "---:|" * (3 * len(tasks))]
+    for m in labels:
+        cells = []
+        for t in tasks:
+            r = by.get((m, t))
+            cells += ([f"{100 * r.sr:.1f}", f"{r.ote_m:.3f}", f"{r.ooe_deg:.1f}"] if r else ["-", "-", "-"])
+        lines.append(f"| {METHOD_NAMES.get(m, m)} | " + " | ".join(cells) + " |")
+    any_r = results[0]
+    lines += ["", f"{any_r.num_envs} environments x {any_r.trials} trials x {len(any_r.seeds)} seeds per cell "
+              f"({any_r.episodes} episodes); OTE/OOE averaged over each episode, then over episodes."]
+    md = "\n".join(lines) + "\n"
+    atomic_write_text(out_md, md)
+    if out_csv is not None:
+        cols = ["task", "method", "label", "sr", "ote_m", "ooe_deg", "episodes", "num_envs", "trials", "seeds",
+                "diverged", "env_steps", "wall_s", "checkpoint"]
+        rows = [",".join(cols)]
+        for r in results:
+            d = r.to_json()
+            d["seeds"] = len(r.seeds)
+            rows.append(",".join(f"{d[c]:.6g}" if isinstance(d[c], float) else str(d[c]) for c in cols))
+        atomic_write_text(out_csv, "\n".join(rows) + "\n")
+    return md

@@ -1,0 +1,60 @@
+"""Training curves of teacher runs (Figure 4 style): reward per step and success rate against env steps."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["read_progress", "plot_training_curves"]
+
+
+def read_progress(run_dir) -> dict[str, np.ndarray]:
+    """A run's progress.csv as column name -> (iterations,) array."""
+    path = Path(run_dir) / "progress.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir}: no progress.csv (not a dsr rl run folder?)")
+    lines = path.read_text().strip().splitlines()
+    cols = lines[0].split(",")
+    data = np.array([[float(v) for v in line.split(",")] for line in lines[1:]]).reshape(-1, len(cols))
+    return {c: data[:, i] for i, c in enumerate(cols)}
+
+
+def _smooth(y: np.ndarray, k: int = 10) -> np.ndarray:
+    y = np.asarray(y, dtype=np.float64)
+    out = np.empty_like(y)
+    for i in range(len(y)):  # a trailing mean that skips NaN (iterations in which no episode ended)
+        w = y[max(0, i - k + 1):i + 1]
+        w = w[np.isfinite(w)]
+        out[i] = w.mean() if w.size else np.nan
+    return out
+
+
+def plot_training_curves(runs, out, labels=None, smooth: int = 10) -> Path:
+    """One PNG: reward per step (left) and success rate of the episodes ended (right) against env steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dsr.io_utils import atomic_write_bytes
+
+    labels = labels or [Path(r).name for r in runs]
+    if len(labels) != len(runs):
+        raise ValueError(f"labels: expected {len(runs)}, got {len(labels)}")
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for run, label in zip(runs, labels):
+        p = read_progress(run)
+        axes[0].plot(p["env_steps"], _smooth(p["reward_per_step"], smooth), label=label)
+        axes[1].plot(p["env_steps"], _smooth(p["success_rate"], smooth), label=label)
+    axes[0].set(xlabel="env steps", ylabel="reward per step", title="teacher reward")
+    axes[1].set(xlabel="env steps", ylabel="success rate (episodes ended)", title="training success", ylim=(0, 1))
+    for a in axes:
+        a.grid(alpha=0.3)
+    axes[1].legend(fontsize=8)
+    fig.tight_layout()
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return atomic_write_bytes(out, buf.getvalue())

@@ -1,0 +1,142 @@
+"""References for RL episodes: one (T, 93) trajectory per instance, at the policy rate (20 Hz), fixed for the
+episode, its first object pose o0 being where the object is placed (DexEnv places it at exactly o0).
+
+Three sources behind one callable, ``sampler(env_ids (M,), rng) -> list of M (T_i, 93) arrays``, which is what
+``DexEnv(reference_sampler=...)`` calls at every automatic reset:
+
+- ``BankSampler``: draws uniformly from a pre-sampled bank (the prior run once, batched, on initial object poses
+  drawn from the task's initial region). Cheap at reset; the default for training.
+- ``PriorSampler``: samples the task's initial region and queries the prior for exactly those poses, batched
+  over the reset instances. Fresh references every episode, one flow-matching solve per reset batch.
+- ``DataSampler``: the task's demonstration trajectories (scripted demonstrations or a folder of ``.npz``);
+  no prior needed.
+Prior outputs and data come at their own frame rate; every reference is resampled to the policy rate on load.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["to_policy_rate", "BankSampler", "PriorSampler", "DataSampler", "make_reference_sampler",
+           "generate_task_bank", "initial_o0"]
+
+
+def to_policy_rate(features: np.ndarray, fps: float, policy_dt: float) -> np.ndarray:
+    """(M, T, 93) features at ``fps`` -> (M, T', 93) at 1 / policy_dt over the same duration (lerp + slerp)."""
+    from dsr.data.features import from_features, to_features
+    from dsr.data.poses import resample_trajectory
+    from dsr.data.schema import TrajectoryMeta
+
+    features = np.asarray(features, dtype=np.float64)
+    if features.ndim != 3 or features.shape[2] != 93:
+        raise ValueError(f"features: expected (M, T, 93), got {features.shape}")
+    rate = 1.0 / policy_dt
+    if abs(fps - rate) < 1e-9:
+        return features
+    meta = TrajectoryMeta(task_text="", object_name="", fps=float(fps))
+    return np.stack([to_features(resample_trajectory(from_features(x, meta), fps=rate)) for x in features])
+
+
+def initial_o0(task: str, rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n, 9) initial object poses [position, rot6d] uniform in the task's initial region (configs/tasks)."""
+    from dsr import kernels
+    from dsr.tasks import load_task_config
+    from dsr.tasks.initial import sample_initial_poses
+
+    pos, quat = sample_initial_poses(load_task_config(task), rng, n)
+    return np.concatenate([pos, kernels.matrix_to_rot6d(kernels.quat_to_matrix(quat))], axis=1)
+
+
+def generate_task_bank(checkpoint, out, task: str, num: int, seed: int = 0, device: str = "cpu") -> Path:
+    """A bank (dsr.prior.bank format) of ``num`` prior references for initial object poses drawn uniformly from
+    the task's initial region, the reset distribution of the RL environment."""
+    from dsr.prior.bank import generate_bank
+
+    return generate_bank(checkpoint, out, num, task, seed=seed, device=device,
+                         o0=initial_o0(task, np.random.default_rng(seed), num))
+
+
+class BankSampler:
+    """Uniform draws from a bank file (``dsr.prior.bank.load_bank``), resampled to the policy rate once."""
+
+    def __init__(self, bank_path, policy_dt: float):
+        from dsr.prior.bank import load_bank
+
+        bank = load_bank(bank_path)
+        self.path = str(bank_path)
+        self.features = to_policy_rate(bank["features"], float(bank["fps"]), policy_dt)
+        self.o0 = bank["o0"]
+
+    def __len__(self) -> int:
+        return self.features.shape[0]
+
+    def __call__(self, env_ids, rng: np.random.Generator) -> np.ndarray:
+        return self.features[rng.integers(len(self), size=np.asarray(env_ids).size)]
+
+
+class PriorSampler:
+    """Batched prior queries for fresh initial poses of the reset instances."""
+
+    def __init__(self, checkpoint, task: str, policy_dt: float, device: str = "cpu"):
+        from dsr.prior.api import Prior
+
+        self.prior = Prior.load(checkpoint, device=device)
+        names = self.prior.task_names
+        self.text = next((t for t, n in names.items() if n == task), None)
+        if self.text is None:
+            raise ValueError(f"task: {task!r} is not a training task of {checkpoint} ({sorted(names.values())})")
+        self.task, self.policy_dt = task, policy_dt
+        self._calls = 0
+
+    def __call__(self, env_ids, rng: np.random.Generator) -> np.ndarray:
+        o0 = initial_o0(self.task, rng, np.asarray(env_ids).size)
+        self._calls += 1
+        x = self.prior.sample(self.text, o0, seed=int(rng.integers(2**31)))
+        return to_policy_rate(x, self.prior.fps(self.text), self.policy_dt)
+
+
+class DataSampler:
+    """Uniform draws from a task's demonstration trajectories: ``folder`` of ``.npz`` trajectory files whose
+    names start with the task (``dsr data demos``/``augment`` outputs), or None for the scripted
+    demonstrations generated in memory."""
+
+    def __init__(self, task: str, policy_dt: float, folder: str | Path | None = None, seed: int = 0):
+        from dsr.data.features import to_features
+        from dsr.data.poses import resample_trajectory
+
+        if folder:
+            from dsr.data.io import load_trajectory
+
+            root = Path(folder)
+            files = sorted(root.glob(f"{task}_*.npz")) + sorted((root / task).glob("*.npz"))
+            if not files:
+                raise FileNotFoundError(f"references.data: no {task}_*.npz or {task}/*.npz trajectories in {root}")
+            trajs = [load_trajectory(f) for f in files]
+        else:
+            from dsr.data.demos import make_task_demos
+
+            trajs = make_task_demos(task, seed=seed)
+        self.features = [to_features(resample_trajectory(t, fps=1.0 / policy_dt)) for t in trajs]
+
+    def __len__(self) -> int:
+        return len(self.features)
+
+    def __call__(self, env_ids, rng: np.random.Generator) -> list:
+        return [self.features[i] for i in rng.integers(len(self), size=np.asarray(env_ids).size)]
+
+
+def make_reference_sampler(cfg, run_dir: Path | None = None, policy_dt: float = 0.05):
+    """The sampler of an RlConfig's ``references`` section (``bank`` without a file generates one from the prior
+    checkpoint into ``run_dir/bank_<task>.npz`` and reuses it when it exists)."""
+    r = cfg.references
+    if r.source == "data":
+        return DataSampler(cfg.task, policy_dt, r.data or None, seed=cfg.seed)
+    if r.source == "prior":
+        return PriorSampler(r.prior_checkpoint, cfg.task, policy_dt, device=cfg.device)
+    path = Path(r.bank) if r.bank else Path(run_dir or ".") / f"bank_{cfg.task}.npz"
+    if not path.is_file():
+        if r.bank:
+            raise FileNotFoundError(f"references.bank: no such file {path}")
+        generate_task_bank(r.prior_checkpoint, path, cfg.task, r.bank_size, seed=cfg.seed, device=cfg.device)
+    return BankSampler(path, policy_dt)

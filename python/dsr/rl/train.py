@@ -1,0 +1,243 @@
+"""Teacher training: asymmetric actor-critic PPO (rsl-rl-lib 5.5.1) on DexEnv, resumable.
+
+A run folder holds:
+- ``config.yaml`` (the resolved RlConfig) and ``sim_config.yaml`` (the resolved SimConfig), written first;
+- ``model_<it>.pt`` rsl-rl checkpoints, written atomically (temporary file, then rename), each also carrying the
+  resolved config under ``dsr_config``;
+- ``progress.csv``: one row per iteration (env steps, wall time, success rate and mean return of the episodes
+  that ended in it, the six reward terms, the action std), rewritten atomically each iteration;
+- TensorBoard events (rsl-rl's logger: losses, the per-term rewards under ``Episode/reward/...``);
+- ``bank_<task>.npz`` when the references come from a bank generated for the run.
+
+``train(cfg, run_dir)`` starts a run, or, when ``run_dir`` already holds checkpoints, resumes from the last one
+with the saved config (a different config is refused, naming the keys that differ).
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dsr.rl.config import RlConfig, load_rl_config, make_sim_config, rl_config_to_dict, save_rl_config
+
+__all__ = ["ppo_train_cfg", "make_env", "TeacherRunner", "train", "latest_checkpoint", "ACTOR_GROUPS",
+           "CRITIC_GROUPS", "PROGRESS_COLUMNS", "ablation_groups"]
+
+ACTOR_GROUPS = ("e", "p_hand", "p_arm", "b", "f", "tau_hat")
+CRITIC_GROUPS = ("priv", "p_hand", "p_arm", "b", "f", "tau_hat", "e")
+PROGRESS_COLUMNS = ("iteration", "env_steps", "wall_s", "episodes", "success_rate", "mean_return",
+                    "reward_per_step", "r_obj", "r_hand", "r_wrist", "r_contact", "p_col", "p_reg", "action_std",
+                    "diverged", "collect_s", "learn_s")
+
+
+def ablation_groups(ablation: str) -> tuple[tuple, tuple]:
+    """(actor groups, critic groups) of an ablation: ``full``; ``no_contact`` drops b and f; ``no_dynamics``
+    drops e (and so z_dyna) -- the teacher ablations of Table 3."""
+    drop = {"full": (), "no_contact": ("b", "f"), "no_dynamics": ("e",)}.get(ablation)
+    if drop is None:
+        raise ValueError(f"ablation: expected 'full', 'no_contact' or 'no_dynamics', got {ablation!r}")
+    return (tuple(g for g in ACTOR_GROUPS if g not in drop), tuple(g for g in CRITIC_GROUPS if g not in drop))
+
+
+def ppo_train_cfg(cfg: RlConfig, ablation: str = "full") -> dict:
+    """The rsl-rl 5.5.1 runner config of an RlConfig (Tables 5 and 7)."""
+    n, p = cfg.network, cfg.ppo
+    actor_groups, critic_groups = ablation_groups(ablation)
+    return {
+        "num_steps_per_env": cfg.num_steps_per_env,
+        "save_interval": cfg.save_interval,
+        "obs_groups": {"actor": list(actor_groups), "critic": list(critic_groups)},
+        "actor": {"class_name": "dsr.rl.models:TeacherModel", "hidden_dims": list(n.actor_hidden_dims),
+                  "activation": n.activation, "obs_normalization": True, "intrinsics_group": "e",
+                  "encoder_hidden_dims": list(n.encoder_hidden_dims), "latent_dim": n.latent_dim,
+                  "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": n.init_noise_std,
+                                       "std_type": "scalar"}},
+        "critic": {"class_name": "MLPModel", "hidden_dims": list(n.critic_hidden_dims), "activation": n.activation,
+                   "obs_normalization": True},
+        "algorithm": {"class_name": "PPO", "value_loss_coef": p.value_loss_coef,
+                      "use_clipped_value_loss": p.use_clipped_value_loss, "clip_param": p.clip_param,
+                      "entropy_coef": p.entropy_coef, "num_learning_epochs": p.num_learning_epochs,
+                      "num_mini_batches": p.num_mini_batches, "learning_rate": p.learning_rate,
+                      "schedule": p.schedule, "gamma": p.gamma, "lam": p.lam, "desired_kl": p.desired_kl,
+                      "max_grad_norm": p.max_grad_norm},
+        "logger": "tensorboard",
+        "check_for_nan": True,
+    }
+
+
+def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", reference_sampler=None,
+             groups=ACTOR_GROUPS + ("priv",)):
+    """(DexEnv, RslRlVecEnv) for the config: the action representation's sim config, references from the
+    config's source (or ``reference_sampler``) drawn for the first episodes and at every reset."""
+    from dsr.rl.references import make_reference_sampler
+    from dsr.sim.env import DexEnv
+    from dsr.sim.rslrl import RslRlVecEnv
+
+    sim = make_sim_config(cfg)
+    sampler = reference_sampler or make_reference_sampler(cfg, run_dir, sim.physics.policy_dt)
+    rng = np.random.default_rng(cfg.seed + 7919)
+    first = sampler(np.arange(sim.num_envs), rng)
+    env = DexEnv(sim, first, reference_sampler=sampler)
+    return env, RslRlVecEnv(env, device=device, groups=tuple(dict.fromkeys(groups)))
+
+
+_CKPT = re.compile(r"model_(\d+)\.pt$")
+
+
+def latest_checkpoint(run_dir) -> Path | None:
+    """The run folder's checkpoint with the highest iteration, or None."""
+    found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := _CKPT.search(p.name))]
+    return max(found)[1] if found else None
+
+
+class TeacherRunner:
+    """rsl-rl's OnPolicyRunner with atomic checkpoints, a progress CSV, a progress bar and quiet stdout."""
+
+    def __init__(self, env, vec_env, cfg: RlConfig, run_dir: Path, ablation: str = "full", progress: bool = True):
+        from rsl_rl.runners import OnPolicyRunner
+
+        self.cfg, self.env, self.vec_env, self.run_dir = cfg, env, vec_env, Path(run_dir)
+        self.ablation = ablation
+        outer = self
+
+        class _Runner(OnPolicyRunner):
+            def save(self, path, infos=None):  # atomic: a crash mid-write leaves the previous checkpoint intact
+                saved = self.alg.save()
+                saved["iter"] = self.current_learning_iteration
+                saved["infos"] = infos
+                saved["dsr_config"] = rl_config_to_dict(outer.cfg)
+                saved["dsr_ablation"] = outer.ablation
+                tmp = f"{path}.tmp{os.getpid()}"
+                torch.save(saved, tmp)
+                os.replace(tmp, path)
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.runner = _Runner(vec_env, ppo_train_cfg(cfg, ablation), log_dir=str(self.run_dir), device=cfg.device)
+        self.rows: list[dict] = []
+        self._t0 = time.perf_counter()
+        self._wall_before = 0.0
+        self._bar = None
+        self._progress = progress
+        log = self.runner.logger.log
+
+        def log_and_record(**kw):
+            with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints a block per iteration
+                log(**kw)
+            self._record(kw)
+
+        self.runner.logger.log = log_and_record
+
+    def _record(self, kw: dict) -> None:
+        from dsr.kernels.reward import TERM_NAMES
+
+        st = self.vec_env.drain_stats()
+        steps = max(st["steps"], 1)
+        prev_steps = self.rows[-1]["env_steps"] if self.rows else 0
+        row = {"iteration": kw["it"], "env_steps": prev_steps + st["steps"],
+               "wall_s": self._wall_before + time.perf_counter() - self._t0, "episodes": st["episodes"],
+               "success_rate": st["successes"] / st["episodes"] if st["episodes"] else float("nan"),
+               "mean_return": st["return_sum"] / st["episodes"] if st["episodes"] else float("nan"),
+               "reward_per_step": float("nan"), "action_std": float(kw["action_std"].detach().mean()),
+               "diverged": st["diverged"], "collect_s": kw["collect_time"], "learn_s": kw["learn_time"]}
+        w = self.env.reward_fn.params
+        weights = {"r_obj": w.w_obj, "r_hand": w.w_hand, "r_wrist": w.w_wrist, "r_contact": w.w_contact,
+                   "p_col": w.w_penalty, "p_reg": w.w_penalty}
+        for i, name in enumerate(TERM_NAMES):
+            row[name] = st["terms_sum"][i] / steps
+        row["reward_per_step"] = sum(weights[k] * row[k] for k in TERM_NAMES)
+        self.rows.append(row)
+        self._write_progress()
+        if self._bar is not None:
+            self._bar.update(1)
+            self._bar.set_postfix(sr=f"{row['success_rate']:.2f}", ret=f"{row['mean_return']:.0f}",
+                                  std=f"{row['action_std']:.2f}")
+
+    def _write_progress(self) -> None:
+        from dsr.io_utils import atomic_write_text
+
+        lines = [",".join(PROGRESS_COLUMNS)]
+        for r in self.rows:
+            lines.append(",".join(f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in PROGRESS_COLUMNS))
+        atomic_write_text(self.run_dir / "progress.csv", "\n".join(lines) + "\n")
+
+    def _load_progress(self) -> None:
+        path = self.run_dir / "progress.csv"
+        if not path.is_file():
+            return
+        lines = path.read_text().strip().splitlines()
+        for line in lines[1:]:
+            vals = line.split(",")
+            row = {c: (int(v) if c in ("iteration", "env_steps", "episodes", "diverged") else float(v))
+                   for c, v in zip(PROGRESS_COLUMNS, vals)}
+            self.rows.append(row)
+        if self.rows:
+            self._wall_before = self.rows[-1]["wall_s"]
+
+    def resume(self, checkpoint: Path) -> int:
+        """Loads a checkpoint (models, optimizer, iteration); returns the next iteration to run."""
+        self.runner.load(str(checkpoint))
+        self.runner.current_learning_iteration += 1  # the checkpoint's iteration is complete
+        self._load_progress()
+        self.rows = [r for r in self.rows if r["iteration"] < self.runner.current_learning_iteration]
+        return self.runner.current_learning_iteration
+
+    def learn(self, iterations: int) -> None:
+        if iterations <= 0:
+            return
+        if self._progress:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=iterations, desc=f"teacher {self.cfg.task}/{self.cfg.action}", unit="it")
+        self._t0 = time.perf_counter()
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                self.runner.learn(iterations)
+        finally:
+            if self._bar is not None:
+                self._bar.close()
+                self._bar = None
+
+
+def _config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    from dsr.prior.config import config_diff
+
+    return config_diff(a, b, prefix)
+
+
+def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True, reference_sampler=None) -> Path:
+    """Trains (or resumes) a teacher in ``run_dir`` up to ``cfg.iterations``; returns the last checkpoint."""
+    from dsr.sim.config import save_sim_config
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    last = latest_checkpoint(run_dir)
+    if last is not None:
+        saved = load_rl_config(run_dir / "config.yaml")
+        diff = _config_diff(rl_config_to_dict(saved), rl_config_to_dict(cfg))
+        # only the iteration budget may change on resume
+        diff = [d for d in diff if not d.startswith("iterations")]
+        if diff:
+            raise ValueError(f"resume: {run_dir} was trained with a different config ({'; '.join(diff[:5])}); "
+                             "use a new run folder or the same config")
+    save_rl_config(cfg, run_dir / "config.yaml")
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    torch.set_num_threads(cfg.torch_threads)
+    env, vec = make_env(cfg, run_dir, device=cfg.device, reference_sampler=reference_sampler)
+    save_sim_config(env.cfg, run_dir / "sim_config.yaml")
+    runner = TeacherRunner(env, vec, cfg, run_dir, ablation=ablation, progress=progress)
+    start = runner.resume(last) if last is not None else 0
+    try:
+        runner.learn(cfg.iterations - start)
+    finally:
+        env.close()
+    out = latest_checkpoint(run_dir)
+    if out is None:
+        raise RuntimeError(f"train: no checkpoint was written in {run_dir}")
+    return out

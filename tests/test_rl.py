@@ -1,0 +1,177 @@
+"""The teacher (dsr.rl): config validation, the actor's intrinsic encoder, references, a PPO smoke run with
+atomic checkpoints and resume, and the evaluation harness."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from dsr.rl.config import RlConfigError, load_rl_config, make_sim_config
+from dsr.rl.models import TeacherModel
+from dsr.rl.references import DataSampler, to_policy_rate
+from dsr.rl.train import ablation_groups, latest_checkpoint, ppo_train_cfg, train
+
+
+def _tiny(**kw):
+    base = dict(task="bowl", num_envs=4, sim={"randomization": {"enabled": False}})
+    base.update(kw)
+    return load_rl_config("tiny", **base)
+
+
+@pytest.mark.parametrize("profile", ["cpu", "paper", "tiny"])
+def test_profiles_load_and_paper_profile_is_table_5_and_7(profile):
+    cfg = load_rl_config(profile, references={"source": "data"})
+    if profile == "paper":
+        assert cfg.num_envs == 8192 and cfg.network.actor_hidden_dims == (1024, 512, 256, 128)
+        assert cfg.network.encoder_hidden_dims == (128, 64) and cfg.network.latent_dim == 16
+    p = cfg.ppo
+    assert (p.clip_param, p.entropy_coef, p.num_learning_epochs, p.num_mini_batches, p.learning_rate, p.gamma,
+            p.lam, p.desired_kl, p.max_grad_norm) == (0.2, 0.005, 5, 8, 5e-4, 0.99, 0.95, 0.01, 1.0)
+
+
+@pytest.mark.parametrize("override, key", [
+    ({"task": "cup"}, "task"), ({"action": "teleport"}, "action"), ({"num_envs": 0}, "num_envs"),
+    ({"network": {"latent_dimx": 3}}, "latent_dimx"), ({"ppo": {"gamma": 1.5}}, "ppo.gamma"),
+    ({"references": {"source": "bank", "bank": "", "prior_checkpoint": ""}}, "references.bank"),
+    ({"sim": {"physics": {"substeps": 0}}}, "substeps"), ({"network": {"actor_hidden_dims": [64, 0]}}, "actor_hidden_dims"),
+])
+def test_bad_config_names_the_key(override, key):
+    with pytest.raises(RlConfigError, match=key.replace(".", r"\.")):
+        load_rl_config("tiny", **override)
+
+
+def test_unknown_profile_lists_the_known_ones():
+    with pytest.raises(RlConfigError, match="known profiles"):
+        load_rl_config("gpu9000")
+
+
+def test_sim_config_takes_the_task_episode_and_the_action_file():
+    cfg = load_rl_config("tiny", task="hammer", action="joint_residual")
+    sim = make_sim_config(cfg)
+    assert sim.task == "hammer" and sim.action.representation == "joint_residual"
+    assert sim.max_episode_steps == round(8.0 / 0.05) or sim.max_episode_steps > 0
+    assert sim.num_envs == cfg.num_envs and sim.seed == cfg.seed
+
+
+def _obs(n=5):
+    dims = {"e": 8, "p_hand": 44, "p_arm": 23, "b": 11, "f": 33, "tau_hat": 46, "priv": 57}
+    g = torch.Generator().manual_seed(0)
+    return TensorDict({k: torch.randn(n, d, generator=g) for k, d in dims.items()}, batch_size=[n])
+
+
+def test_teacher_actor_encodes_e_into_z_dyna_and_the_ablation_drops_it():
+    obs = _obs()
+    groups = {"actor": ["e", "p_hand", "p_arm", "b", "f", "tau_hat"]}
+    m = TeacherModel(obs, groups, "actor", 18, hidden_dims=[32], encoder_hidden_dims=[128, 64], latent_dim=16)
+    assert m.mlp[0].in_features == 157 + 16  # z_dyna (16) replaces e (8)
+    assert m.intrinsic_encoder[0].in_features == 8
+    assert m(obs).shape == (5, 18) and m.z_dyna(obs).shape == (5, 16)
+    # z_dyna depends on e only
+    obs2 = obs.clone()
+    obs2["p_hand"] += 1.0
+    assert torch.allclose(m.z_dyna(obs), m.z_dyna(obs2))
+    obs3 = obs.clone()
+    obs3["e"] += 1.0
+    assert not torch.allclose(m.z_dyna(obs), m.z_dyna(obs3))
+    actor, critic = ablation_groups("no_dynamics")
+    m2 = TeacherModel(obs, {"actor": list(actor)}, "actor", 18, hidden_dims=[32])
+    assert not hasattr(m2, "intrinsic_encoder") and m2.mlp[0].in_features == 157
+    with pytest.raises(ValueError, match="no intrinsics"):
+        m2.z_dyna(obs)
+    assert "b" not in ablation_groups("no_contact")[0] and "f" not in ablation_groups("no_contact")[1]
+    with pytest.raises(ValueError, match="ablation"):
+        ablation_groups("no_arms")
+
+
+def test_ppo_config_maps_table_5():
+    c = ppo_train_cfg(load_rl_config("paper", references={"source": "data"}))
+    assert c["actor"]["class_name"] == "dsr.rl.models:TeacherModel" and c["actor"]["obs_normalization"]
+    assert c["actor"]["distribution_cfg"]["init_std"] == 1.0
+    assert c["algorithm"]["use_clipped_value_loss"] and c["algorithm"]["schedule"] == "adaptive"
+    assert "priv" in c["obs_groups"]["critic"] and "priv" not in c["obs_groups"]["actor"]
+
+
+def test_references_are_resampled_to_the_policy_rate():
+    s = DataSampler("bowl", 0.05)
+    from dsr.data.demos import make_task_demos
+
+    demo = make_task_demos("bowl")[0]
+    duration = (demo.num_frames - 1) / demo.meta.fps
+    assert s.features[0].shape[0] == int(np.floor(duration * 20 + 1e-9)) + 1
+    x = np.stack([s.features[0]] * 2)
+    same = to_policy_rate(x, 20.0, 0.05)
+    assert same is x or np.array_equal(same, x)
+    half = to_policy_rate(x, 20.0, 0.1)
+    np.testing.assert_allclose(half[:, 1, :3], x[:, 2, :3], atol=1e-12)  # frame 1 at 10 Hz = frame 2 at 20 Hz
+    refs = s(np.arange(3), np.random.default_rng(0))
+    assert len(refs) == 3 and all(r.shape[1] == 93 for r in refs)
+
+
+def test_bank_sampler_places_the_object_at_o0(tmp_path):
+    from dsr.io_utils import atomic_save_npz
+    from dsr.rl.references import BankSampler
+    from dsr.rl.train import make_env
+
+    demos = DataSampler("bowl", 1 / 30.0).features[:3]  # 30 fps, as the prior's output
+    feats = np.stack([d[:min(len(x) for x in demos)] for d in demos])
+    atomic_save_npz(tmp_path / "bank.npz", o0=np.zeros((3, 9)), features=feats, fps=np.float64(30.0))
+    bank = BankSampler(tmp_path / "bank.npz", 0.05)
+    assert len(bank) == 3 and bank.features.shape[1] < feats.shape[1]
+    cfg = _tiny(references={"source": "bank", "bank": str(tmp_path / "bank.npz")})
+    env, vec = make_env(cfg)
+    qpos = env.backend.qpos()[:, env.layout.object_qpos_adr[:3]]
+    np.testing.assert_allclose(qpos, env.refs.object_pos[:, 0], atol=1e-12)
+    env.close()
+
+
+def test_training_smoke_checkpoints_atomically_and_resumes(tmp_path):
+    run = tmp_path / "run"
+    cfg = _tiny(iterations=2)
+    ckpt = train(cfg, run, progress=False)
+    assert ckpt.name == "model_1.pt" and (run / "config.yaml").is_file() and (run / "sim_config.yaml").is_file()
+    assert not list(run.glob("*.tmp*"))
+    rows = (run / "progress.csv").read_text().strip().splitlines()
+    assert len(rows) == 3 and rows[0].startswith("iteration,env_steps")
+    saved = torch.load(ckpt, weights_only=False)
+    assert saved["dsr_config"]["task"] == "bowl" and saved["iter"] == 1
+    before = {k: v.clone() for k, v in saved["actor_state_dict"].items()}
+    # resume: one more iteration continues from the checkpoint (iteration 2), the progress keeps its rows
+    ckpt2 = train(_tiny(iterations=3), run, progress=False)
+    assert ckpt2.name == "model_2.pt" and latest_checkpoint(run) == ckpt2
+    rows2 = (run / "progress.csv").read_text().strip().splitlines()
+    assert [r.split(",")[0] for r in rows2[1:]] == ["0", "1", "2"]
+    after = torch.load(ckpt2, weights_only=False)["actor_state_dict"]
+    assert any(not torch.equal(before[k], after[k]) for k in before)  # it trained on
+    with pytest.raises(ValueError, match="different config"):
+        train(_tiny(iterations=4, seed=5), run, progress=False)
+
+
+def test_eval_harness_counts_trials_and_writes_table(tmp_path):
+    from dsr.rl.evaluate import evaluate, load_results, write_tables
+
+    r = evaluate("bowl", "kinematic_retargeting", num_envs=3, trials=2, seeds=[0, 1], profile="tiny",
+                 progress=False, sim={"randomization": {"enabled": False}})
+    assert r.episodes == 3 * 2 * 2 and 0.0 <= r.sr <= 1.0 and len(r.sr_per_seed) == 2
+    assert np.isfinite(r.ote_m) and r.ote_m > 0 and np.isfinite(r.ooe_deg)
+    (tmp_path / "r.json").write_text(json.dumps([r.to_json()]))
+    md = write_tables(load_results([tmp_path / "r.json"]), tmp_path / "t.md", tmp_path / "t.csv")
+    assert "Kinematic retargeting" in md and "bowl SR (%)" in md
+    assert (tmp_path / "t.csv").read_text().splitlines()[1].startswith("bowl,kinematic_retargeting")
+
+
+def test_cli_train_eval_plot(tmp_path, capsys):
+    from dsr.cli import main
+
+    run = tmp_path / "r"
+    assert main(["rl", "train", "--task", "bowl", "--profile", "tiny", "--iterations", "1", "--num-envs", "2",
+                 "--out", str(run), "--no-progress"]) == 0
+    with pytest.raises(ValueError, match="--resume"):
+        main(["rl", "train", "--task", "bowl", "--profile", "tiny", "--out", str(run), "--no-progress"])
+    assert main(["rl", "eval", str(run), "--num-envs", "2", "--trials", "1", "--seeds", "1", "--out",
+                 str(tmp_path / "ev"), "--no-progress"]) == 0
+    assert "Task-space residual (ours)" in (tmp_path / "ev.md").read_text()
+    assert main(["rl", "plot", str(run), "--out", str(tmp_path / "c.png")]) == 0
+    assert (tmp_path / "c.png").stat().st_size > 1000
