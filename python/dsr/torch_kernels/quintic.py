@@ -180,9 +180,13 @@ class TorchQuinticInterpolator:
                     raise ValueError("quat_wxyz: zero-norm quaternion")
                 value = value / norm
             self._assign(sel, state, value, name)
-        zero_v, zero_w = torch.zeros_like(self.v0), torch.zeros_like(self.w0)
-        self._assign(sel, self.v0, zero_v, "v0")
-        self._assign(sel, self.w0, zero_w, "w0")
+        for state in (self.v0, self.w0):
+            if sel is None:
+                state.zero_()
+            elif sel.dtype == torch.bool:
+                state.masked_fill_(sel[:, None], 0.0)
+            else:
+                state.index_fill_(0, sel, 0.0)
 
     def _assign(self, sel, state: torch.Tensor, value: torch.Tensor, name: str) -> None:
         if sel is None:
