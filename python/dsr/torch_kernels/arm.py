@@ -138,14 +138,17 @@ class TorchArmKinematics:
 
     # ---- inverse ------------------------------------------------------------------------------------------
     def ik(self, target_pos: torch.Tensor, target_quat: torch.Tensor, q_init: torch.Tensor,
-           settings: ArmIkSettings | None = None, early_exit: bool | None = None, **overrides) -> TorchArmIkResult:
+           settings: ArmIkSettings | None = None, early_exit: bool = True, **overrides) -> TorchArmIkResult:
         """Damped-least-squares IK of the tool frame to target_pos (N, 3) [m], target_quat (N, 4) wxyz (world),
         warm-started at q_init (N, 7) (clamped to the limits first); the rules of ``ArmKinematics.ik``.
 
-        ``settings`` (default ArmIkSettings()) may be overridden per field by keyword. ``early_exit``: stop the
-        iteration loop once every row has converged, and skip the joint-locking re-solves when no row needs
-        them; each check reads one flag from the device (a host sync), so the default is True on CPU tensors and
-        False elsewhere. Results are the same either way.
+        ``settings`` (default ArmIkSettings()) may be overridden per field by keyword.
+
+        ``early_exit`` (default True) works on the rows still iterating only, stops once every row has
+        converged and skips the joint-locking re-solves when no row needs them. It reads a few flags and the
+        active-row count from the device per iteration (host syncs; no tensor data leaves the device). False
+        runs every row through all ``max_iterations`` and all locking passes with converged rows frozen: no host
+        sync at all (CUDA-graph capturable), much more arithmetic. The results are the same either way.
         """
         s = settings or ArmIkSettings()
         if overrides:
@@ -156,56 +159,74 @@ class TorchArmKinematics:
         n = p_target.shape[0]
         quat = check(target_quat, "target_quat", (4,), n=n, like=p_target)
         q = check(q_init, "q_init", (NUM_JOINTS,), n=n, like=p_target)
-        early = (p_target.device.type == "cpu") if early_exit is None else bool(early_exit)
         c = self.constants(p_target)
-        q_min, q_max = c["q_min"], c["q_max"]
         R_target = quat_to_matrix(quat)
-        q = torch.clamp(q, q_min, q_max)
+        q = torch.clamp(q, c["q_min"], c["q_max"])
         pos_err = torch.zeros(n, dtype=q.dtype, device=q.device)
         rot_err = torch.zeros_like(pos_err)
         iterations = torch.zeros(n, dtype=torch.int32, device=q.device)
         converged = torch.zeros(n, dtype=torch.bool, device=q.device)
         active = torch.ones(n, dtype=torch.bool, device=q.device)
-        eye6 = torch.eye(6, dtype=q.dtype, device=q.device)
-        damping2 = s.damping * s.damping
-        for it in range(int(s.max_iterations) + 1):
-            fr = self._frames(q)
-            e_pos = p_target - fr.p_tool
-            e_rot = matrix_to_axis_angle(R_target @ fr.R_tool.transpose(1, 2))
-            pos_err2 = torch.sum(e_pos * e_pos, -1)
-            rot_err2 = torch.sum(e_rot * e_rot, -1)
-            pos_err = torch.where(active, torch.sqrt(pos_err2), pos_err)
-            rot_err = torch.where(active, torch.sqrt(rot_err2), rot_err)
-            done = active & (pos_err < s.tol_position) & (rot_err < s.tol_rotation)
-            converged = converged | done
-            active = active & ~done
-            if it == s.max_iterations or (early and not bool(active.any())):
-                break
-            J = _jacobian(fr.axes, fr.origins, fr.p_tool)
-            e = torch.cat([e_pos, e_rot], dim=-1)
-            lambda2 = damping2 + s.error_damping * 0.5 * (pos_err2 + rot_err2)
-            A_damping = lambda2[:, None, None] * eye6
-            at_min, at_max = q <= q_min, q >= q_max
-            dq = _damped_step(J, e, A_damping)
-            # Lock the joints on a limit that the step would push further out and re-solve without them; the C++
-            # kernel re-solves at most 6 times per update and keeps the last dq.
-            locked = torch.zeros_like(at_min)
-            if not early or bool((active[:, None] & (at_min | at_max)).any()):
-                for _ in range(NUM_JOINTS - 1):
-                    pushing = ~locked & ((at_min & (dq < 0.0)) | (at_max & (dq > 0.0)))
-                    any_new = pushing.any(dim=-1)
-                    if early and not bool((any_new & active).any()):
-                        break
-                    locked = locked | pushing
-                    J_free = torch.where(locked[:, None, :], torch.zeros_like(J), J)
-                    dq = torch.where(any_new[:, None], _damped_step(J_free, e, A_damping), dq)
-            largest = torch.amax(torch.abs(dq), dim=-1)
-            scale = torch.where(largest > s.max_step, s.max_step / torch.where(largest > 0, largest, 1.0),
-                                torch.ones_like(largest))
-            dq = torch.where((largest > s.max_step)[:, None], dq * scale[:, None], dq)
-            q = torch.where(active[:, None], torch.clamp(q + dq, q_min, q_max), q)
-            iterations = iterations + active.to(torch.int32)
+        max_it = int(s.max_iterations)
+        for it in range(max_it + 1):
+            last = it == max_it
+            if early_exit:
+                idx = torch.nonzero(active)[:, 0]
+                if idx.numel() == 0:
+                    break
+                pe, re, done, q_new = self._iteration(q[idx], p_target[idx], R_target[idx], s, c, last, True)
+                pos_err[idx], rot_err[idx], converged[idx] = pe, re, done
+                q[idx] = q_new
+                iterations[idx] += (~done).to(torch.int32) if not last else 0
+                active[idx] = ~done
+            else:
+                pe, re, done, q_new = self._iteration(q, p_target, R_target, s, c, last, False)
+                pos_err = torch.where(active, pe, pos_err)
+                rot_err = torch.where(active, re, rot_err)
+                step = active & ~done
+                converged = converged | (active & done)
+                if not last:
+                    q = torch.where(step[:, None], q_new, q)
+                    iterations = iterations + step.to(torch.int32)
+                active = step
         return TorchArmIkResult(q, pos_err, rot_err, iterations, converged)
+
+    def _iteration(self, q, p_target, R_target, s: ArmIkSettings, c: dict, last: bool, early: bool):
+        """One IK update of the rows given: errors at q (N,), (N,), converged (N,) bool, and the updated q (N, 7)
+        (equal to q where converged or when ``last``)."""
+        fr = self._frames(q)
+        e_pos = p_target - fr.p_tool
+        e_rot = matrix_to_axis_angle(R_target @ fr.R_tool.transpose(1, 2))
+        pos_err2 = torch.sum(e_pos * e_pos, -1)
+        rot_err2 = torch.sum(e_rot * e_rot, -1)
+        pos_err, rot_err = torch.sqrt(pos_err2), torch.sqrt(rot_err2)
+        done = (pos_err < s.tol_position) & (rot_err < s.tol_rotation)
+        if last:
+            return pos_err, rot_err, done, q
+        q_min, q_max = c["q_min"], c["q_max"]
+        J = _jacobian(fr.axes, fr.origins, fr.p_tool)
+        e = torch.cat([e_pos, e_rot], dim=-1)
+        lambda2 = s.damping * s.damping + s.error_damping * 0.5 * (pos_err2 + rot_err2)
+        A_damping = lambda2[:, None, None] * torch.eye(6, dtype=q.dtype, device=q.device)
+        at_min, at_max = q <= q_min, q >= q_max
+        dq = _damped_step(J, e, A_damping)
+        # Lock the joints on a limit that the step would push further out and re-solve without them; the C++
+        # kernel re-solves at most 6 times per update and keeps the last dq.
+        if not early or bool((at_min | at_max).any()):
+            locked = torch.zeros_like(at_min)
+            for _ in range(NUM_JOINTS - 1):
+                pushing = ~locked & ((at_min & (dq < 0.0)) | (at_max & (dq > 0.0)))
+                any_new = pushing.any(dim=-1)
+                if early and not bool(any_new.any()):
+                    break
+                locked = locked | pushing
+                J_free = torch.where(locked[:, None, :], torch.zeros_like(J), J)
+                dq = torch.where(any_new[:, None], _damped_step(J_free, e, A_damping), dq)
+        largest = torch.amax(torch.abs(dq), dim=-1)
+        over = largest > s.max_step
+        dq = torch.where(over[:, None], dq * (s.max_step / torch.where(over, largest, 1.0))[:, None], dq)
+        q_new = torch.where(done[:, None], q, torch.clamp(q + dq, q_min, q_max))
+        return pos_err, rot_err, done, q_new
 
 
 def _dh_step(c0, c1, c2, p, a, d, ca, sa, cq, sq):

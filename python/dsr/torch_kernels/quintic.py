@@ -54,8 +54,19 @@ def _timing(duration, substeps) -> tuple[float, int]:
     return T, int(substeps)
 
 
+_BLEND_CACHE: dict[tuple, dict[str, torch.Tensor]] = {}
+
+
 def _blend(substeps: int, T: float, like: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Blend coefficients per sample, (S,) each, computed in double as the C++ BlendTable, then cast."""
+    """Blend coefficients per sample, (1, S, 1) each, computed in double as the C++ BlendTable, then cast; cached
+    per device and dtype, so that a step uploads nothing."""
+    key = (substeps, T, like.device, like.dtype)
+    if key not in _BLEND_CACHE:
+        _BLEND_CACHE[key] = _blend_table(substeps, T, like)
+    return _BLEND_CACHE[key]
+
+
+def _blend_table(substeps: int, T: float, like: torch.Tensor) -> dict[str, torch.Tensor]:
     rows = {k: [] for k in ("b", "s_minus_b", "T_s_minus_b", "db", "one_minus_db", "ddb")}
     for k in range(1, substeps + 1):
         s = k / substeps
@@ -118,7 +129,7 @@ def quintic_rotations(q0_wxyz: torch.Tensor, w0: torch.Tensor, q1_wxyz: torch.Te
     q1 = check(q1_wxyz, "q1_wxyz", (4,), n=n, like=q0)
     q0 = q0 / torch.sqrt(torch.sum(q0 * q0, -1, keepdim=True))
     q1 = q1 / torch.sqrt(torch.sum(q1 * q1, -1, keepdim=True))
-    q0_conj = q0 * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=q0.dtype, device=q0.device)
+    q0_conj = torch.cat([q0[:, :1], -q0[:, 1:]], dim=-1)
     phi_end = _quat_log(quat_multiply(q0_conj, q1))
     phi_end_over_T = phi_end / T
     bl = _blend(S, T, q0)

@@ -38,8 +38,15 @@ def _validated(params: ResidualParams | None) -> ResidualParams:
     return params
 
 
-def _row(values, like: torch.Tensor) -> torch.Tensor:
-    return torch.as_tensor(values, dtype=like.dtype, device=like.device)
+_ROWS: dict[tuple, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+
+
+def _rows(p: ResidualParams, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(scale, lower, upper) as (18,) tensors on like's device and dtype, cached: a step uploads nothing."""
+    key = (p.scale, p.lower, p.upper, like.device, like.dtype)
+    if key not in _ROWS:
+        _ROWS[key] = tuple(torch.as_tensor(x, dtype=like.dtype, device=like.device) for x in (p.scale, p.lower, p.upper))
+    return _ROWS[key]
 
 
 def residual_step(u: torch.Tensor, u_filtered: torch.Tensor, delta: torch.Tensor,
@@ -67,7 +74,8 @@ def _step(u, u_filtered, delta, p: ResidualParams):
     # Capping the EMA keeps the state finite when the action clamp is off and two values near the dtype's max
     # would round to infinity (the C++ kernel does the same with DBL_MAX).
     f = torch.clamp(p.alpha * a + (1.0 - p.alpha) * u_filtered, -big, big)
-    d = torch.clamp(delta + _row(p.scale, u) * f * p.dt, _row(p.lower, u), _row(p.upper, u))
+    scale, lower, upper = _rows(p, u)
+    d = torch.clamp(delta + scale * f * p.dt, lower, upper)
     return f, d, ~finite.all(dim=1)
 
 

@@ -151,10 +151,13 @@ def quat_slerp(q0_wxyz: torch.Tensor, q1_wxyz: torch.Tensor, t) -> torch.Tensor:
     q1 = check(q1_wxyz, "q1_wxyz", (4,), leading=True, like=q0)
     if q1.shape != q0.shape:
         raise ValueError(f"q1_wxyz: expected shape {tuple(q0.shape)} (that of q0_wxyz), got {tuple(q1.shape)}")
-    t = torch.as_tensor(t, dtype=q0.dtype, device=q0.device)
-    if t.dim() != 0 and t.shape != q0.shape[:-1]:
-        raise ValueError(f"t: expected a scalar or shape {tuple(q0.shape[:-1])}, got {tuple(t.shape)}")
-    t = torch.broadcast_to(t, q0.shape[:-1])[..., None]
+    if isinstance(t, torch.Tensor):
+        t = check(t, "t", (), leading=True, like=q0)
+        if t.dim() != 0 and t.shape != q0.shape[:-1]:
+            raise ValueError(f"t: expected a scalar or shape {tuple(q0.shape[:-1])}, got {tuple(t.shape)}")
+        t = torch.broadcast_to(t, q0.shape[:-1])[..., None]
+    else:
+        t = float(t)  # a Python number stays on the host: nothing to upload
     q0 = q0 / _norm(q0, keepdim=True)
     q1 = q1 / _norm(q1, keepdim=True)
     dot = torch.sum(q0 * q1, -1, keepdim=True)
