@@ -12,6 +12,7 @@ frozen (a Python loop over iterations only, never over rows), so its results equ
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import NamedTuple
 
 import torch
@@ -79,8 +80,6 @@ class TorchArmKinematics:
             g = self.geometry
             t = lambda x: torch.as_tensor(x, dtype=like.dtype, device=like.device)  # noqa: E731
             fa, fd, falpha = (float(x) for x in g.flange_dh)
-            import math
-
             self._cache[key] = dict(
                 a=[float(x) for x in g.a], d=[float(x) for x in g.d], ca=[float(x) for x in g.cos_alpha],
                 sa=[float(x) for x in g.sin_alpha], flange=(fa, fd, math.cos(falpha), math.sin(falpha)),
