@@ -6,8 +6,9 @@ Chain: T_tool_to_world = T_base_to_world * prod_i [RotX(alpha_i) TransX(a_i) Rot
 * (flange step, q = 0) * T_tool_to_flange. Every output is in the world frame; quaternions are wxyz, w >= 0.
 
 The constants come from the same ``ArmGeometry`` as the C++ model and are cast, once per device and dtype, to
-those of the inputs. The IK runs every row through the same fixed number of iterations with converged rows
-frozen (a Python loop over iterations only, never over rows), so its results equal the per-row C++ loop.
+those of the inputs. The IK loops in Python over iterations only, never over rows: by default on the rows still
+iterating (``early_exit``), or sync-free on all rows with converged ones frozen; either way its results equal the
+per-row C++ loop (same iteration counts).
 """
 from __future__ import annotations
 
