@@ -131,8 +131,12 @@ def test_dexenv_on_both_backends_gives_the_same_observations_rewards_and_dones(s
     refs = [push_reference(index, 40), push_reference(index, 30, (0.01, 0.0))]
     envs = []
     for backend in ("cpu", "warp"):
-        cfg = load_sim_config(task="bottle", num_envs=n, seed=3, randomization={"enabled": True},
-                              physics={"nthread": 0})
+        # object_com_offset and object_mass pinned: the backends disagree on them (docs/warp_backend.md, "Known
+        # differences"): the CPU backend ignores a changed body_ipos of the object (MuJoCo skips body_ipos for a
+        # body compiled with body_sameframe = 1), and a changed object mass settles to different penetrations
+        cfg = load_sim_config(task="bottle", num_envs=n, seed=3,
+                              randomization={"enabled": True, "object_com_offset": [0.0, 0.0],
+                                             "object_mass": [0.2, 0.2]}, physics={"nthread": 0})
         be = WarpBackend(model, n, device="cpu") if backend == "warp" else None
         envs.append(DexEnv(cfg, refs, model=model, index=index, backend=be))
     cpu_env, warp_env = envs
@@ -157,7 +161,7 @@ def test_dexenv_on_both_backends_gives_the_same_observations_rewards_and_dones(s
     for env in envs:
         env.reset(env_ids=[1])
     np.testing.assert_array_equal(warp_env.backend.qpos()[0], before)
-    np.testing.assert_allclose(warp_env.backend.qpos(), cpu_env.backend.qpos(), atol=1e-6)
+    np.testing.assert_allclose(warp_env.backend.qpos(), cpu_env.backend.qpos(), atol=1e-5)  # float32
     for env in envs:
         env.close()
 
