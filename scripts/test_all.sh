@@ -13,7 +13,7 @@ fi
 echo "== pip install torch==2.13.0, then .[test]"
 # torch first, pinned: otherwise resolving the package's torch requirement may pull a multi-GB CUDA build
 python -m pip install -q --disable-pip-version-check torch==2.13.0
-python -m pip install -q --disable-pip-version-check ".[test]"
+python -m pip install -q --disable-pip-version-check ".[test,warp]"  # warp: the Warp backend parity tests (CPU)
 
 echo "== C++ core: build and ctest"
 python -m pip install -q --disable-pip-version-check cmeel-eigen cmake ninja

@@ -1,0 +1,114 @@
+"""Throughput of the MuJoCo Warp backend (issue 11): policy steps/s of the full pipeline and the raw physics
+bound, against the CPU backend (mujoco.rollout) measured in the same run.
+
+For each N (default 1024, 4096, 8192 worlds; ``--smoke``: N = 2 on Warp's CPU device, a few steps):
+- ``env``: DexEnv policy steps/s with backend=WarpBackend (task-space residual action, random actions, quintic,
+  arm/hand IK, physics, observations, teacher reward). The per-step kernels still run in C++ on the host (the
+  torch versions of issue 11 are not wired in yet), so each step copies controls to and state from the device;
+- ``bound``: WarpBackend.step alone with the same controls (policy steps/s the physics allows, 6 substeps each);
+- ``cpu_env``: DexEnv on RolloutBackend (all CPU threads) at the same N, the baseline; ratio = env / cpu_env.
+The training part (Bowl with the paper profile, SR against wall-clock time) is skipped with a message until
+``dsr rl train --backend warp`` exists.
+
+Usage: PYTHONPATH=python python benchmarks/gpu_throughput.py [--sizes 1024 4096 8192] [--steps 20]
+       PYTHONPATH=python python benchmarks/gpu_throughput.py --smoke      # CPU, tiny, checks that it runs
+Finishes well under 10 minutes on one GPU (the first run compiles Warp's kernels, ~1-2 min, then cached).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from rollout_throughput import free_reference, grasp_reference  # noqa: E402
+
+from dsr.sim.config import load_sim_config  # noqa: E402
+from dsr.sim.env import DexEnv  # noqa: E402
+from dsr.sim.scene import build_scene  # noqa: E402
+
+
+def time_env(env, steps: int, warmup: int, rng) -> tuple[float, list]:
+    n = env.num_envs
+    acts = [rng.uniform(-0.3, 0.3, (n, env.num_actions)) for _ in range(warmup + steps)]
+    for a in acts[:warmup]:
+        env.step(a)
+    ctrls = []
+    t0 = time.perf_counter()
+    for a in acts[warmup:]:
+        env.step(a)
+        ctrls.append(env.ctrl.copy())
+    return n * steps / (time.perf_counter() - t0), ctrls
+
+
+def time_bound(backend, ctrls) -> float:
+    import torch
+
+    dev = backend.torch_device
+    dctrls = [torch.as_tensor(c, device=dev, dtype=torch.float32) for c in ctrls]  # staged on the device
+    backend.set_controls(dctrls[0])
+    backend.step(dctrls[0].shape[1])
+    t0 = time.perf_counter()
+    for c in dctrls:
+        backend.set_controls(c)
+        backend.step(c.shape[1])
+    return backend.num_envs * len(dctrls) / (time.perf_counter() - t0)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1024, 4096, 8192])
+    ap.add_argument("--steps", type=int, default=20, help="timed policy steps per measurement")
+    ap.add_argument("--warmup", type=int, default=3)
+    ap.add_argument("--device", default=None, help="Warp device (default: Warp's default, the GPU if any)")
+    ap.add_argument("--smoke", action="store_true", help="N = 2 on Warp's CPU device, 3 steps")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    if args.smoke:
+        args.sizes, args.steps, args.warmup, args.device = [2], 3, 1, "cpu"
+    from dsr.sim.warp_backend import WarpBackend, init_warp, warp_available
+
+    if not warp_available():
+        print("mujoco_warp is not installed: pip install '.[warp]'")
+        return 1
+    wp = init_warp()
+    device = wp.get_device(args.device)
+    model, index = build_scene("bottle")
+    refs = [grasp_reference(s) for s in range(4)] + [free_reference()]
+    nthread = os.cpu_count() or 1
+    print(f"# device {device} ({device.name}), cpus {nthread}, load average {os.getloadavg()}")
+    print(f"{'N':>6} {'env/s':>10} {'bound/s':>10} {'env/bound':>9} {'cpu_env/s':>10} {'env/cpu':>8} {'phys/s':>11}")
+    rows = []
+    for n in args.sizes:
+        rr = [refs[i % len(refs)] for i in range(n)]
+        cfg = load_sim_config(task="bottle", num_envs=n, seed=0, randomization={"enabled": False},
+                              physics={"nthread": nthread}, max_episode_steps=10_000)
+        t0 = time.perf_counter()
+        env = DexEnv(cfg, rr, model=model, index=index, backend=WarpBackend(model, n, device=str(device)))
+        env_rate, ctrls = time_env(env, args.steps, args.warmup, np.random.default_rng(0))
+        bound = time_bound(env.backend, ctrls)
+        env.close()
+        setup = time.perf_counter() - t0
+        cpu = DexEnv(cfg, rr, model=model, index=index)
+        cpu_rate, _ = time_env(cpu, args.steps, args.warmup, np.random.default_rng(0))
+        cpu.close()
+        r = {"num_envs": n, "env_steps_per_s": env_rate, "bound_steps_per_s": bound, "cpu_env_steps_per_s": cpu_rate,
+             "env_over_bound": env_rate / bound, "env_over_cpu": env_rate / cpu_rate, "warp_seconds": setup}
+        rows.append(r)
+        print(f"{n:6d} {env_rate:10.0f} {bound:10.0f} {r['env_over_bound']:9.3f} {cpu_rate:10.0f} "
+              f"{r['env_over_cpu']:8.3f} {bound * 6:11.0f}", flush=True)
+    print("# training (Bowl, paper profile, SR vs wall-clock): skipped: `dsr rl train --backend warp` is not "
+          "implemented yet")
+    print(f"# load average after: {os.getloadavg()}")
+    if args.json:
+        from dsr.io_utils import atomic_write_json
+
+        atomic_write_json(args.json, {"rows": rows, "args": vars(args), "device": str(device)})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
