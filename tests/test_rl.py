@@ -117,13 +117,19 @@ def test_bank_sampler_places_the_object_at_o0(tmp_path):
 
     demos = DataSampler("bowl", 1 / 30.0).features[:3]  # 30 fps, as the prior's output
     feats = np.stack([d[:min(len(x) for x in demos)] for d in demos])
-    atomic_save_npz(tmp_path / "bank.npz", o0=np.zeros((3, 9)), features=feats, fps=np.float64(30.0))
+    from dsr.rl.references import initial_o0
+
+    o0 = initial_o0("bowl", np.random.default_rng(1), 3)  # differs from the features' first frames
+    atomic_save_npz(tmp_path / "bank.npz", o0=o0, features=feats, fps=np.float64(30.0))
     bank = BankSampler(tmp_path / "bank.npz", 0.05)
     assert len(bank) == 3 and bank.features.shape[1] < feats.shape[1]
     cfg = _tiny(references={"source": "bank", "bank": str(tmp_path / "bank.npz")})
     env, vec = make_env(cfg)
     qpos = env.backend.qpos()[:, env.layout.object_qpos_adr[:3]]
     np.testing.assert_allclose(qpos, env.refs.object_pos[:, 0], atol=1e-12)
+    # placed at the pose the prior was conditioned on (o0), the reference's later frames untouched
+    assert all(np.min(np.abs(o0[:, :3] - p).max(axis=1)) < 1e-12 for p in qpos)
+    np.testing.assert_array_equal(bank.features[:, 1:], to_policy_rate(feats, 30.0, 0.05)[:, 1:])
     env.close()
 
 

@@ -57,6 +57,20 @@ def generate_task_bank(checkpoint, out, task: str, num: int, seed: int = 0, devi
                          o0=initial_o0(task, np.random.default_rng(seed), num))
 
 
+def _start_at_o0(features: np.ndarray, o0: np.ndarray) -> np.ndarray:
+    """The first frame's object pose set to the pose the prior was conditioned on, o0 (M, 9) [position, rot6d].
+
+    The prior reproduces its condition only approximately (the cpu-profile HOI-MMFP's first bowl frames sit a
+    median 6 mm below the table); the environment places the object at the first frame, so without this it would
+    start inside the table and pop out. Later frames are the prior's, untouched."""
+    from dsr.data.features import FEATURE_SLICES
+
+    out = features.copy()
+    out[:, 0, FEATURE_SLICES["object_pos"]] = o0[:, :3]
+    out[:, 0, FEATURE_SLICES["object_rot6d"]] = o0[:, 3:9]
+    return out
+
+
 class BankSampler:
     """Uniform draws from a bank file (``dsr.prior.bank.load_bank``), resampled to the policy rate once."""
 
@@ -65,8 +79,8 @@ class BankSampler:
 
         bank = load_bank(bank_path)
         self.path = str(bank_path)
-        self.features = to_policy_rate(bank["features"], float(bank["fps"]), policy_dt)
         self.o0 = bank["o0"]
+        self.features = _start_at_o0(to_policy_rate(bank["features"], float(bank["fps"]), policy_dt), self.o0)
 
     def __len__(self) -> int:
         return self.features.shape[0]
@@ -93,7 +107,7 @@ class PriorSampler:
         o0 = initial_o0(self.task, rng, np.asarray(env_ids).size)
         self._calls += 1
         x = self.prior.sample(self.text, o0, seed=int(rng.integers(2**31)))
-        return to_policy_rate(x, self.prior.fps(self.text), self.policy_dt)
+        return _start_at_o0(to_policy_rate(x, self.prior.fps(self.text), self.policy_dt), o0)
 
 
 class DataSampler:

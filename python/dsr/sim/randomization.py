@@ -153,11 +153,16 @@ class DomainRandomizer:
         m.body_mass[ob] = p["object_mass"]
         m.body_inertia[ob] = nom.body_inertia[ob] * mass_ratio * scale ** 2
         m.body_ipos[ob] = nom.body_ipos[ob] * scale + p["object_com_offset"]
+        # the compiler marked the object's inertial frame as its body frame (body_sameframe) and MuJoCo then skips
+        # body_ipos: clear the flags, or the CoM offset has no effect (found by the Warp backend's parity test)
+        m.body_sameframe[ob] = 0
+        m.body_simple[ob] = 0
         og = self.object_geoms
         prim = og[nom.geom_type[og] != mujoco.mjtGeom.mjGEOM_MESH]
         m.geom_size[prim] = nom.geom_size[prim] * scale
         m.geom_pos[og] = nom.geom_pos[og] * scale
         m.geom_rbound[og] = nom.geom_rbound[og] * scale
+        m.geom_aabb[og] = nom.geom_aabb[og] * scale  # the broadphase boxes (centre, half sizes) in the geom frame
         m.opt.gravity[2] = nom.opt.gravity[2] + p["gravity_z_offset"]
         # the constraint solver's impedance uses the compile-time inverse weights (body/dof_invweight0): with new
         # masses and inertias they must be recomputed, or contacts on a heavier/lighter object are mis-scaled and
