@@ -85,6 +85,8 @@ class RlConfig:
     #: up to 6x when the physics or another job holds the other core (measured on this 2-core machine)
     torch_threads: int = 1
     device: str = "cpu"
+    #: physics backend: "rollout" (CPU, mujoco.rollout threads) or "warp" (MuJoCo Warp on cfg.device; extra `warp`)
+    backend: str = "rollout"
     network: NetworkConfig = field(default_factory=NetworkConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     references: ReferenceConfig = field(default_factory=ReferenceConfig)
@@ -105,6 +107,8 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
     for key in ("num_envs", "iterations", "num_steps_per_env", "save_interval", "threads", "torch_threads"):
         if getattr(cfg, key) < 1:
             bad(key, "an integer >= 1", getattr(cfg, key))
+    if cfg.backend not in ("rollout", "warp"):
+        bad("backend", "'rollout' or 'warp'", cfg.backend)
     if not cfg.device.startswith(("cpu", "cuda")):
         bad("device", "'cpu' or 'cuda[:k]'", cfg.device)
     n = cfg.network

@@ -83,7 +83,15 @@ def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", re
     sampler = reference_sampler or make_reference_sampler(cfg, run_dir, sim.physics.policy_dt)
     rng = np.random.default_rng(cfg.seed + 7919)
     first = sampler(np.arange(sim.num_envs), rng)
-    env = DexEnv(sim, first, reference_sampler=sampler)
+    model = index = backend = None
+    if cfg.backend == "warp":
+        from dsr.sim.scene import build_scene, contact_settings_from_dict
+        from dsr.sim.warp_backend import WarpBackend
+
+        model, index = build_scene(sim.task, contact=contact_settings_from_dict(sim.contact, "sim.contact"))
+        model.opt.timestep = sim.physics.policy_dt / sim.physics.substeps
+        backend = WarpBackend(model, sim.num_envs, device=cfg.device, max_qvel=sim.physics.max_qvel)
+    env = DexEnv(sim, first, model=model, index=index, reference_sampler=sampler, backend=backend)
     return env, RslRlVecEnv(env, device=device, groups=tuple(dict.fromkeys(groups)))
 
 
