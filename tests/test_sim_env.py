@@ -370,10 +370,13 @@ def test_rslrl_adapter_groups_and_one_ppo_iteration(tmp_path):
 
     from dsr.sim.rslrl import GROUP_DIMS, RslRlVecEnv
 
-    venv = RslRlVecEnv(make_env(4))
+    venv = RslRlVecEnv(make_env(4), groups=tuple(GROUP_DIMS))
     td = venv.get_observations()
     for g, dim in GROUP_DIMS.items():
         assert tuple(td[g].shape) == (4, dim), g
+    # the per-block groups are the Table 8 blocks the combined groups are made of
+    assert torch.equal(td["actor"], torch.cat([td[k] for k in ("e", "p_hand", "p_arm", "b", "f", "tau_hat")], 1))
+    assert torch.equal(td["critic"][:, :57], td["priv"])
     obs, rew, done, extras = venv.step(torch.zeros(4, venv.num_actions))
     assert rew.shape == (4,) and done.shape == (4,) and "time_outs" in extras
     cfg = {
