@@ -85,6 +85,11 @@ class RlConfig:
     #: up to 6x when the physics or another job holds the other core (measured on this 2-core machine)
     torch_threads: int = 1
     device: str = "cpu"
+    #: the optimizer's reward = reward_scale x the Table 5 reward. IsaacLab, where the paper trains, multiplies
+    #: every reward term by the step dt (its RewardManager: weight x dt), so Table 5's weights are per second;
+    #: 0.05 = the policy dt gives the paper's per-step scale. Unscaled, returns reach ~2000 while PPO's clipped
+    #: value loss moves values by at most clip_param per update, and the critic never fits (value loss ~3e4).
+    reward_scale: float = 0.05
     #: physics backend: "rollout" (CPU, mujoco.rollout threads) or "warp" (MuJoCo Warp on cfg.device; extra `warp`)
     backend: str = "rollout"
     network: NetworkConfig = field(default_factory=NetworkConfig)
@@ -107,6 +112,8 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
     for key in ("num_envs", "iterations", "num_steps_per_env", "save_interval", "threads", "torch_threads"):
         if getattr(cfg, key) < 1:
             bad(key, "an integer >= 1", getattr(cfg, key))
+    if not cfg.reward_scale > 0:
+        bad("reward_scale", "> 0", cfg.reward_scale)
     if cfg.backend not in ("rollout", "warp"):
         bad("backend", "'rollout' or 'warp'", cfg.backend)
     if not cfg.device.startswith(("cpu", "cuda")):

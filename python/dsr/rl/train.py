@@ -92,7 +92,7 @@ def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", re
         model.opt.timestep = sim.physics.policy_dt / sim.physics.substeps
         backend = WarpBackend(model, sim.num_envs, device=cfg.device, max_qvel=sim.physics.max_qvel)
     env = DexEnv(sim, first, model=model, index=index, reference_sampler=sampler, backend=backend)
-    return env, RslRlVecEnv(env, device=device, groups=tuple(dict.fromkeys(groups)))
+    return env, RslRlVecEnv(env, device=device, groups=tuple(dict.fromkeys(groups)), reward_scale=cfg.reward_scale)
 
 
 _CKPT = re.compile(r"model_(\d+)\.pt$")

@@ -34,10 +34,14 @@ GROUP_DIMS = {"actor": 165, "teacher": 165, "critic": 222, "student": 113 + 30 *
 class RslRlVecEnv(VecEnv):
     """Wraps a DexEnv; actions are torch tensors (N, num_actions) in [-1, 1] (clipped by the environment)."""
 
-    def __init__(self, env: DexEnv, device: str = "cpu", groups=("actor", "teacher", "critic", "student")):
+    def __init__(self, env: DexEnv, device: str = "cpu", groups=("actor", "teacher", "critic", "student"),
+                 reward_scale: float = 1.0):
         unknown = set(groups) - set(GROUP_DIMS)
         if unknown:
             raise ValueError(f"groups: unknown {sorted(unknown)}; known: {sorted(GROUP_DIMS)}")
+        if not reward_scale > 0:
+            raise ValueError(f"reward_scale: expected > 0, got {reward_scale}")
+        self.reward_scale = float(reward_scale)  # the learner's reward = reward_scale x the environment's
         self.groups = tuple(groups)  # "student" costs an ordered copy of the (N, 30, 67) history per step
         self.env = env
         self.num_envs = env.num_envs
@@ -89,5 +93,5 @@ class RslRlVecEnv(VecEnv):
         if done.any():
             log["/success"] = float(info["success"][done].mean())
         extras = {"time_outs": torch.as_tensor(info["time_outs"], device=self.device), "log": log}
-        return (self._groups(obs), torch.as_tensor(reward, dtype=torch.float32, device=self.device),
+        return (self._groups(obs), torch.as_tensor(reward * self.reward_scale, dtype=torch.float32, device=self.device),
                 torch.as_tensor(done, dtype=torch.long, device=self.device), extras)
