@@ -7,19 +7,12 @@ import sys
 __all__ = ["main", "run"]
 
 
-def _demo(args: argparse.Namespace) -> int:
-    from dsr.demo import run_kernel_demo
-
-    return run_kernel_demo(seed=args.seed, num_envs=args.num_envs)
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dsr", description="DexSynRefine: HOI demonstrations to dexterous robot actions.")
     sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser("demo", help="run the main job on the embedded defaults (for now: a tour of the C++ kernels)")
-    demo.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    demo.add_argument("--num-envs", type=int, default=1024, help="batch size N for the kernel tour (default 1024)")
-    demo.set_defaults(func=_demo)
+    from dsr import demo_commands
+
+    demo_commands.register(sub)
 
     from dsr.data import calibrate_commands, commands
 

@@ -1,68 +1,434 @@
-"""The main job's current form: one control step of the grounding pipeline, batched over N environments, on
-random references (the data, prior and policy stages replace the random parts in later issues).
+"""``dsr demo``: the main job on the shipped checkpoints, from synthesized references to simulated robot actions.
 
-reference wrist pose + fingertips -> residual integration (policy action) -> quintic interpolation to 6
-substeps -> arm DLS IK and analytic hand IK per substep -> teacher reward. It prints what each kernel produced
-and how long it took.
+Stages (each with a progress bar and its wall time):
+1. assets: the shipped prior and per-task policies (``dsr.assets``: manifest, sha256 checked);
+2. references: the prior synthesizes N references per task for initial object poses drawn uniformly from the
+   task's initial region (``dsr.rl.references.generate_task_bank``, written to ``<out>/references/<task>.npz``);
+3. plots: the references' wrist/object paths (``dsr.data.plot.plot_trajectories``) and their wrist jerk over time
+   against the scripted demonstrations' (``dsr.prior.metrics.wrist_jerk``);
+4. kinematic retargeting: the references executed in MuJoCo through IK, no policy
+   (``dsr.rl.evaluate.evaluate(task, "kinematic_retargeting")``);
+5. policy: the task's shipped student (or teacher) refining the same references
+   (``evaluate(checkpoint=...)``; tasks without a shipped policy show kinematic retargeting only);
+6. videos: per task, one rollout side by side with its reference played back kinematically (arm IK of the
+   reference wrist, hand IK of the reference fingertips, the object at the reference pose), where an offscreen
+   OpenGL context works (``dsr.rl.play.render_available``: EGL or OSMesa).
+
+The run folder gets ``results.json|md|csv``, ``references/``, ``plots/*.png``, ``videos/*.mp4``, ``config.yaml``
+(the resolved demo config and the evaluated RL configs) and ``timings.json``.
 """
 from __future__ import annotations
 
+import dataclasses
+import os
 import time
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from dsr import kernels
-from dsr.reference.hand import HandReference
-
-__all__ = ["run_kernel_demo"]
+__all__ = ["DemoConfig", "run_demo", "reference_playback_frames", "render_side_by_side", "plot_reference_jerk"]
 
 
-def _timed(label: str, fn):
-    t0 = time.perf_counter()
-    out = fn()
-    return out, (label, time.perf_counter() - t0)
+@dataclass
+class DemoConfig:
+    out: str = "runs/demo"
+    seed: int = 0
+    num_envs: int = 16
+    tasks: tuple = ()  #: empty: every task
+    trials: int = 1  #: episodes per environment and method
+    profile: str = "cpu"  #: the RL/sim profile of the kinematic-retargeting baseline
+    assets: str = ""  #: assets folder ('' : the package's, or $DSR_ASSETS_DIR)
+    policy: str = "auto"  #: auto (student if shipped, else teacher), teacher, student
+    video: bool = True
+    width: int = 320
+    height: int = 240
+    max_episode_steps: int = 0  #: 0: the task's episode length
+    progress: bool = True
 
 
-def run_kernel_demo(seed: int = 0, num_envs: int = 1024) -> int:
-    rng = np.random.default_rng(seed)
-    n = num_envs
-    arm = kernels.ArmKinematics.wrist()
-    hand = kernels.HandKinematics.from_description()
-    timings = []
+class _Stages:
+    """Wall time per stage, printed as each ends."""
 
-    # A reachable reference: wrist poses from random arm joints, fingertips from random hand joints.
-    q_ref = rng.uniform(arm.q_min + 0.1, arm.q_max - 0.1, size=(n, 7))
-    wrist_pos, wrist_quat = arm.fk(q_ref)
-    tips_ref = HandReference().fk(HandReference().sample_rule_joints(rng, n)).reshape(n, 12)
+    def __init__(self, log):
+        self.log, self.times, self._t = log, {}, None
 
-    residual = kernels.ResidualIntegrator(n)
-    u = rng.normal(size=(n, 18))
-    u[0, 0] = np.nan  # a bad policy output: zeroed and flagged, never passed on
-    (delta, nonfinite), t = _timed("residual step", lambda: residual.step(u))
-    timings.append(t)
-    refined, t = _timed("residual apply", lambda: residual.apply(wrist_pos, wrist_quat, tips_ref))
-    timings.append(t)
+    def start(self, name):
+        self._name, self._t = name, time.perf_counter()
 
-    interp = kernels.QuinticInterpolator(n, position_dim=15)
-    interp.reset(None, np.concatenate([wrist_pos, tips_ref], axis=1), wrist_quat)
-    samples, t = _timed("quintic 20->120 Hz", lambda: interp.step(np.concatenate([refined.wrist_pos, refined.fingertips], axis=1), refined.wrist_quat))
-    timings.append(t)
+    def end(self, note=""):
+        dt = time.perf_counter() - self._t
+        self.times[self._name] = self.times.get(self._name, 0.0) + dt
+        self.log(f"[{self._name}] {dt:.1f} s" + (f": {note}" if note else ""))
 
-    q_init = np.clip(q_ref + rng.uniform(-0.05, 0.05, size=(n, 7)), arm.q_min, arm.q_max)
-    pos_last = np.ascontiguousarray(samples.positions.pos[:, -1, :3])
-    quat_last = np.ascontiguousarray(samples.rotations.quat_wxyz[:, -1])
-    ik, t = _timed("arm DLS IK", lambda: arm.ik(pos_last, quat_last, q_init))
-    timings.append(t)
-    tips_last = np.ascontiguousarray(samples.positions.pos[:, -1, 3:]).reshape(n, 4, 3)
-    (q_hand, reach_err), t = _timed("hand analytic IK", lambda: hand.ik(tips_last))
-    timings.append(t)
 
-    print(f"dsr demo: one grounding control step for N={n} environments (seed {seed}); random references")
-    print(f"  residual: |delta| max {np.abs(delta).max():.4f}, non-finite actions flagged in {int(nonfinite.sum())} env(s)")
-    print(f"  arm IK:   {ik.converged.mean() * 100:.2f}% converged, mean {ik.iterations.mean():.2f} iterations, "
-          f"max position error {ik.pos_err.max():.2e} m")
-    print(f"  hand IK:  fingertip reach error median {np.median(reach_err) * 1e3:.3f} mm, max {reach_err.max() * 1e3:.3f} mm "
-          f"(targets moved by the residual may leave the reachable set)")
-    for label, dt in timings:
-        print(f"  {label:<20} {dt * 1e3:8.3f} ms  ({dt / n * 1e6:.3f} us/env, first call)")
-    return 0
+def _bar(items, desc, enabled):
+    if not enabled:
+        return items
+    from tqdm import tqdm
+
+    return tqdm(items, desc=desc, unit="task", leave=False)
+
+
+def _pick_policy(manifest, task, want):
+    kinds = ("student", "teacher") if want == "auto" else (want,)
+    for k in kinds:
+        if manifest.entries(k, task):
+            return k, manifest.entries(k, task)[0]
+    return None, None
+
+
+def plot_reference_jerk(per_task: dict, path) -> dict:
+    """PNG of the wrist jerk over time per task (mean over the references, 10-90 % band), translational and
+    rotational, against the scripted demonstrations'. ``per_task``: task -> {"x": (M, T, 93), "fps": float,
+    "demo_x": (K, T', 93), "demo_fps": float}. Returns the jerk summaries (RMS) per task."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dsr.io_utils import atomic_write_bytes
+    from dsr.prior.metrics import jerk_summary, wrist_jerk
+
+    tasks = list(per_task)
+    fig, axs = plt.subplots(len(tasks), 2, figsize=(11, 2.6 * len(tasks)), squeeze=False)
+    summary = {}
+    for row, task in zip(axs, tasks):
+        d = per_task[task]
+        summary[task] = {"prior": jerk_summary(d["x"], d["fps"]), "demos": jerk_summary(d["demo_x"], d["demo_fps"])}
+        for ax, k, unit, name in ((row[0], 0, "m/s$^3$", "translational"), (row[1], 1, "rad/s$^3$", "rotational")):
+            for key, fps, color, label in (("x", d["fps"], "tab:blue", "prior references"),
+                                           ("demo_x", d["demo_fps"], "tab:gray", "scripted demonstrations")):
+                j = wrist_jerk(d[key], fps)[k]
+                t = (np.arange(j.shape[1]) + 1.5) / fps
+                lo, hi = np.percentile(j, [10, 90], axis=0)
+                ax.fill_between(t, lo, hi, color=color, alpha=0.2, lw=0)
+                rms = summary[task]["prior" if key == "x" else "demos"]["trans_rms" if k == 0 else "rot_rms"]
+                ax.plot(t, j.mean(0), color=color, lw=1.2, label=f"{label} (RMS {rms:.1f})")
+            ax.set_yscale("log")
+            ax.set_title(f"{task}: {name} wrist jerk", fontsize=9)
+            ax.set_ylabel(unit)
+            ax.legend(fontsize=7, loc="upper right")
+        row[0].set_xlabel("time [s]"), row[1].set_xlabel("time [s]")
+    fig.suptitle("Wrist jerk of the synthesized references (mean, 10-90 % band)", fontsize=11)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+    return summary
+
+
+def _camera():
+    """The camera of dsr.rl.play.rollout_frames, so both halves of a video share the view."""
+    import mujoco
+
+    cam = mujoco.MjvCamera()
+    cam.lookat[:] = (0.45, 0.0, 0.15)
+    cam.distance, cam.azimuth, cam.elevation = 1.5, 135.0, -25.0
+    opt = mujoco.MjvOption()
+    opt.geomgroup[:] = 1
+    opt.sitegroup[:] = 0
+    return cam, opt
+
+
+def reference_playback_frames(env, ref: dict, frames_t, width: int, height: int) -> list:
+    """Renders a reference kinematically in the environment's scene: the arm at the IK solution of the reference
+    wrist pose, the hand at the IK of the reference fingertips (wrist frame), the object at the reference pose.
+
+    ``ref``: one instance's ReferenceBank rows (wrist_pos (T, 3), wrist_quat (T, 4), tips_wrist (T, 12),
+    object_pos (T, 3), object_quat (T, 4)); ``frames_t``: the reference frame index of each output frame."""
+    import mujoco
+
+    T = ref["wrist_pos"].shape[0]
+    q = np.array(env.q_home, dtype=np.float64)
+    arm_q = np.empty((T, 7))
+    for t in range(T):  # warm-started frame to frame: the IK follows the continuous branch
+        res = env.arm.ik(np.ascontiguousarray(ref["wrist_pos"][t:t + 1]), np.ascontiguousarray(ref["wrist_quat"][t:t + 1]),
+                         q[None])
+        q = res.q[0]
+        arm_q[t] = q
+    hand_q, _ = env.hand.ik(np.ascontiguousarray(ref["tips_wrist"].reshape(T, 4, 3)))
+    renderer = mujoco.Renderer(env.model, height, width)
+    data = mujoco.MjData(env.model)
+    cam, opt = _camera()
+    lay = env.layout
+    out = []
+    for t in frames_t:
+        t = min(int(t), T - 1)
+        data.qpos[:] = env.qpos0
+        data.qpos[lay.arm_qpos_adr] = arm_q[t]
+        data.qpos[lay.hand_qpos_adr] = hand_q[t]
+        data.qpos[lay.object_qpos_adr[:3]] = ref["object_pos"][t]
+        data.qpos[lay.object_qpos_adr[3:]] = ref["object_quat"][t]
+        mujoco.mj_forward(env.model, data)
+        renderer.update_scene(data, cam, opt)
+        out.append(renderer.render().copy())
+    renderer.close()
+    return out
+
+
+def _label(frame: np.ndarray, text: str) -> np.ndarray:
+    from PIL import Image, ImageDraw
+
+    im = Image.fromarray(frame)
+    d = ImageDraw.Draw(im)
+    d.rectangle([0, 0, 8 + 6 * len(text), 14], fill=(0, 0, 0))
+    d.text((4, 2), text, fill=(255, 255, 255))
+    return np.asarray(im)
+
+
+def render_side_by_side(task: str, bank: str, checkpoint, path, seed: int, width: int, height: int, profile: str,
+                        max_episode_steps: int = 0, label: str = "") -> dict:
+    """One episode of ``checkpoint`` (None: kinematic retargeting) on a reference of ``bank``, rendered next to
+    the reference played back kinematically; writes ``path`` (mp4). Returns {frames, success, route, policy}."""
+    import torch
+
+    from dsr.rl.config import load_rl_config, rl_config_from_dict, rl_config_to_dict
+    from dsr.rl.play import rollout_frames, write_mp4
+    from dsr.rl.train import make_env
+
+    refs = {"source": "bank", "bank": str(bank)}
+    note = ""
+    policy = None
+    if checkpoint is not None:
+        ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        d = dict(ck["dsr_config"])
+    else:
+        d = rl_config_to_dict(load_rl_config(profile, task=task, action="kinematic_retargeting", references=refs))
+    d.update(num_envs=1, seed=int(seed))
+    d["references"] = {**d["references"], **refs}
+    if max_episode_steps:
+        d["sim"] = {**d.get("sim", {}), "max_episode_steps": int(max_episode_steps)}
+    cfg = rl_config_from_dict(d, "demo video")
+    env, vec = make_env(cfg)
+    if checkpoint is not None:
+        from dsr.rl.evaluate import load_policy
+
+        try:
+            policy = load_policy(checkpoint, vec)
+        except (ValueError, KeyError, RuntimeError) as e:  # a policy kind load_policy cannot run here
+            env.close()
+            return {"frames": 0, "success": None, "policy": None,
+                    "note": f"no video of {checkpoint}: load_policy failed ({type(e).__name__}: {e})"}
+    ref = {k: getattr(env.refs, k)[0].copy() for k in ("wrist_pos", "wrist_quat", "tips_wrist", "object_pos",
+                                                       "object_quat")}
+    length = int(env.refs.length[0])
+    steps = int(env.episode_length()[0]) - 1  # the last step resets the instance: stop before it
+    torch.manual_seed(int(seed))
+    sim_frames, infos = rollout_frames(env, vec, policy, steps, width=width, height=height)
+    env.close()
+    ref_frames = reference_playback_frames(env, {k: v[:length] for k, v in ref.items()}, range(1, steps + 1),
+                                           width, height)
+    left = f"simulated: {label or ('policy' if policy is not None else 'kinematic retargeting')}"
+    frames = [np.concatenate([_label(a, left), _label(b, "reference (kinematic playback)")], axis=1)
+              for a, b in zip(sim_frames, ref_frames)]
+    write_mp4(frames, path, fps=1.0 / env.dt)
+    err = [float(i["object_pos_err"][0]) for i in infos]
+    return {"frames": len(frames), "policy": str(checkpoint) if checkpoint else None, "note": note,
+            "object_pos_err_final_m": err[-1] if err else None}
+
+
+def _write_config(cfg: DemoConfig, path, extra: dict) -> None:
+    import yaml
+
+    from dsr.io_utils import atomic_write_text
+
+    d = {"demo": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()}, **extra}
+    atomic_write_text(path, "# resolved `dsr demo` config, the shipped assets used and the evaluated RL configs\n"
+                      + yaml.safe_dump(d, sort_keys=False))
+
+
+def _print_table(rows, log) -> str:
+    lines = [f"{'task':<13} {'method':<34} {'SR':>6} {'OTE [m]':>8} {'OOE [deg]':>9} {'episodes':>8}"]
+    for r in rows:
+        if r.get("result") is None:
+            lines.append(f"{r['task']:<13} {r['method']:<34} {'-':>6} {'-':>8} {'-':>9} {'':>8}  {r['note']}")
+        else:
+            e = r["result"]
+            lines.append(f"{r['task']:<13} {r['method']:<34} {100 * e.sr:5.1f}% {e.ote_m:8.3f} {e.ooe_deg:9.1f} "
+                         f"{e.episodes:>8}" + (f"  ({e.diverged} diverged)" if e.diverged else ""))
+    text = "\n".join(lines)
+    log(text)
+    return text
+
+
+def run_demo(cfg: DemoConfig | None = None, log=print, **overrides) -> dict:
+    """Runs the demo (see the module docstring); returns {"results": [...], "timings": {...}, "out": Path}.
+    Raises dsr.assets.AssetError when the shipped prior is missing or a shipped file is corrupt."""
+    from dsr.assets import AssetError, load_manifest, verify
+    from dsr.data.demos import TASK_NAMES
+    from dsr.io_utils import atomic_write_json
+
+    cfg = dataclasses.replace(cfg or DemoConfig(), **overrides)
+    if cfg.num_envs < 1 or cfg.trials < 1:
+        raise ValueError(f"num_envs, trials: expected >= 1, got {cfg.num_envs}, {cfg.trials}")
+    if cfg.policy not in ("auto", "teacher", "student"):
+        raise ValueError(f"policy: expected auto, teacher or student, got {cfg.policy!r}")
+    tasks = tuple(cfg.tasks) or TASK_NAMES
+    bad = [t for t in tasks if t not in TASK_NAMES]
+    if bad:
+        raise ValueError(f"tasks: unknown {bad}; known {list(TASK_NAMES)}")
+    out = Path(cfg.out)
+    stages = _Stages(log)
+    t_all = time.perf_counter()
+    load0 = os.getloadavg()
+
+    stages.start("assets")
+    manifest = load_manifest(cfg.assets or None)
+    priors = manifest.entries("prior")
+    if not priors:
+        raise AssetError(f"{manifest.root / 'manifest.json'} lists no prior checkpoint; create it with "
+                         "`dsr demo --retrain`")
+    used = {"prior": verify(priors[0], manifest.root)}
+    policies = {}
+    for task in tasks:
+        kind, entry = _pick_policy(manifest, task, cfg.policy)
+        if entry is not None:
+            policies[task] = (kind, verify(entry, manifest.root), entry)
+    stages.end(f"{manifest.root}: prior {priors[0].file}; policies for "
+               f"{', '.join(f'{t} ({k})' for t, (k, _, _) in policies.items()) or 'no task'}")
+
+    stages.start("references")
+    from dsr.prior.api import Prior
+    from dsr.rl.references import generate_task_bank
+
+    prior = Prior.load(used["prior"])
+    known = set(prior.task_names.values())
+    skipped = [t for t in tasks if t not in known]
+    tasks = tuple(t for t in tasks if t in known)
+    if not tasks:
+        raise ValueError(f"the shipped prior was trained on {sorted(known)}, none of the requested tasks")
+    banks = {}
+    for i, task in enumerate(_bar(tasks, "references", cfg.progress)):
+        banks[task] = generate_task_bank(used["prior"], out / "references" / f"{task}.npz", task, cfg.num_envs,
+                                         seed=cfg.seed + 1000 * i)
+    stages.end(f"{cfg.num_envs} references x {len(tasks)} tasks (HOI-{prior.method.upper()}, "
+               f"{prior.cfg.sample.steps} {prior.cfg.sample.solver} steps)"
+               + (f"; skipped {skipped}: not tasks of the prior" if skipped else ""))
+
+    stages.start("plots")
+    from dsr.data.demos import make_task_demos
+    from dsr.data.features import from_features, to_features
+    from dsr.data.plot import plot_trajectories
+    from dsr.data.schema import TrajectoryMeta
+    from dsr.prior.bank import load_bank
+
+    jerk_in, plots = {}, []
+    for task in _bar(tasks, "plots", cfg.progress):
+        b = load_bank(banks[task])
+        fps = float(b["fps"])
+        meta = TrajectoryMeta(task_text=str(b["task_text"]), object_name=task, fps=fps, source="prior", synthetic=True)
+        p = out / "plots" / f"references_{task}.png"
+        plot_trajectories([from_features(x, meta) for x in b["features"][:6]], p,
+                          title=f"{task}: synthesized references ({len(b['features'])} initial poses, first 6 shown)")
+        plots.append(str(p))
+        demos = make_task_demos(task, seed=cfg.seed)
+        jerk_in[task] = {"x": b["features"], "fps": fps, "demo_x": np.stack([to_features(d) for d in demos]),
+                         "demo_fps": float(demos[0].meta.fps)}
+    jerk = plot_reference_jerk(jerk_in, out / "plots" / "reference_jerk.png")
+    plots.append(str(out / "plots" / "reference_jerk.png"))
+    stages.end(f"{len(plots)} PNGs in {out / 'plots'}")
+
+    from dsr.rl.evaluate import evaluate, write_tables
+
+    rows, results = [], []
+    sim = {"max_episode_steps": cfg.max_episode_steps} if cfg.max_episode_steps else None
+    kr = {}
+    stages.start("kinematic retargeting")
+    for task in _bar(tasks, "kinematic retargeting", cfg.progress):
+        refs = {"source": "bank", "bank": str(banks[task])}
+        kr[task] = evaluate(task, "kinematic_retargeting", num_envs=cfg.num_envs, trials=cfg.trials, seeds=[cfg.seed],
+                            references=refs, profile=cfg.profile, progress=False, sim=sim)
+    stages.end(f"{sum(r.episodes for r in kr.values())} episodes")
+
+    stages.start("policy")
+    pol = {}
+    for task in _bar([t for t in tasks if t in policies], "policy", cfg.progress):
+        kind, path, entry = policies[task]
+        refs = {"source": "bank", "bank": str(banks[task])}
+        pol[task] = evaluate(None, None, checkpoint=path, num_envs=cfg.num_envs, trials=cfg.trials, seeds=[cfg.seed],
+                             references=refs, progress=False, label=f"DexSynRefine {kind}", sim=sim)
+    stages.end(f"{sum(r.episodes for r in pol.values())} episodes" if pol else "no shipped policy for these tasks")
+    for task in tasks:
+        rows.append({"task": task, "method": "kinematic retargeting", "result": kr[task]})
+        results.append(kr[task])
+        if task in pol:
+            rows.append({"task": task, "method": pol[task].label + f" ({pol[task].method})", "result": pol[task]})
+            results.append(pol[task])
+        else:
+            rows.append({"task": task, "method": "DexSynRefine", "result": None,
+                         "note": "no shipped policy for this task: kinematic retargeting only"})
+
+    stages.start("videos")
+    videos, video_note = {}, ""
+    if cfg.video:
+        from dsr.rl.play import render_available
+
+        ok, route = render_available()
+        if ok:
+            video_note = f"rendered offscreen with MUJOCO_GL={route}"
+            for task in _bar(tasks, "videos", cfg.progress):
+                ckpt = policies[task][1] if task in policies else None
+                label = f"DexSynRefine {policies[task][0]}" if task in policies else "kinematic retargeting"
+                videos[task] = render_side_by_side(task, banks[task], ckpt, out / "videos" / f"{task}.mp4", cfg.seed,
+                                                   cfg.width, cfg.height, cfg.profile, cfg.max_episode_steps, label)
+                videos[task]["path"] = str(out / "videos" / f"{task}.mp4") if videos[task]["frames"] else None
+        else:
+            video_note = f"no video: no offscreen OpenGL context works ({route}); plots only"
+    else:
+        video_note = "no video: disabled (--no-video)"
+    stages.end(video_note)
+
+    log("")
+    log(f"Results ({cfg.num_envs} environments x {cfg.trials} trial(s), seed {cfg.seed}; SR: success rate, OTE/OOE: "
+        "object translation/orientation error to the reference, averaged over each episode):")
+    table = _print_table(rows, log)
+    md = write_tables(results, out / "results.md", out / "results.csv",
+                      title=f"dsr demo: {cfg.num_envs} environments x {cfg.trials} trial(s), seed {cfg.seed}")
+    total = time.perf_counter() - t_all
+    timings = {"stages_s": stages.times, "total_s": total, "loadavg_start": list(load0),
+               "loadavg_end": list(os.getloadavg()), "cpu_count": os.cpu_count()}
+    atomic_write_json(out / "timings.json", timings)
+    atomic_write_json(out / "results.json", {
+        "results": [r.to_json() for r in results], "table": table, "jerk": jerk, "videos": videos,
+        "video_note": video_note, "plots": plots, "skipped_tasks": skipped,
+        "tasks_without_policy": [t for t in tasks if t not in pol]})
+    extra = {"assets": {"root": str(manifest.root), "prior": dataclasses.asdict(priors[0]),
+                        "policies": {t: dataclasses.asdict(e) for t, (_, _, e) in policies.items()}},
+             "evaluated_rl_configs": _eval_configs(tasks, banks, policies, cfg)}
+    _write_config(cfg, out / "config.yaml", extra)
+    log(f"{video_note}")
+    log(f"wrote {out}/: results.md|json|csv, plots/ ({len(plots)} PNGs), "
+        f"videos/ ({sum(1 for v in videos.values() if v.get('path'))} mp4), config.yaml, timings.json")
+    log("stage times: " + ", ".join(f"{k} {v:.1f} s" for k, v in stages.times.items())
+        + f"; total {total:.1f} s (load average {load0[0]:.1f} at start, {os.cpu_count()} CPUs)")
+    del md
+    return {"results": results, "rows": rows, "timings": timings, "out": out, "videos": videos,
+            "video_note": video_note, "plots": plots}
+
+
+def _eval_configs(tasks, banks, policies, cfg) -> dict:
+    """The resolved RL configs the evaluations ran with (the references section pointing at the demo's banks)."""
+    import torch
+
+    from dsr.rl.config import load_rl_config, rl_config_to_dict
+
+    out = {}
+    for task in tasks:
+        refs = {"source": "bank", "bank": str(banks[task])}
+        d = {"kinematic_retargeting": rl_config_to_dict(load_rl_config(cfg.profile, task=task,
+                                                                       action="kinematic_retargeting",
+                                                                       num_envs=cfg.num_envs, seed=cfg.seed,
+                                                                       references=refs))}
+        if task in policies:
+            ck = torch.load(policies[task][1], map_location="cpu", weights_only=False)
+            p = dict(ck["dsr_config"])
+            p.update(num_envs=cfg.num_envs, seed=cfg.seed)
+            p["references"] = {**p["references"], **refs}
+            d[policies[task][0]] = p
+        out[task] = d
+    return out
+

@@ -1,0 +1,467 @@
+"""``dsr reproduce``: the paper's simulation tables regenerated in our simulator from run folders, written to
+``docs/results.md`` beside the paper's numbers (``configs/paper/results.yaml``), with the plots and the commands.
+
+Runs root layout (what ``--train`` writes, and what the project's commands write with these ``--out``)::
+
+    <runs>/data/                         dsr data demos|augment
+    <runs>/prior/<method>/checkpoint.pt  dsr prior train --out <runs>/prior            (mmfp, tcvae, ditfull)
+    <runs>/banks/<task>[_<method>].npz   dsr rl bank                                   (the mmfp bank: no suffix)
+    <runs>/rl/<name>/model_*.pt          dsr rl train --out <runs>/rl/<name>           (any name: the run's config
+                                         gives task and action, its checkpoint the ablation, its bank the prior)
+    <runs>/student/<name>/*.pt           student runs (evaluated through dsr.rl.evaluate.evaluate(checkpoint=))
+
+Tables: Table 1 left (``dsr.prior.report.run_evaluation``: first-frame wrist error under the pose sweep) and the
+jerk comparison; Table 1 right (task-space residual teachers on hammer trained on HOI-MMFP vs DiT-Full
+references); Table 2 (every action representation on every task, all on the task's HOI-MMFP bank, plus kinematic
+retargeting); Table 3 (teacher and student, full / no_contact / no_dynamics). A cell without a run is '-' and
+said so. Every number goes to ``<out>.json`` first; the markdown is rendered from that json only.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import shlex
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["ReproduceConfig", "reproduce", "render_markdown", "discover_runs", "BUDGETS", "fmt"]
+
+BUDGETS = {"small": {"num_envs": 16, "trials": 1, "seeds": 2, "xy_step_cm": 5.0, "yaw_step_deg": 15.0,
+                     "max_episode_steps": 0},
+           "full": {"num_envs": 100, "trials": 10, "seeds": 10, "xy_step_cm": 1.0, "yaw_step_deg": 5.0,
+                    "max_episode_steps": 0},
+           # the tiny profile (tests): 2 environments, 8-step episodes, a 3 x 3-pose sweep
+           "tiny": {"num_envs": 2, "trials": 1, "seeds": 1, "xy_step_cm": 20.0, "yaw_step_deg": 30.0,
+                    "max_episode_steps": 8}}
+ACTIONS = ("kinematic_retargeting", "joint_absolute", "joint_residual", "task_absolute", "object_centric",
+           "task_residual")
+TASK_ORDER = ("bottle", "watering_can", "bowl", "hammer", "book")  # the paper's column order
+ABLATIONS = ("full", "no_contact", "no_dynamics")
+ABLATION_TASKS = ("hammer", "watering_can")
+PRIOR_NAMES = {"mmfp": "HOI-MMFP", "tcvae": "TC-VAE", "ditfull": "DiT-Full"}
+ACTION_NAMES = {"kinematic_retargeting": "Kinematic retargeting", "joint_absolute": "Joint-space absolute",
+                "joint_residual": "Joint-space residual", "task_absolute": "Task-space absolute",
+                "object_centric": "Object-centric hybrid", "task_residual": "Task-space residual (ours)"}
+
+
+@dataclass
+class ReproduceConfig:
+    profile: str = "cpu"
+    budget: str = "small"
+    out: str = "docs/results.md"
+    runs: str = "runs"
+    prior_runs: str = ""
+    rl_runs: list = field(default_factory=list)
+    student_runs: list = field(default_factory=list)
+    tasks: tuple = ()
+    train: bool = False
+    seed: int = 0
+    images: str = ""
+    progress: bool = True
+
+    def command(self) -> str:
+        a = ["dsr", "reproduce", "--profile", self.profile, "--budget", self.budget, "--out", self.out, "--runs",
+             self.runs, "--seed", str(self.seed)]
+        a += ["--prior-runs", self.prior_runs] if self.prior_runs else []
+        a += ["--rl-runs", *self.rl_runs] if self.rl_runs else []
+        a += ["--student-runs", *self.student_runs] if self.student_runs else []
+        a += ["--tasks", *self.tasks] if self.tasks else []
+        a += ["--images", self.images] if self.images else []
+        a += ["--train"] if self.train else []
+        return shlex.join(a)
+
+
+def fmt(kind: str, v) -> str:
+    """The one formatting of every number in results.md (the test parses these back)."""
+    if v is None:
+        return "-"
+    return {"sr": "{:.1f}", "ote": "{:.3f}", "ooe": "{:.1f}", "pos": "{:.4f}", "rot": "{:.2f}",
+            "jerk": "{:.1f}"}[kind].format(v)
+
+
+# -- discovery ---------------------------------------------------------------------------------------------------
+def _policy_checkpoint(folder: Path):
+    from dsr.rl.train import latest_checkpoint
+
+    if folder.is_file():
+        return folder
+    ck = latest_checkpoint(folder)
+    if ck is None:
+        pts = sorted(folder.glob("*.pt"), key=lambda p: p.stat().st_mtime)
+        ck = pts[-1] if pts else None
+    return ck
+
+
+def _prior_method_of(cfg_dict: dict) -> str:
+    """The prior behind a run's references: the bank's recorded method, else the prior checkpoint's folder name."""
+    import numpy as np
+
+    r = cfg_dict.get("references", {})
+    if r.get("source") == "data":
+        return "data"
+    if r.get("bank") and Path(r["bank"]).is_file():
+        with np.load(r["bank"], allow_pickle=False) as z:
+            if "method" in z.files:
+                return str(z["method"])
+    if r.get("prior_checkpoint"):
+        return Path(r["prior_checkpoint"]).parent.name
+    return "unknown"
+
+
+def discover_runs(folders, kind: str) -> list:
+    """Policy run descriptions {path, checkpoint, task, action, ablation, prior, kind} of run folders (or .pt)."""
+    import torch
+
+    out = []
+    for f in folders:
+        f = Path(f)
+        ck_path = _policy_checkpoint(f)
+        if ck_path is None:
+            continue
+        ck = torch.load(ck_path, map_location="cpu", weights_only=False)
+        if not isinstance(ck, dict) or "dsr_config" not in ck:
+            continue
+        d = ck["dsr_config"]
+        abl = ck.get("dsr_ablation") or next((a for a in ABLATIONS if f.name.endswith(a)), "full")
+        out.append({"path": str(f), "checkpoint": str(ck_path), "task": d["task"], "action": d["action"],
+                    "ablation": abl, "prior": _prior_method_of(d), "kind": kind})
+    return out
+
+
+def _subfolders(root: Path) -> list:
+    return sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+
+
+# -- training plan -----------------------------------------------------------------------------------------------
+def training_plan(cfg: ReproduceConfig, tasks) -> list:
+    """(argv, produces) of the runs ``--train`` makes when missing, in order."""
+    from dsr.retrain import PROFILES
+
+    R, s, prof = Path(cfg.runs), str(cfg.seed), cfg.profile
+    p = PROFILES[prof]
+    quiet = [] if cfg.progress else ["--no-progress"]
+    data, prior = R / "data", R / "prior"
+    plan = [(["data", "demos", "--out", str(data), "--seed", s], data / "demos"),
+            (["data", "augment", "--out", str(data), "--seed", s]
+             + (["--num-per-task", str(p["augment"])] if p["augment"] else []), data / "augmented" / "dataset.json")]
+    for m in ("mmfp", "tcvae", "ditfull"):
+        plan.append((["prior", "train", "--data", str(data), "--out", str(prior), "--config", p["prior"], "--methods",
+                      m, "--seed", s] + quiet, prior / m / "checkpoint.pt"))
+
+    def bank(task, method):
+        path = R / "banks" / (f"{task}.npz" if method == "mmfp" else f"{task}_{method}.npz")
+        return (["rl", "bank", "--prior", str(prior / method / "checkpoint.pt"), "--task", task, "--num",
+                 str(p["bank"]), "--seed", s, "--out", str(path)], path)
+
+    def teacher(task, action, bank_path, name, ablation="full"):
+        return (["rl", "train", "--task", task, "--action", action, "--profile", prof, "--seed", s, "--references",
+                 "bank", "--bank", str(bank_path), "--out", str(R / "rl" / name)]
+                + (["--ablation", ablation] if ablation != "full" else []) + quiet, R / "rl" / name)
+
+    for task in tasks:
+        argv, path = bank(task, "mmfp")
+        plan.append((argv, path))
+        for action in ACTIONS[1:]:
+            plan.append(teacher(task, action, path, f"{task}_{action}"))
+        if task == "hammer":
+            b2 = bank(task, "ditfull")
+            plan.append(b2)
+            plan.append(teacher(task, "task_residual", b2[1], f"{task}_task_residual_ditfull"))
+        if task in ABLATION_TASKS:
+            for abl in ABLATIONS[1:]:
+                plan.append(teacher(task, "task_residual", path, f"{task}_task_residual_{abl}", abl))
+    return plan
+
+
+def _run_missing(plan, log) -> list:
+    from dsr.cli import main
+    from dsr.rl.train import latest_checkpoint
+
+    ran = []
+    for argv, produces in plan:
+        p = Path(produces)
+        done = (latest_checkpoint(p) is not None) if (argv[:2] == ["rl", "train"]) else p.exists()
+        if argv[:2] == ["prior", "train"] and p.is_file():
+            from dsr.prior.checkpoint import load_checkpoint
+
+            done = bool(load_checkpoint(p).get("complete"))
+        if done:
+            continue
+        cmd = "dsr " + shlex.join(argv)
+        log(f"[train] {cmd}")
+        t0 = time.perf_counter()
+        rc = main(argv)
+        if rc != 0:
+            raise RuntimeError(f"reproduce --train: `{cmd}` failed with exit status {rc}")
+        ran.append({"command": cmd, "wall_s": time.perf_counter() - t0})
+    return ran
+
+
+# -- evaluation --------------------------------------------------------------------------------------------------
+def reproduce(cfg: ReproduceConfig | None = None, log=print, **overrides) -> dict:
+    """Evaluates what the runs root holds (training what is missing with ``train``), writes ``<out>.json``, the
+    plots and ``<out>`` (markdown, rendered from the json). Returns the json dict."""
+    import yaml
+
+    from dsr.io_utils import atomic_write_json, atomic_write_text
+    from dsr.paths import config_dir
+    from dsr.rl.evaluate import evaluate
+
+    cfg = dataclasses.replace(cfg or ReproduceConfig(), **overrides)
+    if cfg.budget not in ("small", "full"):
+        raise ValueError(f"budget: expected small or full, got {cfg.budget!r}")
+    if cfg.profile not in ("cpu", "paper", "tiny"):
+        raise ValueError(f"profile: expected cpu, paper or tiny, got {cfg.profile!r}")
+    budget = dict(BUDGETS["tiny" if cfg.profile == "tiny" else cfg.budget])
+    tasks = [t for t in TASK_ORDER if not cfg.tasks or t in cfg.tasks]
+    R = Path(cfg.runs)
+    out_md = Path(cfg.out)
+    out_json = out_md.with_suffix(".json")
+    images = Path(cfg.images) if cfg.images else out_md.parent / "images" / "results"
+    images.mkdir(parents=True, exist_ok=True)
+    t_all = time.perf_counter()
+    notes, commands = [], [cfg.command()]
+
+    trained = _run_missing(training_plan(cfg, tasks), log) if cfg.train else []
+
+    # Table 1 (left) and the jerk comparison
+    prior_root = Path(cfg.prior_runs) if cfg.prior_runs else R / "prior"
+    methods = [m for m in ("mmfp", "tcvae", "ditfull") if (prior_root / m / "checkpoint.pt").is_file()]
+    table1, jerk = {}, {}
+    if methods:
+        from dsr.prior.report import run_evaluation
+
+        ev = run_evaluation(prior_root, out_json.parent / (out_json.stem + "_prior_eval"), methods=methods,
+                            xy_step_cm=budget["xy_step_cm"], yaw_step_deg=budget["yaw_step_deg"], seed=cfg.seed,
+                            images=images, log=lambda *_: None)
+        for m, r in ev["results"].items():
+            table1[m] = {k: r[k] for k in ("pos_mean", "pos_std", "rot_mean", "rot_std", "n")}
+            jerk[m] = {k: r["jerk"][k] for k in ("trans_rms", "trans_rms_std", "rot_rms", "rot_rms_std")}
+        commands.append(f"dsr prior eval {prior_root} --methods {','.join(methods)} --xy-step-cm "
+                        f"{budget['xy_step_cm']:g} --yaw-step-deg {budget['yaw_step_deg']:g} --seed {cfg.seed}")
+        missing = [m for m in PRIOR_NAMES if m not in methods]
+        if missing:
+            notes.append(f"Table 1: no trained prior for {', '.join(PRIOR_NAMES[m] for m in missing)} in {prior_root}.")
+    else:
+        notes.append(f"Table 1 and jerk: no prior checkpoints in {prior_root} (<method>/checkpoint.pt).")
+
+    # policy runs
+    teachers = discover_runs(cfg.rl_runs or _subfolders(R / "rl"), "teacher")
+    students = discover_runs(cfg.student_runs or _subfolders(R / "student"), "student")
+    teachers = [r for r in teachers if r["task"] in tasks]
+    students = [r for r in students if r["task"] in tasks]
+    ev_kw = {"num_envs": budget["num_envs"], "trials": budget["trials"], "seeds": range(budget["seeds"]),
+             "progress": cfg.progress}
+    sim = {"max_episode_steps": budget["max_episode_steps"]} if budget["max_episode_steps"] else None
+
+    def eval_refs(task):
+        b = R / "banks" / f"{task}.npz"
+        if b.is_file():
+            return {"source": "bank", "bank": str(b)}
+        own = next((r for r in teachers if r["task"] == task and r["prior"] in ("mmfp", "data")
+                    and r["action"] == "task_residual" and r["ablation"] == "full"), None)
+        if own is not None:
+            import torch
+
+            return dict(torch.load(own["checkpoint"], map_location="cpu", weights_only=False)["dsr_config"]["references"])
+        return {"source": "data"}
+
+    def ev_cmd(target, refs, task=None):
+        ref = f"--bank {refs['bank']}" if refs.get("source") == "bank" else f"--references {refs['source']}"
+        base = f"--task {task} --baseline kinematic_retargeting --profile {cfg.profile}" if target is None else target
+        return (f"dsr rl eval {base} {ref} --num-envs {budget['num_envs']} --trials {budget['trials']} "
+                f"--seeds {budget['seeds']}")
+
+    table2 = []
+    for task in tasks:
+        refs = eval_refs(task)
+        runs = [r for r in teachers if r["task"] == task and r["ablation"] == "full" and r["prior"] in ("mmfp", "data")]
+        if not runs:
+            continue
+        log(f"Table 2, {task}: kinematic retargeting + {len(runs)} teacher run(s)")
+        table2.append(evaluate(task, "kinematic_retargeting", references=refs, profile=cfg.profile, sim=sim,
+                               **ev_kw).to_json())
+        commands.append(ev_cmd(None, refs, task))
+        for r in runs:
+            res = evaluate(None, None, checkpoint=r["checkpoint"], references=refs, sim=sim, label=r["action"], **ev_kw)
+            table2.append({**res.to_json(), "run": r["path"]})
+            commands.append(ev_cmd(r["checkpoint"], refs))
+    if not table2:
+        notes.append("Table 2: no teacher runs found.")
+    missing_t2 = [f"{t}/{a}" for t in tasks for a in ACTIONS[1:]
+                  if not any(x["task"] == t and x["method"] == a for x in table2)]
+    if table2 and missing_t2:
+        notes.append(f"Table 2: no run for {', '.join(missing_t2)}.")
+
+    # Table 1 (right): task-space residual teachers on hammer by prior
+    table1_right = {}
+    for r in teachers:
+        if r["task"] == "hammer" and r["action"] == "task_residual" and r["ablation"] == "full":
+            method = "mmfp" if r["prior"] == "data" else r["prior"]
+            hit = next((x for x in table2 if x.get("run") == r["path"]), None)
+            if hit is None:
+                hit = evaluate(None, None, checkpoint=r["checkpoint"], sim=sim, label=method, **ev_kw).to_json()
+                commands.append(ev_cmd(r["checkpoint"], {"source": "its own references"}))
+            table1_right[method] = hit
+    if not table1_right:
+        notes.append("Table 1 (right): no task-space residual teacher on hammer.")
+
+    # Table 3: teacher and student under the ablations
+    table3 = {"teacher": {}, "student": {}}
+    for kind, runs in (("teacher", teachers), ("student", students)):
+        for r in runs:
+            if r["action"] != "task_residual" or r["prior"] not in ("mmfp", "data"):
+                continue
+            hit = next((x for x in table2 if x.get("run") == r["path"]), None) if kind == "teacher" else None
+            if hit is None:
+                refs = eval_refs(r["task"])
+                hit = {**evaluate(None, None, checkpoint=r["checkpoint"], references=refs, sim=sim,
+                                  label=f"{kind} {r['ablation']}", **ev_kw).to_json(), "run": r["path"]}
+                commands.append(ev_cmd(r["checkpoint"], refs))
+            table3[kind].setdefault(r["ablation"], {})[r["task"]] = hit
+    if not students:
+        notes.append("Table 3: no student runs (the student rows are skipped; give --student-runs or put them in "
+                     f"{R / 'student'}).")
+    if not any(a != "full" for a in table3["teacher"]):
+        notes.append("Table 3: no teacher ablation runs (no_contact / no_dynamics).")
+
+    # plots: Figure 4-style training curves per task
+    plots = sorted(str(p) for p in images.glob("prior_fig*.png"))
+    from dsr.rl.plots import plot_training_curves
+
+    for task in tasks:
+        runs = [r for r in teachers if r["task"] == task and r["ablation"] == "full" and Path(r["path"]).is_dir()
+                and (Path(r["path"]) / "progress.csv").is_file()]
+        if runs:
+            p = plot_training_curves([r["path"] for r in runs], images / f"training_{task}.png",
+                                     labels=[r["action"] + ("" if r["prior"] in ("mmfp", "data") else f" ({r['prior']})")
+                                             for r in runs])
+            plots.append(str(p))
+
+    paper = yaml.safe_load(config_dir("paper", "results.yaml").read_text())
+    from dsr.assets import git_commit
+
+    res = {"meta": {"command": cfg.command(), "profile": cfg.profile, "budget": cfg.budget, "budget_values": budget,
+                    "runs": str(R), "git_commit": git_commit(), "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+                    "wall_s": None, "tasks": tasks},
+           "table1_left": table1, "jerk": jerk, "table1_right": table1_right, "table2": table2, "table3": table3,
+           "notes": notes, "commands": commands, "trained": trained, "plots": plots}
+    res["meta"]["wall_s"] = time.perf_counter() - t_all
+    atomic_write_json(out_json, res)
+    md = render_markdown(json.loads(out_json.read_text()), paper, out_md.parent)
+    atomic_write_text(out_md, md)
+    log(md)
+    log(f"wrote {out_md} and {out_json} ({res['meta']['wall_s']:.0f} s)")
+    return res
+
+
+# -- markdown ----------------------------------------------------------------------------------------------------
+def _pm(kind, mean, std):
+    return f"{fmt(kind, mean)} +/- {fmt(kind, std)}"
+
+
+def _cells(r):
+    return [fmt("sr", 100 * r["sr"]), fmt("ote", r["ote_m"]), fmt("ooe", r["ooe_deg"])] if r else ["-", "-", "-"]
+
+
+def _paper_cells(v):
+    return [fmt("sr", v[0]), fmt("ote", v[1]), fmt("ooe", v[2])] if v else ["-", "-", "-"]
+
+
+def render_markdown(res: dict, paper: dict, md_dir: Path) -> str:
+    """The results page, from the json of ``reproduce`` and the paper's numbers only."""
+    import os
+
+    m = res["meta"]
+    b = m["budget_values"]
+    rel = lambda p: os.path.relpath(p, md_dir)  # noqa: E731
+    L = ["# Results: the paper's simulation tables in our simulator", "",
+         "Generated by `dsr reproduce`; do not edit by hand (rerun the command). Our numbers are those of the "
+         "json written next to this file by:", "",
+         f"    {m['command']}", "",
+         f"Profile `{m['profile']}`, budget `{m['budget']}` ({b['num_envs']} environments x {b['trials']} trial(s) x "
+         f"{b['seeds']} seed(s) per policy cell; prior sweep x, y +/-20 cm in {b['xy_step_cm']:g} cm steps, yaw "
+         f"+/-30 deg in {b['yaw_step_deg']:g} deg steps"
+         + (f"; episodes cut to {b['max_episode_steps']} steps" if b.get("max_episode_steps") else "")
+         + f"), git commit `{m['git_commit'] or 'unknown'}`, {m['date']}, {m['wall_s']:.0f} s. "
+         "The paper's numbers are those of its Isaac-based setup and real HOI data; ours come from this project's "
+         "MuJoCo scenes and SYNTHETIC scripted demonstrations, so only the trends are comparable.", ""]
+    if res["notes"]:
+        L += ["Missing runs:", ""] + [f"- {n}" for n in res["notes"]] + [""]
+
+    p1 = paper["table1_left"]
+    L += ["## Table 1 (left): prior quality", "", f"Paper: {p1['source']}.", "",
+          "| prior | ours: wrist pos. error [m] | ours: rot. error [deg] | paper: pos. [m] | paper: rot. [deg] | samples |",
+          "|---|---:|---:|---:|---:|---:|"]
+    for key in ("mmfp", "ditfull", "tcvae"):
+        r, p = res["table1_left"].get(key), p1.get(key)
+        ours = [_pm("pos", r["pos_mean"], r["pos_std"]), _pm("rot", r["rot_mean"], r["rot_std"]), str(r["n"])] if r \
+            else ["-", "-", "-"]
+        L.append(f"| {PRIOR_NAMES[key]} | {ours[0]} | {ours[1]} | {_pm('pos', *p['pos'])} | {_pm('rot', *p['rot'])} "
+                 f"| {ours[2]} |")
+    pj = paper["jerk"]
+    L += ["", "## Wrist jerk", "", f"Paper: {pj['source']}. Ours: the RMS over frames of each sampled trajectory's "
+          "third finite difference, averaged over the sweep's samples (+/- std over samples).", "",
+          "| prior | ours: trans. [m/s^3] | ours: rot. [rad/s^3] | paper: trans. | paper: rot. |", "|---|---:|---:|---:|---:|"]
+    for key in ("mmfp", "ditfull", "tcvae"):
+        r, p = res["jerk"].get(key), pj[key]
+        ours = [_pm("jerk", r["trans_rms"], r["trans_rms_std"]), _pm("jerk", r["rot_rms"], r["rot_rms_std"])] if r \
+            else ["-", "-"]
+        L.append(f"| {PRIOR_NAMES[key]} | {ours[0]} | {ours[1]} | {_pm('jerk', *p['trans'])} | {_pm('jerk', *p['rot'])} |")
+
+    pr = paper["table1_right"]
+    L += ["", "## Table 1 (right): downstream residual RL on hammer", "", f"Paper: {pr['source']}.", "",
+          "| references from | ours: SR (%) | OTE (m) | OOE (deg) | paper: SR (%) | OTE (m) | OOE (deg) |",
+          "|---|---:|---:|---:|---:|---:|---:|"]
+    for key in ("mmfp", "ditfull"):
+        p = pr[key]
+        L.append(f"| {PRIOR_NAMES[key]} | " + " | ".join(_cells(res["table1_right"].get(key)))
+                 + f" | {fmt('sr', p['sr'][0])} | {fmt('ote', p['ote'][0])} | {fmt('ooe', p['ooe'][0])} |")
+
+    p2 = paper["table2"]
+    t2 = {(r["method"], r["task"]): r for r in res["table2"]}
+    tasks = [t for t in TASK_ORDER if any(r["task"] == t for r in res["table2"])]
+    L += ["", "## Table 2: action representations", "", f"Paper: {p2['source']}; Pringles is our `bottle`. Each "
+          "cell: ours / paper. Every method of a task is evaluated on the same references (the task's HOI-MMFP "
+          "bank).", ""]
+    if tasks:
+        L += ["| action | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |",
+              "|---|" + "---:|" * (3 * len(tasks))]
+        for a in ACTIONS:
+            cells = []
+            for t in tasks:
+                ours, pap = _cells(t2.get((a, t))), _paper_cells(p2.get(a, {}).get(t))
+                cells += [f"{o} / {q}" for o, q in zip(ours, pap)]
+            L.append(f"| {ACTION_NAMES[a]} | " + " | ".join(cells) + " |")
+    else:
+        L.append("No teacher runs: nothing to show.")
+
+    p3 = paper["table3"]
+    L += ["", "## Table 3: adaptation ablation", "", f"Paper: {p3['source']}. Each cell: ours / paper.", "",
+          "| stage | adaptation | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in ABLATION_TASKS)
+          + " |", "|---|---|" + "---:|" * (3 * len(ABLATION_TASKS))]
+    for kind in ("teacher", "student"):
+        for abl in ABLATIONS:
+            cells = []
+            for t in ABLATION_TASKS:
+                ours = _cells(res["table3"].get(kind, {}).get(abl, {}).get(t))
+                cells += [f"{o} / {q}" for o, q in zip(ours, _paper_cells(p3[kind][abl].get(t)))]
+            L.append(f"| {kind} | {abl} | " + " | ".join(cells) + " |")
+    extra = sorted({t for k in res["table3"].values() for a in k.values() for t in a} - set(ABLATION_TASKS))
+    if extra:
+        L += ["", "Other tasks with ablation runs (ours only):", "", "| stage | adaptation | task | SR (%) | OTE (m) | OOE (deg) |",
+              "|---|---|---|---:|---:|---:|"]
+        for kind, by in res["table3"].items():
+            for abl, per in by.items():
+                for t in extra:
+                    if t in per:
+                        L.append(f"| {kind} | {abl} | {t} | " + " | ".join(_cells(per[t])) + " |")
+
+    if res["plots"]:
+        L += ["", "## Plots", ""] + [f"![{Path(p).stem}]({rel(p)})" for p in res["plots"]]
+    L += ["", "## Commands", "", "The evaluations above, as the equivalent single commands:", "", "```"] \
+        + res["commands"] + ["```"]
+    if res["trained"]:
+        L += ["", "Trained by this run (`--train`):", "", "```"] + [t["command"] for t in res["trained"]] + ["```"]
+    return "\n".join(L) + "\n"
