@@ -60,6 +60,10 @@ if(DSR_BUILD_PYTHON)
   install(TARGETS _core LIBRARY DESTINATION dsr)
   # The YAML configs ship inside the package (dsr.paths.config_dir finds them there or in a checkout).
   install(DIRECTORY "${PROJECT_SOURCE_DIR}/configs/" DESTINATION dsr/configs FILES_MATCHING PATTERN "*.yaml")
+  # The shipped checkpoints and their manifest (dsr.assets), installed explicitly so that they ship even where a
+  # .gitignore pattern (e.g. *.pt for run folders) would drop them from the wheel's copy of python/dsr.
+  install(DIRECTORY "${PROJECT_SOURCE_DIR}/python/dsr/assets/" DESTINATION dsr/assets
+          FILES_MATCHING PATTERN "manifest.json" PATTERN "*.pt")
 endif()
 
 if(DSR_BUILD_TESTS)

@@ -3,12 +3,10 @@ import pytest
 from dsr.cli import main
 
 
-def test_demo_runs_and_reports_every_stage(capsys):
-    assert main(["demo", "--num-envs", "64", "--seed", "3"]) == 0
-    out = capsys.readouterr().out
-    for stage in ("residual step", "quintic", "arm DLS IK", "hand analytic IK", "converged"):
-        assert stage in out
-    assert "flagged in 1 env" in out
+def test_demo_without_shipped_checkpoints_is_one_clear_message(tmp_path, capsys):
+    # the full demo on tiny shipped checkpoints: tests/test_demo.py
+    assert main(["demo", "--assets", str(tmp_path), "--out", str(tmp_path / "demo")]) == 2
+    assert "dsr demo --retrain" in capsys.readouterr().err
 
 
 def test_bad_flag_is_a_clear_error(capsys):

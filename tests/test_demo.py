@@ -1,0 +1,218 @@
+"""The main job: the shipped-checkpoint manifest, `dsr demo` on tiny shipped assets (made here by
+`dsr demo --retrain --profile tiny`), and `dsr reproduce` on the same tiny runs (its markdown shows the json's
+numbers)."""
+import json
+import re
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from dsr.assets import AssetEntry, AssetError, find, load_manifest, sha256_file, write_manifest  # noqa: E402
+from dsr.cli import main  # noqa: E402
+
+
+def _manifest_with(tmp_path, content=b"weights"):
+    (tmp_path / "prior_mmfp.pt").write_bytes(content)
+    e = AssetEntry(file="prior_mmfp.pt", kind="prior", method="mmfp", profile="tiny", command="dsr prior train",
+                   sha256=sha256_file(tmp_path / "prior_mmfp.pt"), size=len(content))
+    write_manifest(tmp_path, [e])
+    return tmp_path / "prior_mmfp.pt"
+
+
+def test_manifest_finds_verified_files_and_names_missing_or_corrupt_ones(tmp_path):
+    path = _manifest_with(tmp_path)
+    assert find("prior", root=tmp_path) == path
+    assert find("teacher", "bowl", root=tmp_path, required=False) is None
+    with pytest.raises(AssetError, match=r"no shipped teacher checkpoint for task 'bowl'.*dsr demo --retrain"):
+        find("teacher", "bowl", root=tmp_path)
+    path.write_bytes(b"weightz")  # same size, other bytes: only the sha256 tells
+    with pytest.raises(AssetError, match=r"prior_mmfp\.pt is corrupt"):
+        find("prior", root=tmp_path)
+    path.unlink()
+    with pytest.raises(AssetError, match=r"prior_mmfp\.pt is missing.*dsr demo --retrain"):
+        find("prior", root=tmp_path)
+    (tmp_path / "manifest.json").unlink()
+    with pytest.raises(AssetError, match=r"manifest\.json does not exist.*dsr demo --retrain"):
+        load_manifest(tmp_path)
+
+
+def test_manifest_rejects_unknown_keys_and_kinds(tmp_path):
+    _manifest_with(tmp_path)
+    d = json.loads((tmp_path / "manifest.json").read_text())
+    d["files"][0]["colour"] = "red"
+    (tmp_path / "manifest.json").write_text(json.dumps(d))
+    with pytest.raises(AssetError, match=r"files\[0\]: unknown keys \['colour'\]"):
+        load_manifest(tmp_path)
+    del d["files"][0]["colour"]
+    d["files"][0]["kind"] = "critic"
+    (tmp_path / "manifest.json").write_text(json.dumps(d))
+    with pytest.raises(AssetError, match=r"kind: expected one of"):
+        load_manifest(tmp_path)
+
+
+def test_demo_without_assets_says_what_is_missing(tmp_path, capsys):
+    assert main(["demo", "--assets", str(tmp_path / "none"), "--out", str(tmp_path / "demo")]) == 2
+    err = capsys.readouterr().err
+    assert "manifest.json does not exist" in err and "dsr demo --retrain" in err and "Traceback" not in err
+
+
+def test_retrain_steps_fill_the_student_command_from_the_manifest_template(tmp_path):
+    from dsr.cli import build_parser
+    from dsr.retrain import retrain_steps
+
+    steps = retrain_steps(tmp_path, ["bowl"], "tiny", seed=3,
+                          students={"bowl": "dsr student train --teacher {teacher} --out {out} --seed {seed}"})
+    stages = [s.stage for s in steps]
+    assert stages == ["data", "data", "prior", "bank", "teacher", "student"]
+    assert steps[-1].argv == ["student", "train", "--teacher", str(tmp_path / "rl" / "bowl"), "--out",
+                              str(tmp_path / "student" / "bowl"), "--seed", "3"]
+    parser = build_parser()
+    for s in steps[:-1]:  # the project's own commands parse as written (the student's is not part of this tree)
+        parser.parse_args(s.argv)
+
+
+def test_reproduce_training_plan_parses():
+    from dsr.cli import build_parser
+    from dsr.reproduce import ReproduceConfig, training_plan
+
+    plan = training_plan(ReproduceConfig(profile="tiny", runs="R"), ["hammer"])
+    parser = build_parser()
+    for argv, _ in plan:
+        parser.parse_args(argv)
+    names = [str(p) for _, p in plan]
+    for n in ("R/rl/hammer_task_residual_ditfull", "R/rl/hammer_task_residual_no_contact", "R/rl/hammer_joint_absolute"):
+        assert n in names
+
+
+@pytest.fixture(scope="module")
+def tiny_shipped(tmp_path_factory):
+    """`dsr demo --retrain --profile tiny` for bowl: data, prior, bank, teacher, shipped into a temporary assets
+    folder (a text encoder whose cache holds random unit vectors: no model load)."""
+    from dsr.data.demos import TASKS
+    from dsr.prior import text
+
+    root = tmp_path_factory.mktemp("tiny")
+    enc = text.TextEncoder(cache_dir=root / "textcache")
+    rng = np.random.default_rng(0)
+    for spec in TASKS.values():
+        e = rng.normal(size=384).astype(np.float32)
+        p = enc._disk_path(spec.text)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        np.save(p, e / np.linalg.norm(e))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(text, "_DEFAULT", enc)
+        rc = main(["demo", "--retrain", "--retrain-only", "--profile", "tiny", "--tasks", "bowl", "--retrain-out",
+                   str(root / "runs"), "--assets", str(root / "assets"), "--no-progress"])
+    assert rc == 0
+    return root
+
+
+def test_retrain_ships_stripped_checkpoints_with_their_commands(tiny_shipped):
+    m = load_manifest(tiny_shipped / "assets")
+    kinds = sorted((e.kind, e.task) for e in m.files)
+    assert kinds == [("prior", None), ("teacher", "bowl")]
+    teacher = m.entries("teacher", "bowl")[0]
+    assert teacher.command.startswith("dsr rl train --task bowl") and teacher.profile == "tiny"
+    assert m.entries("prior")[0].command.startswith("dsr prior train")
+    ck = torch.load(tiny_shipped / "assets" / teacher.file, map_location="cpu", weights_only=False)
+    assert "optimizer_state_dict" not in ck and "critic_state_dict" not in ck and "actor_state_dict" in ck
+    src = torch.load(teacher.source, map_location="cpu", weights_only=False)
+    assert "optimizer_state_dict" in src
+    assert m.total_bytes < (tiny_shipped / "assets" / teacher.file).stat().st_size + 50 * 2**20
+    # the size limit refuses and leaves the manifest as it was
+    from dsr.assets import ship_checkpoints
+
+    before = (tiny_shipped / "assets" / "manifest.json").read_text()
+    with pytest.raises(ValueError, match="over the"):
+        ship_checkpoints([{"kind": "teacher", "source": teacher.source, "task": "book"}], tiny_shipped / "assets",
+                         max_total_bytes=1000, log=lambda *_: None)
+    assert (tiny_shipped / "assets" / "manifest.json").read_text() == before
+
+
+def test_demo_on_tiny_assets_writes_table_plots_config_and_video_or_reason(tiny_shipped, tmp_path, capsys):
+    out = tmp_path / "demo"
+    rc = main(["demo", "--assets", str(tiny_shipped / "assets"), "--out", str(out), "--tasks", "bowl", "hammer",
+               "--num-envs", "2", "--max-episode-steps", "6", "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert re.search(r"bowl\s+kinematic retargeting\s+\d+\.\d%", text)
+    assert re.search(r"bowl\s+DexSynRefine teacher \(task_residual\)\s+\d+\.\d%", text)
+    assert re.search(r"hammer\s+DexSynRefine .*no shipped policy for this task: kinematic retargeting only", text)
+    for stage in ("[assets]", "[references]", "[plots]", "[kinematic retargeting]", "[policy]", "[videos]"):
+        assert stage in text
+    res = json.loads((out / "results.json").read_text())
+    methods = sorted((r["task"], r["method"]) for r in res["results"])
+    assert methods == [("bowl", "kinematic_retargeting"), ("bowl", "task_residual"),
+                       ("hammer", "kinematic_retargeting")]
+    assert all(r["episodes"] == 2 for r in res["results"])
+    assert res["tasks_without_policy"] == ["hammer"]
+    for p in ("plots/references_bowl.png", "plots/references_hammer.png", "plots/reference_jerk.png", "config.yaml",
+              "timings.json", "results.md", "references/bowl.npz"):
+        assert (out / p).is_file(), p
+    assert (out / "plots" / "reference_jerk.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    timings = json.loads((out / "timings.json").read_text())
+    assert set(timings["stages_s"]) >= {"assets", "references", "plots", "kinematic retargeting", "policy", "videos"}
+    import yaml
+
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg["demo"]["num_envs"] == 2 and cfg["assets"]["policies"]["bowl"]["kind"] == "teacher"
+    assert cfg["evaluated_rl_configs"]["bowl"]["teacher"]["references"]["bank"] == str(out / "references" / "bowl.npz")
+    if res["videos"]:
+        import av
+
+        for task in ("bowl", "hammer"):
+            v = out / "videos" / f"{task}.mp4"
+            assert v.is_file()
+            with av.open(str(v)) as c:
+                frames = [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]
+            assert len(frames) == 5  # 6-step episodes, the resetting last step not shown
+            h, w = frames[0].shape[:2]
+            assert w == 2 * 320 - (2 * 320) % 2 and h == 240
+            left, right = frames[-1][:, : w // 2].astype(float), frames[-1][:, w // 2:].astype(float)
+            assert left.std() > 5 and right.std() > 5  # both halves show a scene, not a blank frame
+        assert "MUJOCO_GL=" in res["video_note"]
+    else:
+        assert res["video_note"].startswith("no video: no offscreen OpenGL context works")
+        pytest.skip(f"rendering unavailable: {res['video_note']}")
+
+
+def _md_row(md: str, section: str, first_cell: str) -> list:
+    body = md.split(f"## {section}", 1)[1].split("\n## ", 1)[0]
+    for line in body.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells and cells[0] == first_cell:
+            return cells
+    raise AssertionError(f"no row {first_cell!r} in section {section!r}")
+
+
+def test_reproduce_on_tiny_runs_writes_the_json_numbers(tiny_shipped, tmp_path, capsys):
+    out = tmp_path / "docs" / "results.md"
+    assert main(["reproduce", "--profile", "tiny", "--runs", str(tiny_shipped / "runs"), "--tasks", "bowl",
+                 "--out", str(out), "--no-progress"]) == 0
+    md, res = out.read_text(), json.loads(out.with_suffix(".json").read_text())
+    assert "do not edit by hand" in md and res["meta"]["command"] in md
+    # Table 1 (left): only HOI-MMFP was trained
+    r = res["table1_left"]["mmfp"]
+    row = _md_row(md, "Table 1 (left)", "HOI-MMFP")
+    assert row[1] == f"{r['pos_mean']:.4f} +/- {r['pos_std']:.4f}" and row[2] == f"{r['rot_mean']:.2f} +/- {r['rot_std']:.2f}"
+    assert row[3] == "0.0150 +/- 0.0100"  # the paper's, from configs/paper/results.yaml
+    assert _md_row(md, "Table 1 (left)", "TC-VAE")[1] == "-"
+    j = res["jerk"]["mmfp"]
+    assert _md_row(md, "Wrist jerk", "HOI-MMFP")[1] == f"{j['trans_rms']:.1f} +/- {j['trans_rms_std']:.1f}"
+    # Table 2: kinematic retargeting and the task-space residual teacher on bowl, on the same bank
+    t2 = {r["method"]: r for r in res["table2"]}
+    assert set(t2) == {"kinematic_retargeting", "task_residual"}
+    for method, name in (("kinematic_retargeting", "Kinematic retargeting"), ("task_residual", "Task-space residual (ours)")):
+        cells = _md_row(md, "Table 2", name)
+        e = t2[method]
+        assert cells[1:4] == [f"{100 * e['sr']:.1f} / " + c for c in ([f"{94.8:.1f}"] if method == "task_residual"
+                                                                        else [f"{2.2:.1f}"])] + cells[2:4]
+        assert cells[2].split(" / ")[0] == f"{e['ote_m']:.3f}" and cells[3].split(" / ")[0] == f"{e['ooe_deg']:.1f}"
+    assert _md_row(md, "Table 2", "Joint-space absolute")[1] == "- / 89.0"
+    # Table 3: no student runs is said, not hidden; the hammer cells are empty
+    assert any("no student runs" in n for n in res["notes"]) and "no student runs" in md
+    assert _md_row(md, "Table 3", "student")[2].startswith("- / ")
+    assert any(p.endswith("prior_fig3_trajectories.png") for p in res["plots"])
+    assert "dsr rl eval" in md and "dsr prior eval" in md
