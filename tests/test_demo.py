@@ -3,6 +3,7 @@
 numbers)."""
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -120,7 +121,8 @@ def test_retrain_ships_stripped_checkpoints_with_their_commands(tiny_shipped):
     assert "optimizer_state_dict" not in ck and "critic_state_dict" not in ck and "actor_state_dict" in ck
     src = torch.load(teacher.source, map_location="cpu", weights_only=False)
     assert "optimizer_state_dict" in src
-    assert m.total_bytes < (tiny_shipped / "assets" / teacher.file).stat().st_size + 50 * 2**20
+    assert m.total_bytes == sum((tiny_shipped / "assets" / e.file).stat().st_size for e in m.files) < 50 * 2**20
+    assert (tiny_shipped / "assets" / teacher.file).stat().st_size < Path(teacher.source).stat().st_size
     # the size limit refuses and leaves the manifest as it was
     from dsr.assets import ship_checkpoints
 
@@ -204,11 +206,10 @@ def test_reproduce_on_tiny_runs_writes_the_json_numbers(tiny_shipped, tmp_path, 
     # Table 2: kinematic retargeting and the task-space residual teacher on bowl, on the same bank
     t2 = {r["method"]: r for r in res["table2"]}
     assert set(t2) == {"kinematic_retargeting", "task_residual"}
-    for method, name in (("kinematic_retargeting", "Kinematic retargeting"), ("task_residual", "Task-space residual (ours)")):
-        cells = _md_row(md, "Table 2", name)
-        e = t2[method]
-        assert cells[1:4] == [f"{100 * e['sr']:.1f} / " + c for c in ([f"{94.8:.1f}"] if method == "task_residual"
-                                                                        else [f"{2.2:.1f}"])] + cells[2:4]
+    for method, name, paper_sr in (("kinematic_retargeting", "Kinematic retargeting", "2.2"),
+                                   ("task_residual", "Task-space residual (ours)", "94.8")):
+        cells, e = _md_row(md, "Table 2", name), t2[method]
+        assert cells[1] == f"{100 * e['sr']:.1f} / {paper_sr}"
         assert cells[2].split(" / ")[0] == f"{e['ote_m']:.3f}" and cells[3].split(" / ")[0] == f"{e['ooe_deg']:.1f}"
     assert _md_row(md, "Table 2", "Joint-space absolute")[1] == "- / 89.0"
     # Table 3: no student runs is said, not hidden; the hammer cells are empty

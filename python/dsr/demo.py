@@ -20,6 +20,7 @@ The run folder gets ``results.json|md|csv``, ``references/``, ``plots/*.png``, `
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import time
 from dataclasses import dataclass
@@ -81,7 +82,7 @@ def _pick_policy(manifest, task, want):
 def plot_reference_jerk(per_task: dict, path) -> dict:
     """PNG of the wrist jerk over time per task (mean over the references, 10-90 % band), translational and
     rotational, against the scripted demonstrations'. ``per_task``: task -> {"x": (M, T, 93), "fps": float,
-    "demo_x": (K, T', 93), "demo_fps": float}. Returns the jerk summaries (RMS) per task."""
+    "demo_x": list of (T_k, 93), "demo_fps": float}. Returns the jerk summaries (RMS) per task."""
     import io
 
     import matplotlib
@@ -97,16 +98,21 @@ def plot_reference_jerk(per_task: dict, path) -> dict:
     summary = {}
     for row, task in zip(axs, tasks):
         d = per_task[task]
-        summary[task] = {"prior": jerk_summary(d["x"], d["fps"]), "demos": jerk_summary(d["demo_x"], d["demo_fps"])}
+        demo = [jerk_summary(x[None], d["demo_fps"]) for x in d["demo_x"]]  # demonstrations differ in length
+        summary[task] = {"prior": jerk_summary(d["x"], d["fps"]),
+                         "demos": {k: float(np.mean([s[k] for s in demo])) for k in demo[0]}}
         for ax, k, unit, name in ((row[0], 0, "m/s$^3$", "translational"), (row[1], 1, "rad/s$^3$", "rotational")):
-            for key, fps, color, label in (("x", d["fps"], "tab:blue", "prior references"),
-                                           ("demo_x", d["demo_fps"], "tab:gray", "scripted demonstrations")):
-                j = wrist_jerk(d[key], fps)[k]
-                t = (np.arange(j.shape[1]) + 1.5) / fps
-                lo, hi = np.percentile(j, [10, 90], axis=0)
-                ax.fill_between(t, lo, hi, color=color, alpha=0.2, lw=0)
-                rms = summary[task]["prior" if key == "x" else "demos"]["trans_rms" if k == 0 else "rot_rms"]
-                ax.plot(t, j.mean(0), color=color, lw=1.2, label=f"{label} (RMS {rms:.1f})")
+            rms_key = "trans_rms" if k == 0 else "rot_rms"
+            j = wrist_jerk(d["x"], d["fps"])[k]
+            t = (np.arange(j.shape[1]) + 1.5) / d["fps"]
+            lo, hi = np.percentile(j, [10, 90], axis=0)
+            ax.fill_between(t, lo, hi, color="tab:blue", alpha=0.2, lw=0)
+            ax.plot(t, j.mean(0), color="tab:blue", lw=1.2,
+                    label=f"prior references, mean (RMS {summary[task]['prior'][rms_key]:.1f})")
+            for i, x in enumerate(d["demo_x"]):
+                jd = wrist_jerk(x[None], d["demo_fps"])[k][0]
+                ax.plot((np.arange(jd.size) + 1.5) / d["demo_fps"], jd, color="tab:gray", lw=0.6, alpha=0.6,
+                        label=f"scripted demonstrations (RMS {summary[task]['demos'][rms_key]:.1f})" if i == 0 else None)
             ax.set_yscale("log")
             ax.set_title(f"{task}: {name} wrist jerk", fontsize=9)
             ax.set_ylabel(unit)
@@ -231,6 +237,57 @@ def render_side_by_side(task: str, bank: str, checkpoint, path, seed: int, width
             "object_pos_err_final_m": err[-1] if err else None}
 
 
+def render_in_subprocess(jobs: dict, route: str, folder, progress: bool = True) -> dict:
+    """Runs ``render_side_by_side`` for each job in a child process whose MUJOCO_GL is ``route``: MuJoCo picks
+    its OpenGL platform when it is first imported, which in this process happened before the route was known.
+    ``jobs``: task -> render_side_by_side keyword arguments. Returns task -> its result (``path`` None on failure,
+    with the reason in ``note``)."""
+    import subprocess
+    import sys
+
+    from dsr.io_utils import atomic_write_json
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    spec, result = folder / ".render_jobs.json", folder / ".render_results.json"
+    atomic_write_json(spec, jobs)
+    result.unlink(missing_ok=True)
+    pkg_parent = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "MUJOCO_GL": route,
+           "PYTHONPATH": os.pathsep.join([pkg_parent] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}
+    r = subprocess.run([sys.executable, "-m", "dsr.demo", str(spec), str(result)] + ([] if progress else ["--quiet"]),
+                       env=env, capture_output=not progress, text=True)
+    done = json.loads(result.read_text()) if result.is_file() else {}
+    for task in jobs:
+        if task not in done:
+            why = (r.stderr or "").strip().splitlines()[-1:] if not progress else []
+            done[task] = {"path": None, "frames": 0, "note": f"renderer process failed (exit {r.returncode}) "
+                          + (why[0] if why else "")}
+    spec.unlink(missing_ok=True)
+    result.unlink(missing_ok=True)
+    return done
+
+
+def _render_main(argv) -> int:
+    """``python -m dsr.demo JOBS.json RESULTS.json [--quiet]``: the child of render_in_subprocess."""
+    from dsr.io_utils import atomic_write_json
+
+    jobs = json.loads(Path(argv[0]).read_text())
+    quiet = "--quiet" in argv
+    done = {}
+    items = list(jobs.items())
+    for task, kw in _bar(items, "videos", not quiet):
+        path = kw.pop("path")
+        try:
+            v = render_side_by_side(kw.pop("task"), kw.pop("bank"), kw.pop("checkpoint"), path, **kw)
+            v["path"] = path if v["frames"] else None
+        except Exception as e:  # one task's failure must not lose the others' videos
+            v = {"path": None, "frames": 0, "note": f"{type(e).__name__}: {e}"}
+        done[task] = v
+        atomic_write_json(argv[1], done)
+    return 0
+
+
 def _write_config(cfg: DemoConfig, path, extra: dict) -> None:
     import yaml
 
@@ -326,7 +383,7 @@ def run_demo(cfg: DemoConfig | None = None, log=print, **overrides) -> dict:
                           title=f"{task}: synthesized references ({len(b['features'])} initial poses, first 6 shown)")
         plots.append(str(p))
         demos = make_task_demos(task, seed=cfg.seed)
-        jerk_in[task] = {"x": b["features"], "fps": fps, "demo_x": np.stack([to_features(d) for d in demos]),
+        jerk_in[task] = {"x": b["features"], "fps": fps, "demo_x": [to_features(d) for d in demos],
                          "demo_fps": float(demos[0].meta.fps)}
     jerk = plot_reference_jerk(jerk_in, out / "plots" / "reference_jerk.png")
     plots.append(str(out / "plots" / "reference_jerk.png"))
@@ -370,12 +427,19 @@ def run_demo(cfg: DemoConfig | None = None, log=print, **overrides) -> dict:
         ok, route = render_available()
         if ok:
             video_note = f"rendered offscreen with MUJOCO_GL={route}"
-            for task in _bar(tasks, "videos", cfg.progress):
-                ckpt = policies[task][1] if task in policies else None
-                label = f"DexSynRefine {policies[task][0]}" if task in policies else "kinematic retargeting"
-                videos[task] = render_side_by_side(task, banks[task], ckpt, out / "videos" / f"{task}.mp4", cfg.seed,
-                                                   cfg.width, cfg.height, cfg.profile, cfg.max_episode_steps, label)
-                videos[task]["path"] = str(out / "videos" / f"{task}.mp4") if videos[task]["frames"] else None
+            jobs = {}
+            for task in tasks:
+                jobs[task] = {"task": task, "bank": str(banks[task]),
+                              "checkpoint": str(policies[task][1]) if task in policies else None,
+                              "path": str(out / "videos" / f"{task}.mp4"), "seed": cfg.seed, "width": cfg.width,
+                              "height": cfg.height, "profile": cfg.profile,
+                              "max_episode_steps": cfg.max_episode_steps,
+                              "label": f"DexSynRefine {policies[task][0]}" if task in policies
+                              else "kinematic retargeting"}
+            videos = render_in_subprocess(jobs, route, out / "videos", cfg.progress)
+            failed = [t for t, v in videos.items() if not v.get("path")]
+            if failed:
+                video_note += f"; no video for {', '.join(failed)} (see results.json: videos)"
         else:
             video_note = f"no video: no offscreen OpenGL context works ({route}); plots only"
     else:
@@ -432,3 +496,9 @@ def _eval_configs(tasks, banks, policies, cfg) -> dict:
         out[task] = d
     return out
 
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(_render_main(sys.argv[1:]))
