@@ -114,6 +114,9 @@ def plot_reference_jerk(per_task: dict, path) -> dict:
                 ax.plot((np.arange(jd.size) + 1.5) / d["demo_fps"], jd, color="tab:gray", lw=0.6, alpha=0.6,
                         label=f"scripted demonstrations (RMS {summary[task]['demos'][rms_key]:.1f})" if i == 0 else None)
             ax.set_yscale("log")
+            # the demonstrations' piecewise minimum-jerk segments have numerically zero jerk (1e-20 and below):
+            # a floor keeps the axis on the scale where the curves differ
+            ax.set_ylim(bottom=max(1e-3, 1e-5 * ax.get_ylim()[1]))
             ax.set_title(f"{task}: {name} wrist jerk", fontsize=9)
             ax.set_ylabel(unit)
             ax.legend(fontsize=7, loc="upper right")
