@@ -1,4 +1,5 @@
-"""``dsr rl train|eval|table|plot|play|bank``: the teacher, the evaluation harness and its tables."""
+"""``dsr rl train|distill|eval|table|plot|play|bank``: the teacher, the student, the evaluation harness and its
+tables."""
 from __future__ import annotations
 
 import argparse
@@ -63,13 +64,45 @@ def _eval(args) -> int:
         out = Path(args.out)
         atomic_write_json(out.with_suffix(".json"), [r.to_json() for r in results])
         print(write_tables(results, out.with_suffix(".md"), out.with_suffix(".csv")))
+        if args.table3:
+            from dsr.rl.evaluate import write_table3
+
+            print(write_table3(results, out.with_name(out.name + "_table3.md"), out.with_name(out.name + "_table3.csv")))
+    return 0
+
+
+def _distill(args) -> int:
+    from dsr.rl.train import latest_checkpoint
+    from dsr.student.config import load_student_config
+    from dsr.student.distill import distill, load_teacher, resolve_teacher_checkpoint
+
+    teacher = resolve_teacher_checkpoint(args.teacher)
+    _, tcfg, tablation = load_teacher(teacher)
+    if args.ablation is not None and args.ablation != tablation:
+        raise ValueError(f"--ablation: the student of a {tablation!r} teacher is {tablation!r}, not "
+                         f"{args.ablation!r}; give the teacher trained with --ablation {args.ablation}")
+    out = Path(args.out or f"runs/student/{tcfg.task}_{tablation}_{args.profile}_s{args.seed or 0}")
+    if args.resume and (out / "config.yaml").is_file() and latest_checkpoint(out) is not None:
+        cfg = load_student_config(out / "config.yaml", iterations=args.iterations)
+        print(f"resuming {out} from {latest_checkpoint(out).name}")
+    else:
+        if latest_checkpoint(out) is not None:
+            raise ValueError(f"--out: {out} already holds checkpoints; pass --resume to continue it or choose "
+                             "another folder")
+        cfg = load_student_config(args.profile, seed=args.seed, num_envs=args.num_envs, iterations=args.iterations,
+                                  threads=args.threads, device=args.device)
+    t0 = time.perf_counter()
+    ckpt = distill(cfg, out, teacher=teacher, progress=not args.no_progress)
+    print(f"distilled {tcfg.task} ({tablation}, {cfg.profile}, seed {cfg.seed}) in {time.perf_counter() - t0:.1f} s: "
+          f"{ckpt}")
     return 0
 
 
 def _table(args) -> int:
-    from dsr.rl.evaluate import load_results, write_tables
+    from dsr.rl.evaluate import load_results, write_table3, write_tables
 
-    print(write_tables(load_results(args.results), Path(args.out).with_suffix(".md"),
+    writer = write_table3 if args.style == "table3" else write_tables
+    print(writer(load_results(args.results), Path(args.out).with_suffix(".md"),
                        Path(args.out).with_suffix(".csv"), title=args.title or ""))
     return 0
 
@@ -120,8 +153,23 @@ def register(sub) -> None:
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=_train)
 
+    d = rs.add_parser("distill", help="distill a teacher into the deployable student (DAgger, or --resume)")
+    d.add_argument("--teacher", required=True, help="teacher run folder (its last model_*.pt) or checkpoint")
+    d.add_argument("--profile", default="cpu", help="cpu, paper, tiny, or a YAML path (default cpu)")
+    d.add_argument("--out", default=None, help="run folder (default runs/student/<task>_<ablation>_<profile>_s<seed>)")
+    d.add_argument("--iterations", type=int, default=None)
+    d.add_argument("--num-envs", type=int, default=None)
+    d.add_argument("--seed", type=int, default=None)
+    d.add_argument("--threads", type=int, default=None)
+    d.add_argument("--device", default=None)
+    d.add_argument("--ablation", choices=("full", "no_contact", "no_dynamics"), default=None,
+                   help="a check: the student's ablation is its teacher's")
+    d.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    d.add_argument("--no-progress", action="store_true")
+    d.set_defaults(func=_distill)
+
     e = rs.add_parser("eval", help="SR / OTE / OOE over N envs x trials x seeds; Table 2-style md and csv")
-    e.add_argument("runs", nargs="*", help="run folders (their last checkpoint) or checkpoint files")
+    e.add_argument("runs", nargs="*", help="teacher or student run folders (their last checkpoint) or checkpoints")
     e.add_argument("--task", choices=TASK_NAMES, default=None, help="task of the --baseline methods")
     e.add_argument("--baseline", action="append", choices=ACTION_REPRESENTATIONS,
                    help="evaluate a representation with zero actions (kinematic_retargeting: no policy)")
@@ -132,6 +180,8 @@ def register(sub) -> None:
     e.add_argument("--references", choices=("bank", "prior", "data"), default=None)
     e.add_argument("--bank", default=None, help="evaluate every method on this bank's references")
     e.add_argument("--out", default=None, help="writes OUT.json, OUT.md and OUT.csv")
+    e.add_argument("--table3", action="store_true",
+                   help="also OUT_table3.md/.csv: teacher/student x Full/w/o Contact/w/o Dynamics, adaptation metrics")
     e.add_argument("--no-progress", action="store_true")
     e.set_defaults(func=_eval)
 
@@ -139,6 +189,8 @@ def register(sub) -> None:
     tb.add_argument("results", nargs="+")
     tb.add_argument("--out", required=True)
     tb.add_argument("--title", default=None)
+    tb.add_argument("--style", choices=("table2", "table3"), default="table2",
+                    help="table2: methods x tasks; table3: teacher/student x ablations, adaptation metrics")
     tb.set_defaults(func=_table)
 
     pl = rs.add_parser("plot", help="reward and success curves of training runs (Figure 4 style)")

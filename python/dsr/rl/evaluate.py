@@ -8,6 +8,10 @@ Metrics (per episode, then averaged over all episodes of all seeds):
   episode (symmetric objects, bottle and bowl: the angle between the symmetry axes).
 Each seed seeds the domain randomization, the references drawn and the initial poses; the policy acts with its
 mean action (deterministic).
+
+A student checkpoint (``dsr rl distill``, dsr.student) is evaluated the same way, on the teacher's environment; it
+also reports its adaptation metrics (contact F1 per zone group, dynamics latent error: dsr.student.metrics).
+``write_table3`` gives the Table 3 layout (teacher / student x Full / w/o Contact / w/o Dynamics).
 """
 from __future__ import annotations
 
@@ -20,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-__all__ = ["EvalResult", "evaluate", "load_policy", "write_tables", "load_results", "run_episodes"]
+__all__ = ["EvalResult", "evaluate", "load_policy", "write_tables", "write_table3", "load_results", "run_episodes"]
 
 
 @dataclass
@@ -40,6 +44,9 @@ class EvalResult:
     wall_s: float = 0.0
     env_steps: int = 0
     label: str = ""
+    stage: str = ""  #: "teacher", "student", or "" (no policy)
+    ablation: str = ""  #: "full", "no_contact", "no_dynamics" (policies)
+    adaptation: dict = field(default_factory=dict)  #: a student's dsr.student.metrics summary
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -53,6 +60,10 @@ def load_policy(checkpoint, vec_env, device: str = "cpu"):
     from rsl_rl.runners import OnPolicyRunner
 
     ck = torch.load(checkpoint, map_location=device, weights_only=False)
+    if ck.get("dsr_kind") == "student":
+        from dsr.student.distill import load_student
+
+        return load_student(ck, device)[0].act
     if "dsr_config" not in ck:
         raise ValueError(f"{checkpoint}: not a dsr teacher checkpoint (no 'dsr_config')")
     cfg = rl_config_from_dict(ck["dsr_config"], f"{checkpoint}: dsr_config")
@@ -63,9 +74,10 @@ def load_policy(checkpoint, vec_env, device: str = "cpu"):
     return runner.get_inference_policy(device)
 
 
-def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None) -> dict:
+def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None, monitor=None) -> dict:
     """Runs every instance for ``trials`` episodes (extra episodes are discarded); returns per-episode arrays
-    success (E,), ote (E,) m, ooe (E,) rad, and the env steps taken."""
+    success (E,), ote (E,) m, ooe (E,) rad, and the env steps taken. ``monitor(obs)``, if given, sees every
+    step's observation before the policy acts (e.g. dsr.student.metrics.AdaptationMonitor)."""
     n = env.num_envs
     count = np.zeros(n, dtype=np.int64)
     pos_sum, rot_sum, steps = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -78,6 +90,8 @@ def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None
         if taken >= limit:
             raise RuntimeError(f"evaluate: {int((count < trials).sum())} instances did not finish {trials} episodes "
                                f"in {limit} steps")
+        if monitor is not None:
+            monitor(obs)
         with torch.inference_mode():
             actions = policy(obs) if policy is not None else torch.zeros(n, vec_env.num_actions)
         obs, _, dones, extras = vec_env.step(actions)
@@ -111,11 +125,18 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
     import time
 
     from dsr.rl.config import load_rl_config, rl_config_from_dict, rl_config_to_dict
-    from dsr.rl.train import make_env
+    from dsr.rl.train import ACTOR_GROUPS, make_env
 
+    stage, ablation, monitor, groups = "", "", None, ACTOR_GROUPS + ("priv",)
     if checkpoint is not None:
         ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
-        base = ck["dsr_config"]
+        base = ck["dsr_config"]  # a student's is its environment: the teacher's
+        stage, ablation = ("student" if ck.get("dsr_kind") == "student" else "teacher"), ck.get("dsr_ablation", "full")
+        if stage == "student":
+            from dsr.student.metrics import AdaptationMonitor
+
+            monitor, groups = AdaptationMonitor.from_checkpoint(ck), groups + ("student",)
+        del ck
     else:
         base = rl_config_to_dict(load_rl_config(profile, task=task, action=method, references=references))
     seeds = list(seeds)
@@ -135,10 +156,10 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
         if sim:
             d["sim"] = {**d.get("sim", {}), **sim}
         cfg = rl_config_from_dict(d, "eval")
-        env, vec = make_env(cfg, run_dir=Path(checkpoint).parent if checkpoint else None)
+        env, vec = make_env(cfg, run_dir=Path(checkpoint).parent if checkpoint else None, groups=groups)
         torch.manual_seed(int(s))
         policy = load_policy(checkpoint, vec) if checkpoint is not None else None
-        out = run_episodes(env, vec, policy, trials)
+        out = run_episodes(env, vec, policy, trials, monitor=monitor)
         env.close()
         for k in res:
             res[k].append(out[k])
@@ -155,7 +176,8 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
                       ooe_deg=float(np.rad2deg(np.concatenate(res["ooe"]).mean())), episodes=int(sr.size),
                       num_envs=num_envs, trials=trials, seeds=[int(s) for s in seeds], sr_per_seed=per_seed,
                       checkpoint=str(checkpoint or ""), diverged=diverged, wall_s=time.perf_counter() - t0,
-                      env_steps=steps, label=label or cfg.action)
+                      env_steps=steps, label=label or (f"{stage}_{ablation}" if stage == "student" else cfg.action),
+                      stage=stage, ablation=ablation, adaptation=monitor.summary() if monitor is not None else {})
 
 
 METHOD_ORDER = ("kinematic_retargeting", "joint_absolute", "joint_residual", "task_absolute", "object_centric",
@@ -202,6 +224,59 @@ def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "
         for r in results:
             d = r.to_json()
             d["seeds"] = len(r.seeds)
+            rows.append(",".join(f"{d[c]:.6g}" if isinstance(d[c], float) else str(d[c]) for c in cols))
+        atomic_write_text(out_csv, "\n".join(rows) + "\n")
+    return md
+
+
+ABLATION_ORDER = ("full", "no_contact", "no_dynamics")
+ABLATION_NAMES = {"full": "Full (Ours)", "no_contact": "w/o Contact", "no_dynamics": "w/o Dynamics"}
+
+
+def write_table3(results: list[EvalResult], out_md, out_csv=None, title: str = "") -> str:
+    """The Table 3 layout (rows: teacher / student x Full, w/o Contact, w/o Dynamics; columns: per task SR / OTE /
+    OOE), then the students' adaptation metrics (contact F1 per zone group, dynamics latent error), and a
+    long-format CSV. Results without a stage (no policy) are left out."""
+    from dsr.io_utils import atomic_write_text
+
+    rs = [r for r in results if r.stage in ("teacher", "student")]
+    if not rs:
+        raise ValueError("write_table3: no teacher or student results")
+    tasks = [t for t in ("bottle", "hammer", "watering_can", "book", "bowl") if any(r.task == t for r in rs)]
+    by = {(r.stage, r.ablation, r.task): r for r in rs}
+    head = "| stage | adaptation | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |"
+    lines = ([title, ""] if title else []) + [head, "|---|---|" + "---:|" * (3 * len(tasks))]
+    for stage in ("teacher", "student"):
+        for ab in ABLATION_ORDER:
+            if not any((stage, ab, t) in by for t in tasks):
+                continue
+            cells = []
+            for t in tasks:
+                r = by.get((stage, ab, t))
+                cells += [f"{100 * r.sr:.1f}", f"{r.ote_m:.3f}", f"{r.ooe_deg:.1f}"] if r else ["-", "-", "-"]
+            lines.append(f"| {stage.capitalize()} | {ABLATION_NAMES[ab]} | " + " | ".join(cells) + " |")
+    students = [r for r in rs if r.stage == "student"]
+    keys = ("f1_distal", "f1_medial", "f1_proximal", "f1_all", "b_accuracy", "z_mse", "z_rel")
+    fmt = lambda v: "-" if v is None or not np.isfinite(v) else f"{v:.3f}"  # noqa: E731
+    if students:
+        lines += ["", "Student adaptation (over all evaluation steps): binary contact F1 per zone group "
+                  "(threshold 0.5), contact accuracy, dynamics latent MSE to the teacher's z_dyna and that MSE "
+                  "relative to z_dyna's variance (1 = predicting the mean).", "",
+                  "| task | adaptation | F1 distal | F1 medial | F1 proximal | F1 all | contact acc. | z MSE | z rel. |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in sorted(students, key=lambda r: (tasks.index(r.task), ABLATION_ORDER.index(r.ablation))):
+            lines.append(f"| {r.task} | {ABLATION_NAMES[r.ablation]} | "
+                         + " | ".join(fmt(r.adaptation.get(k)) for k in keys) + " |")
+    a = rs[0]
+    lines += ["", f"{a.num_envs} environments x {a.trials} trials x {len(a.seeds)} seeds per cell "
+              f"({a.episodes} episodes); OTE/OOE averaged over each episode, then over episodes."]
+    md = "\n".join(lines) + "\n"
+    atomic_write_text(out_md, md)
+    if out_csv is not None:
+        cols = ["task", "stage", "ablation", "sr", "ote_m", "ooe_deg", *keys, "episodes", "diverged", "checkpoint"]
+        rows = [",".join(cols)]
+        for r in rs:
+            d = {**r.to_json(), **{k: r.adaptation.get(k, float("nan")) for k in keys}}
             rows.append(",".join(f"{d[c]:.6g}" if isinstance(d[c], float) else str(d[c]) for c in cols))
         atomic_write_text(out_csv, "\n".join(rows) + "\n")
     return md

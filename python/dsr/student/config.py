@@ -1,0 +1,167 @@
+"""Typed config of a student distillation run (``configs/student/<profile>.yaml``), validated on load.
+
+Every key is optional; unknown keys, wrong types and out-of-range values raise ``StudentConfigError`` naming the
+key. The environment (task, action representation, references, sim settings) is the teacher's: it comes from the
+teacher checkpoint's ``dsr_config``, with this config's ``num_envs``, ``seed``, ``threads`` and ``sim`` overrides on
+top, so that the student sees the distribution the teacher was trained on.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from dsr.sim.config import _build
+
+__all__ = ["StudentConfig", "AdaptationConfig", "DistillConfig", "StudentConfigError", "load_student_config",
+           "student_config_from_dict", "student_config_to_dict", "save_student_config", "B_INPUTS"]
+
+#: how b_hat enters the actor: the sigmoid probability, or the 0/1 threshold (straight-through gradient)
+B_INPUTS = ("probability", "threshold")
+
+
+class StudentConfigError(ValueError):
+    """A bad student config: the message names the key, what was expected and what was given."""
+
+
+@dataclass
+class AdaptationConfig:
+    """Table 7: the GRU contact (phi_con) and dynamics (phi_dyn) modules."""
+    hidden_dim: int = 32
+    num_layers: int = 2
+    contact_threshold: float = 0.5  #: b_hat = sigmoid(logit) > threshold
+    b_input: str = "probability"
+
+
+@dataclass
+class DistillConfig:
+    """The DAgger loop and the loss L = l_imitate MSE(u_S, u_T) + l_dyna MSE(z_hat, z) + l_b BCE(b_hat, b)
+    + l_f MSE(f_hat, f) (element means; the paper gives no lambda values: 1 is the neutral default)."""
+    num_learning_epochs: int = 4
+    num_mini_batches: int = 4
+    learning_rate: float = 1.0e-3
+    max_grad_norm: float = 1.0
+    lambda_imitate: float = 1.0
+    lambda_dyna: float = 1.0
+    lambda_b: float = 1.0
+    lambda_f: float = 1.0
+    #: DAgger beta-mixture: each instance and step executes the teacher's action with probability beta, which
+    #: decays linearly from beta_start to 0 over beta_iterations (0: the student always acts)
+    beta_start: float = 0.5
+    beta_iterations: int = 20
+    train_actor: bool = True  #: fine-tune the actor MLP initialized from the teacher (False: keep it frozen)
+
+
+@dataclass
+class StudentConfig:
+    profile: str = "cpu"
+    teacher: str = ""  #: the teacher checkpoint (a model_<it>.pt of `dsr rl train`), resolved to a file
+    num_envs: int = 128
+    iterations: int = 200
+    num_steps_per_env: int = 24
+    save_interval: int = 25
+    seed: int = 0
+    threads: int = 2  #: physics threads (mujoco.rollout)
+    torch_threads: int = 1
+    device: str = "cpu"
+    adaptation: AdaptationConfig = field(default_factory=AdaptationConfig)
+    distill: DistillConfig = field(default_factory=DistillConfig)
+    #: overrides of the teacher's sim config (dsr.sim.config.SimConfig keys)
+    sim: dict = field(default_factory=dict)
+
+
+def _check(cfg: StudentConfig, where: str) -> StudentConfig:
+    def bad(key, expected, got):
+        raise StudentConfigError(f"{where}.{key}: expected {expected}, got {got!r}")
+
+    for key in ("num_envs", "iterations", "num_steps_per_env", "save_interval", "threads", "torch_threads"):
+        if getattr(cfg, key) < 1:
+            bad(key, "an integer >= 1", getattr(cfg, key))
+    if not cfg.device.startswith(("cpu", "cuda")):
+        bad("device", "'cpu' or 'cuda[:k]'", cfg.device)
+    a = cfg.adaptation
+    for key in ("hidden_dim", "num_layers"):
+        if getattr(a, key) < 1:
+            bad(f"adaptation.{key}", "an integer >= 1", getattr(a, key))
+    if not 0 < a.contact_threshold < 1:
+        bad("adaptation.contact_threshold", "in (0, 1)", a.contact_threshold)
+    if a.b_input not in B_INPUTS:
+        bad("adaptation.b_input", f"one of {list(B_INPUTS)}", a.b_input)
+    d = cfg.distill
+    for key in ("num_learning_epochs", "num_mini_batches"):
+        if getattr(d, key) < 1:
+            bad(f"distill.{key}", "an integer >= 1", getattr(d, key))
+    for key in ("learning_rate", "max_grad_norm"):
+        if not getattr(d, key) > 0:
+            bad(f"distill.{key}", "> 0", getattr(d, key))
+    for key in ("lambda_imitate", "lambda_dyna", "lambda_b", "lambda_f"):
+        if not getattr(d, key) >= 0:
+            bad(f"distill.{key}", ">= 0", getattr(d, key))
+    if not 0 <= d.beta_start <= 1:
+        bad("distill.beta_start", "in [0, 1]", d.beta_start)
+    if d.beta_iterations < 0:
+        bad("distill.beta_iterations", ">= 0", d.beta_iterations)
+    if cfg.num_envs * cfg.num_steps_per_env < d.num_mini_batches:
+        bad("distill.num_mini_batches", f"<= num_envs * num_steps_per_env ({cfg.num_envs * cfg.num_steps_per_env})",
+            d.num_mini_batches)
+    if not isinstance(cfg.sim, dict):
+        bad("sim", "a mapping of sim config overrides", cfg.sim)
+    return cfg
+
+
+def student_config_from_dict(d: dict, where: str = "student") -> StudentConfig:
+    try:
+        cfg = _build(StudentConfig, d or {}, where)  # unknown keys rejected, types coerced
+    except ValueError as e:
+        raise StudentConfigError(str(e)) from None
+    return _check(cfg, where)
+
+
+def load_student_config(profile_or_path: str | Path = "cpu", **overrides) -> StudentConfig:
+    """A shipped profile (``cpu``, ``paper``, ``tiny``) or a YAML path, then top-level ``overrides`` (None values
+    are ignored, nested sections merge: ``distill={"beta_start": 0.0}``)."""
+    import yaml
+
+    from dsr.paths import config_dir
+
+    p = Path(profile_or_path)
+    if not p.suffix:
+        p = config_dir("student", f"{profile_or_path}.yaml")
+        if not p.is_file():
+            known = sorted(f.stem for f in config_dir("student").glob("*.yaml"))
+            raise StudentConfigError(f"profile: unknown {profile_or_path!r}; known profiles: {known} (or a YAML path)")
+    if not p.is_file():
+        raise StudentConfigError(f"config: no such file {p}")
+    with open(p) as f:
+        d = yaml.safe_load(f) or {}
+    if not isinstance(d, dict):
+        raise StudentConfigError(f"{p}: expected a mapping at the top level, got {type(d).__name__}")
+    for k, v in overrides.items():
+        if v is None:
+            continue
+        if isinstance(v, dict) and isinstance(d.get(k), dict):
+            d[k] = {**d[k], **v}
+        else:
+            d[k] = v
+    return student_config_from_dict(d, f"{p}: student")
+
+
+def student_config_to_dict(cfg: StudentConfig) -> dict:
+    def conv(x):
+        if isinstance(x, dict):
+            return {k: conv(v) for k, v in x.items()}
+        if isinstance(x, (tuple, list)):
+            return [conv(v) for v in x]
+        return x
+
+    return conv(dataclasses.asdict(cfg))
+
+
+def save_student_config(cfg: StudentConfig, path: str | Path) -> Path:
+    """The resolved config as YAML (atomically), loadable with ``load_student_config(path)``."""
+    import yaml
+
+    from dsr.io_utils import atomic_write_text
+
+    return atomic_write_text(path, "# resolved dsr.student.config.StudentConfig\n"
+                             + yaml.safe_dump(student_config_to_dict(cfg), sort_keys=False))
