@@ -15,6 +15,15 @@ from dsr.student.config import StudentConfigError, load_student_config
 from dsr.student.distill import distillation_loss
 from dsr.student.models import PRIVILEGED_GROUPS, STUDENT_DIM, DeployableStudent, StudentPolicy
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    # the small GRU updates lose many times over to thread contention when the other core is busy
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 DIMS = {"e": 8, "p_hand": 44, "p_arm": 23, "b": 11, "f": 33, "tau_hat": 46, "priv": 57}
 
 
@@ -144,7 +153,7 @@ def test_loss_decreases_on_a_fixed_batch():
         loss.backward()
         opt.step()
     last, parts = distillation_loss(student, batch, cfg)
-    assert float(last) < 0.5 * float(first)
+    assert float(last.detach()) < 0.5 * float(first.detach())
     # the adaptation targets are learned (the imitation term starts near 0: the actor is the teacher's)
     assert all(parts[k] < 0.7 * parts0[k] for k in ("l_dyna", "l_b", "l_f"))
 
@@ -254,7 +263,8 @@ def test_deployable_student_equals_the_training_path_and_exports(distilled, tmp_
             a_train = policy(obs)
             a_deploy = deploy(obs["student"].clone())
         assert a_deploy.shape == (3, deploy.num_actions) == (3, vec.num_actions)
-        assert torch.equal(a_train, a_deploy)
+        # the same computation on the same weights (float32 kernels may round differently by buffer alignment)
+        torch.testing.assert_close(a_deploy, a_train, atol=1e-6, rtol=1e-6)
         traced = torch.jit.trace(deploy, obs["student"].clone(), check_trace=False)
         torch.testing.assert_close(traced(obs["student"].clone()), a_deploy, atol=1e-6, rtol=1e-6)
         traced.save(str(tmp_path / "student.pt"))
