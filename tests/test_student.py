@@ -272,6 +272,13 @@ def test_deployable_student_equals_the_training_path_and_exports(distilled, tmp_
         torch.testing.assert_close(loaded(obs["student"].clone()), a_deploy, atol=1e-6, rtol=1e-6)
     finally:
         env.close()
+    ort = pytest.importorskip("onnxruntime")
+    torch.onnx.export(deploy, (deploy.example_input(1),), str(tmp_path / "student.onnx"), dynamo=False,
+                      input_names=["student_obs"], output_names=["action"], opset_version=17,
+                      dynamic_axes={"student_obs": {0: "batch"}, "action": {0: "batch"}})
+    x = obs["student"].clone()
+    out = ort.InferenceSession(str(tmp_path / "student.onnx")).run(None, {"student_obs": x.numpy()})[0]
+    np.testing.assert_allclose(out, a_deploy.numpy(), atol=1e-4)
 
 
 def test_eval_reports_student_adaptation_and_table_3(distilled, tmp_path):
