@@ -298,17 +298,23 @@ def test_eval_reports_student_adaptation_and_table_3(distilled, tmp_path):
     assert (tmp_path / "t3.csv").read_text().splitlines()[2].startswith("bowl,student,full")
 
 
-def test_cli_distill_and_eval_a_student(distilled, tmp_path, capsys):
+def test_cli_distills_and_evaluates_an_ablation_student(tmp_path, capsys):
+    """w/o Dynamics end to end: a tiny no_dynamics teacher, its student (phi_con only), eval with Table 3."""
     from dsr.cli import main
+    from dsr.rl.train import train
+    from dsr.student.distill import load_student
 
-    _, teacher, _ = distilled
+    teacher = train(_tiny_rl(num_envs=2, iterations=1), tmp_path / "t", ablation="no_dynamics", progress=False)
     out = tmp_path / "s"
     with pytest.raises(ValueError, match="ablation"):
         main(["rl", "distill", "--teacher", str(teacher.parent), "--profile", "tiny", "--out", str(out),
-              "--ablation", "no_contact", "--no-progress"])
+              "--ablation", "full", "--no-progress"])
     assert main(["rl", "distill", "--teacher", str(teacher.parent), "--profile", "tiny", "--iterations", "1",
-                 "--num-envs", "2", "--out", str(out), "--no-progress"]) == 0
-    assert (out / "model_0.pt").is_file()
-    assert main(["rl", "eval", str(out), "--num-envs", "2", "--trials", "1", "--seeds", "1", "--out",
-                 str(tmp_path / "ev"), "--table3", "--no-progress"]) == 0
-    assert "| Student | Full (Ours) |" in (tmp_path / "ev_table3.md").read_text()
+                 "--num-envs", "2", "--out", str(out), "--ablation", "no_dynamics", "--no-progress"]) == 0
+    student, info = load_student(out / "model_0.pt")
+    assert info["ablation"] == "no_dynamics" and student.phi_dyn is None and student.phi_con is not None
+    assert main(["rl", "eval", str(teacher.parent), str(out), "--num-envs", "2", "--trials", "1", "--seeds", "1",
+                 "--out", str(tmp_path / "ev"), "--table3", "--no-progress"]) == 0
+    md = (tmp_path / "ev_table3.md").read_text()
+    assert "| Teacher | w/o Dynamics |" in md and "| Student | w/o Dynamics |" in md
+    assert "| bowl | w/o Dynamics | " in md  # the adaptation row (contact F1; no z error without phi_dyn)
