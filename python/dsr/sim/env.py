@@ -41,6 +41,7 @@ from dsr.sim.actions import ReferenceFrame, make_action
 from dsr.sim.backend import PhysicsBackend, RolloutBackend
 from dsr.sim.config import SimConfig
 from dsr.sim.layout import SceneLayout
+from dsr.sim.observations import proprioception_blocks
 from dsr.sim.randomization import DomainRandomizer
 from dsr.sim.reference import ReferenceBank
 
@@ -355,9 +356,9 @@ class DexEnv:
         clean = (lambda x: x) if finite else np.nan_to_num  # diverged rows are reset right after; keep them finite
         qpos, qvel = clean(qpos), clean(qvel)
         q_arm, q_hand = _rows(qpos[:, lay.arm_qpos_adr]), _rows(qpos[:, lay.hand_qpos_adr])
-        wrist_pos, wrist_quat = self.arm.fk(q_arm)
-        R_w = kernels.quat_to_matrix(wrist_quat)
-        tips_world = (np.einsum("nij,nkj->nki", R_w, self.hand.fk(q_hand)) + wrist_pos[:, None]).reshape(n, 12)
+        pro = proprioception_blocks(self.arm, self.hand, q_arm, q_hand, self.joint_target, fr)
+        wrist_pos, wrist_quat = pro["wrist_pos"], pro["wrist_quat"]
+        R_w, tips_world = pro["R_wrist_to_world"], pro["tips_world"]
         palm = wrist_pos + R_w @ lay.palm_in_wrist
         obj_pos = qpos[:, lay.object_qpos_adr[:3]]
         obj_quat = qpos[:, lay.object_qpos_adr[3:]]
@@ -378,13 +379,7 @@ class DexEnv:
         f = (forces / np.maximum(oc.force_scale, mag)[..., None]).reshape(n, 33)
         joint_vel = np.concatenate([qvel[:, lay.arm_qvel_adr], qvel[:, lay.hand_qvel_adr]], axis=1)
         obj_vel = qvel[:, lay.object_qvel_adr]
-        wrist_rot6d = kernels.matrix_to_rot6d(R_w)
-        ang = kernels.geodesic_angle(R_w, kernels.quat_to_matrix(_rows(fr["wrist_quat"])))
-        p_arm = np.concatenate([q_arm, wrist_pos, wrist_rot6d, self.joint_target[:, :7]], axis=1)
-        p_hand = np.concatenate([q_hand, tips_world, self.joint_target[:, 7:]], axis=1)
-        tau = np.concatenate([fr["wrist_pos"], fr["wrist_rot6d"], fr["object_pos"], fr["object_rot6d"],
-                              fr["tips_world"], fr["wrist_pos"] - wrist_pos, ang[:, None],
-                              fr["tips_world"] - tips_world], axis=1)
+        p_arm, p_hand, tau = pro["p_arm"], pro["p_hand"], pro["tau_hat"]
         progress = (self.t / self.episode_length())[:, None]
         priv = np.concatenate([obj_pos, obj_quat, obj_vel, fr["object_pos"] - obj_pos, joint_vel, palm,
                                self.latch[:, None].astype(np.float64), progress, self.randomizer.robot_params()], axis=1)
