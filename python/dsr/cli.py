@@ -30,6 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     from dsr.prior import commands as prior_commands
     prior_commands.register(sub)
+
+    from dsr.deploy import commands as deploy_commands
+    deploy_commands.register(sub)
     return parser
 
 

@@ -17,13 +17,14 @@ q_k = q + v_k dt (the finite-difference semantic above, so the guarantee is abou
    still gained while the acceleration is ramped down at -J) and the mirror bound; the most negative jerk of
    the box decreases this bound (exact discrete identity, docs/deploy.md), so the set is invariant;
 4. position braking: the next state must satisfy q_k + D_up(v_k, a_k) + pad <= q_max, D_up the displacement of
-   the time-optimal stop (jerk J, acceleration A), pad = 2 |v_k| dt + 1e-4 rad absorbing the discretization,
+   the time-optimal stop (jerk J, acceleration A), pad = 2 |v_k| dt + 2 |a_k| dt^2 absorbing the discretization (0 at rest),
    and the mirror bound for q_min. Where the desired jerk fails 3 or 4, the filter bisects toward the box's
    braking jerk and, if nothing passes, brakes at the box's limit (the stop maneuver itself).
 
 Soft limits sit below the hard ones (Franka Panda: the robot description, docs/deploy.md): position 0.02 rad
 (arm) / 0.01 rad (hand) inside, velocity, acceleration and jerk at 95 %. Every limit hit is counted
-(``counters``) and logged (python logging: the onset of a run of hits at WARNING, each hit at DEBUG).
+(``counters``) and logged (python logging: the onset of a run of hits at INFO, each hit at DEBUG; ``summary()`` for a WARNING per
+episode).
 """
 from __future__ import annotations
 
@@ -244,6 +245,11 @@ class SafetyLayer:
         z = np.zeros_like(q0)
         self._state = _State(q0.copy(), z.copy(), z.copy(), q0.copy(), z.copy(), z.copy(), q_min, q_max)
 
+    def effective_limits(self, row: int = 0) -> JointLimits:
+        """The soft limits of a row with its position limits as widened by reset()."""
+        st = self._state
+        return JointLimits(st.q_min[row].copy(), st.q_max[row].copy(), self.V, self.A, self.J, self._names)
+
     @property
     def q(self) -> np.ndarray:
         """(B, n) the last emitted command."""
@@ -266,7 +272,7 @@ class SafetyLayer:
         first = st is None or not st.hitting.get(name, False)
         if st is not None:
             st.hitting[name] = True
-        (log.warning if first else log.debug)("safety: %s x%d %s", name, hits, detail)
+        (log.info if first else log.debug)("safety: %s x%d %s", name, hits, detail)
 
     def _hits(self, name: str, mask: np.ndarray) -> None:
         k = int(mask.sum())
@@ -294,7 +300,7 @@ class SafetyLayer:
         vp = np.maximum(v1, 0.0)
         v_peak = vp + ap * ap / (2 * J)
         vel_ok = v_peak + ap * dt <= V
-        pad = 2 * np.abs(v1) * dt + 1e-4
+        pad = 2 * np.abs(v1) * dt + 2 * np.abs(a1) * dt * dt
         room = qlim - q1 - pad
         t_stop = (ap + A) / J + v_peak / A + A / J
         pos_ok = v_peak * t_stop <= room
@@ -412,6 +418,13 @@ class SafetyLayer:
             j[idx] = good
         return j
 
+    def summary(self, what: str = "episode") -> dict:
+        """The non-zero counters, logged at WARNING when there are any (INFO otherwise)."""
+        hits = {k: v for k, v in self.counters.items() if v}
+        (log.warning if hits else log.info)("safety: %s limit hits (joint-ticks): %s", what, hits or "none")
+        return hits
+
     def reject_policy_output(self, reason: str) -> None:
         """Counts and logs a rejected policy output (the runtime then holds and stops smoothly)."""
         self.count("rejected_policy_output", 1, reason)
+        log.warning("safety: policy output rejected (%s): holding the last safe command", reason)

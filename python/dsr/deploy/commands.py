@@ -1,0 +1,172 @@
+"""``dsr deploy sim``: the whole deployment loop end to end against the simulated robot.
+
+References (offline): ``--bank PATH`` (a dsr.prior.bank .npz: row i is episode i's reference, its o0 the
+object's initial pose) or, by default, the task's shipped scripted demonstrations (dsr.data.demos:
+``make_task_demos(task, episodes, seed)``, one per episode, used at one frame per policy step as the training
+environment's tests do). The object starts at the reference's first object pose, the robot at q_home (hand: the
+scene's home keyframe) perturbed by up to +/- ``--start-noise`` rad per arm joint, so every episode begins with a
+move-to-start. Success: the task's criterion (dsr.tasks.success.SuccessTracker) at the episode's end. With
+``--compare-env`` the same policy (zero residual: kinematic retargeting) runs in the training environment
+(DexEnv, no randomization) on the same references for the reference SR.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+
+import numpy as np
+
+__all__ = ["register", "deploy_sim", "episode_references"]
+
+
+def episode_references(task: str, episodes: int, seed: int, bank: str | None = None) -> list[np.ndarray]:
+    """``episodes`` (T, 93) references: the bank's first rows, or the task's demonstrations."""
+    if bank:
+        from dsr.prior.bank import load_bank
+
+        feats = load_bank(bank)["features"]
+        if feats.shape[0] < episodes:
+            raise ValueError(f"--bank: {bank} has {feats.shape[0]} references, --episodes asks for {episodes}")
+        return [np.asarray(f, dtype=np.float64) for f in feats[:episodes]]
+    from dsr.data.demos import TASK_NAMES, make_task_demos
+    from dsr.data.features import to_features
+
+    if task not in TASK_NAMES:
+        raise ValueError(f"--task: expected one of {TASK_NAMES}, got {task!r}")
+    return [to_features(tr) for tr in make_task_demos(task, num=episodes, seed=seed)]
+
+
+def _env_success(task: str, refs: list, seed: int) -> np.ndarray:
+    """Success of kinematic retargeting (= the zero residual) in the training environment, per reference."""
+    from dsr.sim.config import load_sim_config
+    from dsr.sim.env import DexEnv
+
+    cfg = load_sim_config(task=task, num_envs=len(refs), seed=seed, action={"representation": "kinematic_retargeting"},
+                          randomization={"enabled": False})
+    env = DexEnv(cfg, refs)
+    ok = np.zeros(len(refs), dtype=bool)
+    finished = np.zeros(len(refs), dtype=bool)
+    for _ in range(int(env.episode_length().max())):
+        _, _, done, info = env.step(None)
+        first = done & ~finished
+        ok[first] = info["success"][first]
+        finished |= done
+        if finished.all():
+            break
+    env.close()
+    return ok
+
+
+def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 0, bank: str | None = None,
+               start_noise: float = 0.1, speed_fraction: float = 0.5, compare_env: bool = False) -> dict:
+    """Runs ``episodes`` episodes; returns the summary (SR, per-episode success, limit-hit counters, timings)."""
+    from dsr import kernels
+    from dsr.data.features import FEATURE_SLICES
+    from dsr.deploy.loop import run_episode
+    from dsr.deploy.policy import load_policy
+    from dsr.deploy.runtime import FixedReference, PolicyRuntime
+    from dsr.deploy.safety import COUNTER_NAMES, SafetyLayer, Watchdog
+    from dsr.deploy.sim_robot import SimulatedRobot
+    from dsr.deploy.streaming import TaskSpaceStreamer
+    from dsr.robot.description import load_description
+    from dsr.tasks import load_task_config
+    from dsr.tasks.success import SuccessTracker
+
+    if episodes < 1:
+        raise ValueError(f"--episodes: expected >= 1, got {episodes}")
+    t_all = time.perf_counter()
+    refs = episode_references(task, episodes, seed, bank)
+    desc = load_description()
+    robot = SimulatedRobot(task)
+    lay = robot.layout
+    from dsr.kernels.arm import ArmKinematics
+    from dsr.kernels.hand import HandKinematics
+
+    arm = ArmKinematics.wrist(desc, (lay.base_pos, lay.base_quat))
+    hand = HandKinematics.from_description(desc)
+    pol = load_policy(policy)
+    safety = SafetyLayer()
+    tracker = SuccessTracker(load_task_config(task), 1)
+    rng = np.random.default_rng(seed)
+    success, results = [], []
+    totals = {k: 0 for k in COUNTER_NAMES}
+    for ep, ref in enumerate(refs):
+        safety.counters = {k: 0 for k in COUNTER_NAMES}
+        runtime = PolicyRuntime(pol, FixedReference(ref), arm=arm, hand=hand, safety=safety, desc=desc)
+        streamer = TaskSpaceStreamer(arm, hand)
+        obj_pos = ref[0, FEATURE_SLICES["object_pos"]]
+        obj_quat = kernels.matrix_to_quat(kernels.rot6d_to_matrix(np.ascontiguousarray(ref[0, FEATURE_SLICES["object_rot6d"]])))
+        q0 = robot.read_state().q
+        robot.reset(None, obj_pos, obj_quat)
+        q0 = robot.read_state().q
+        q0[:7] = np.clip(desc.arm.q_home + rng.uniform(-start_noise, start_noise, 7), safety.limits.q_min[:7],
+                         safety.limits.q_max[:7])
+        robot.reset(q0, obj_pos, obj_quat)
+        tracker.reset(None, np.array([obj_pos[2]]))
+
+        def update(rt, drv):
+            pose, vel = drv.object_pose(), drv.object_velocity()
+            tracker.update(pose[None, :3], pose[None, 3:], vel[None, :3], vel[None, 3:])
+
+        res = run_episode(robot, robot, runtime, streamer, safety, Watchdog(), speed_fraction=speed_fraction,
+                          on_policy_step=update)
+        ref_pos, ref_quat = runtime.final_object_pose()
+        ok = bool(tracker.evaluate(res.object_pose[None, :3], res.object_pose[None, 3:], res.object_velocity[None, :3],
+                                   ref_pos[None], ref_quat[None])[0])
+        success.append(ok)
+        for k, v in safety.counters.items():
+            totals[k] += v
+        results.append({"episode": ep, "success": ok, "steps": res.steps, "rejected": res.rejected,
+                        "move_to_start_error_rad": res.move_error, "wall_s": round(res.wall_s, 3),
+                        "ik_not_converged_ticks": streamer.ik_not_converged,
+                        "policy_step_ms_p50": float(np.median(res.policy_step_s) * 1e3) if res.policy_step_s else None,
+                        "limit_hits": dict(safety.counters)})
+        logging.getLogger("dsr.deploy").info("episode %d: success %s", ep, ok)
+    out = {"task": task, "policy": policy, "episodes": episodes, "seed": seed,
+           "references": bank or "dsr.data.demos.make_task_demos", "success_rate": float(np.mean(success)),
+           "success": success, "limit_hits": totals, "episodes_detail": results,
+           "wall_s": round(time.perf_counter() - t_all, 2)}
+    if compare_env:
+        ok_env = _env_success(task, refs, seed)
+        out["env_success_rate"] = float(ok_env.mean())
+        out["env_success"] = ok_env.tolist()
+    return out
+
+
+def _sim(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.ERROR if args.quiet else logging.WARNING, format="%(name)s: %(message)s")
+    out = deploy_sim(args.task, args.policy, args.episodes, args.seed, args.bank, args.start_noise, args.speed,
+                     args.compare_env)
+    hits = {k: v for k, v in out["limit_hits"].items() if v}
+    line = f"deploy sim {args.task}: SR {out['success_rate']:.2f} over {args.episodes} episodes"
+    if "env_success_rate" in out:
+        line += f" (training env, same policy and references: {out['env_success_rate']:.2f})"
+    print(line)
+    print(f"limit hits (ticks): {hits if hits else 'none'}; wall {out['wall_s']} s")
+    if args.out:
+        from dsr.io_utils import atomic_write_json
+
+        atomic_write_json(args.out, out)
+        print(f"wrote {args.out}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add the ``deploy`` command group to ``dsr``'s subparsers."""
+    p = subparsers.add_parser("deploy", help="deployment runtime: 20 Hz policy, 1 kHz safe streaming (simulated robot)")
+    sub = p.add_subparsers(dest="deploy_command", required=True)
+    s = sub.add_parser("sim", help="the whole loop end to end against the simulated robot; reports SR")
+    s.add_argument("--task", required=True, help="bottle, hammer, watering_can, book or bowl")
+    s.add_argument("--policy", default="zero", help="'zero' (zero residual = kinematic retargeting, default), an "
+                   "exported student .onnx, or a TorchScript .pt")
+    s.add_argument("--episodes", type=int, default=10, help="episodes (default 10)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the references and start configurations (default 0)")
+    s.add_argument("--bank", default=None, help="reference bank .npz (dsr prior bank); default: the task's demos")
+    s.add_argument("--start-noise", type=float, default=0.1, help="arm start = q_home +/- this [rad] (default 0.1)")
+    s.add_argument("--speed", type=float, default=0.5, help="move-to-start speed, fraction of the limits (default 0.5)")
+    s.add_argument("--compare-env", action="store_true", help="also run the same policy in the training env")
+    s.add_argument("--out", default=None, help="write the summary JSON here")
+    s.add_argument("--quiet", action="store_true", help="log errors only (limit hits are still counted)")
+    s.set_defaults(func=_sim)
