@@ -125,7 +125,7 @@ class TrackerGains:
     kq: float = 20.0
     kv: float = 100.0
     sqrt_acc_fraction: float = 0.5
-    stop_kv: float = 20.0
+    stop_kv: float = 50.0
     stop_fraction: float = 0.5
     bisection_steps: int = 6
 
