@@ -60,7 +60,8 @@ def _env_success(task: str, refs: list, seed: int) -> np.ndarray:
 
 
 def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 0, bank: str | None = None,
-               start_noise: float = 0.1, speed_fraction: float = 0.5, compare_env: bool = False) -> dict:
+               start_noise: float = 0.1, speed_fraction: float = 0.5, compare_env: bool = False,
+               max_steps: int = 0) -> dict:
     """Runs ``episodes`` episodes; returns the summary (SR, per-episode success, limit-hit counters, timings)."""
     from dsr import kernels
     from dsr.data.features import FEATURE_SLICES
@@ -78,6 +79,10 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
         raise ValueError(f"--episodes: expected >= 1, got {episodes}")
     t_all = time.perf_counter()
     refs = episode_references(task, episodes, seed, bank)
+    if max_steps < 0:
+        raise ValueError(f"--max-steps: expected >= 0, got {max_steps}")
+    if max_steps > 0:  # a shorter episode: the reference's first max_steps + 1 frames
+        refs = [r[:max_steps + 1] for r in refs]
     desc = load_description()
     robot = SimulatedRobot(task)
     lay = robot.layout
@@ -98,7 +103,6 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
         streamer = TaskSpaceStreamer(arm, hand)
         obj_pos = ref[0, FEATURE_SLICES["object_pos"]]
         obj_quat = kernels.matrix_to_quat(kernels.rot6d_to_matrix(np.ascontiguousarray(ref[0, FEATURE_SLICES["object_rot6d"]])))
-        q0 = robot.read_state().q
         robot.reset(None, obj_pos, obj_quat)
         q0 = robot.read_state().q
         q0[:7] = np.clip(desc.arm.q_home + rng.uniform(-start_noise, start_noise, 7), safety.limits.q_min[:7],
@@ -138,7 +142,7 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
 def _sim(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.ERROR if args.quiet else logging.WARNING, format="%(name)s: %(message)s")
     out = deploy_sim(args.task, args.policy, args.episodes, args.seed, args.bank, args.start_noise, args.speed,
-                     args.compare_env)
+                     args.compare_env, args.max_steps)
     hits = {k: v for k, v in out["limit_hits"].items() if v}
     line = f"deploy sim {args.task}: SR {out['success_rate']:.2f} over {args.episodes} episodes"
     if "env_success_rate" in out:
@@ -166,6 +170,7 @@ def register(subparsers) -> None:
     s.add_argument("--bank", default=None, help="reference bank .npz (dsr prior bank); default: the task's demos")
     s.add_argument("--start-noise", type=float, default=0.1, help="arm start = q_home +/- this [rad] (default 0.1)")
     s.add_argument("--speed", type=float, default=0.5, help="move-to-start speed, fraction of the limits (default 0.5)")
+    s.add_argument("--max-steps", type=int, default=0, help="cut each episode to this many policy steps (0: whole)")
     s.add_argument("--compare-env", action="store_true", help="also run the same policy in the training env")
     s.add_argument("--out", default=None, help="write the summary JSON here")
     s.add_argument("--quiet", action="store_true", help="log errors only (limit hits are still counted)")
