@@ -3,9 +3,9 @@
 References (offline): ``--bank PATH`` (a dsr.prior.bank .npz: row i is episode i's reference, its o0 the
 object's initial pose) or, by default, the task's shipped scripted demonstrations (dsr.data.demos:
 ``make_task_demos(task, episodes, seed)``, one per episode, used at one frame per policy step as the training
-environment's tests do). The object starts at the reference's first object pose, the robot at q_home (hand: the
-scene's home keyframe) perturbed by up to +/- ``--start-noise`` rad per arm joint, so every episode begins with a
-move-to-start. Success: the task's criterion (dsr.tasks.success.SuccessTracker) at the episode's end. With
+environment's tests do). The object starts at the reference's first object pose, the arm at q_home perturbed by
+up to +/- ``--start-noise`` rad per joint, the hand at the hand IK of the reference's first fingertips perturbed
+by half that, so every episode begins with a move-to-start. Success: the task's criterion (dsr.tasks.success.SuccessTracker) at the episode's end. With
 ``--compare-env`` the same policy (zero residual: kinematic retargeting) runs in the training environment
 (DexEnv, no randomization) on the same references for the reference SR.
 """
@@ -95,6 +95,9 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
     safety = SafetyLayer()
     tracker = SuccessTracker(load_task_config(task), 1)
     rng = np.random.default_rng(seed)
+    from dsr.sim.reference import ReferenceBank
+
+    first_frames = ReferenceBank(1)
     success, results = [], []
     totals = {k: 0 for k in COUNTER_NAMES}
     for ep, ref in enumerate(refs):
@@ -105,8 +108,14 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
         obj_quat = kernels.matrix_to_quat(kernels.rot6d_to_matrix(np.ascontiguousarray(ref[0, FEATURE_SLICES["object_rot6d"]])))
         robot.reset(None, obj_pos, obj_quat)
         q0 = robot.read_state().q
-        q0[:7] = np.clip(desc.arm.q_home + rng.uniform(-start_noise, start_noise, 7), safety.limits.q_min[:7],
-                         safety.limits.q_max[:7])
+        q0[:7] = desc.arm.q_home + rng.uniform(-start_noise, start_noise, 7)
+        # the hand starts near the reference's first (open) hand pose: from the scene's home keyframe (thumb
+        # joints 1-3 straight) a joint-space move of the thumb's rotation joint runs its medial link into the palm
+        # (th_medial_col vs palm_col) and the thumb stays stuck there for the whole episode
+        first_frames.assign([0], [ref])
+        hand_q, _ = hand.ik(first_frames.tips_wrist[0, :1].reshape(1, 4, 3))
+        q0[7:] = hand_q[0] + rng.uniform(-start_noise, start_noise, 16) * 0.5
+        q0 = np.clip(q0, safety.limits.q_min, safety.limits.q_max)
         robot.reset(q0, obj_pos, obj_quat)
         tracker.reset(None, np.array([obj_pos[2]]))
 
@@ -117,12 +126,15 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
         res = run_episode(robot, robot, runtime, streamer, safety, Watchdog(), speed_fraction=speed_fraction,
                           on_policy_step=update)
         ref_pos, ref_quat = runtime.final_object_pose()
-        ok = bool(tracker.evaluate(res.object_pose[None, :3], res.object_pose[None, 3:], res.object_velocity[None, :3],
-                                   ref_pos[None], ref_quat[None])[0])
+        conds = tracker.conditions(res.object_pose[None, :3], res.object_pose[None, 3:], res.object_velocity[None, :3],
+                                   ref_pos[None], ref_quat[None])
+        ok = bool(np.logical_and.reduce(list(conds.values()))[0])
         success.append(ok)
         for k, v in safety.counters.items():
             totals[k] += v
-        results.append({"episode": ep, "success": ok, "steps": res.steps, "rejected": res.rejected,
+        results.append({"episode": ep, "success": ok, "conditions": {k: bool(v[0]) for k, v in conds.items()},
+                        "object_pos_error_m": float(np.linalg.norm(res.object_pose[:3] - ref_pos)),
+                        "steps": res.steps, "rejected": res.rejected,
                         "move_to_start_error_rad": res.move_error, "wall_s": round(res.wall_s, 3),
                         "ik_not_converged_ticks": streamer.ik_not_converged,
                         "policy_step_ms_p50": float(np.median(res.policy_step_s) * 1e3) if res.policy_step_s else None,
