@@ -14,12 +14,13 @@ q_k = q + v_k dt (the finite-difference semantic above, so the guarantee is abou
 2. jerk box: j in [max(-J, (-A - a)/dt), min(J, (A - a)/dt)] keeps |j| <= J and |a_k| <= A (the box contains 0
    since |a| <= A, so it is never empty);
 3. velocity braking: the next state must satisfy v_k + a_k^2 / (2 J) + a_k dt <= V for a_k > 0 (the velocity
-   still gained while the acceleration is ramped down at -J) and the mirror bound; the most negative jerk of
-   the box decreases this bound (exact discrete identity, docs/deploy.md), so the set is invariant;
+   still gained while the acceleration is ramped down at -J) and the mirror bound, a closed-form jerk interval;
+   the most negative jerk of the box decreases this bound (exact discrete identity, docs/deploy.md), so the set
+   is invariant and, where the interval misses the box, that extreme is used;
 4. position braking: the next state must satisfy q_k + D_up(v_k, a_k) + pad <= q_max, D_up the displacement of
    the time-optimal stop (jerk J, acceleration A), pad = 2 |v_k| dt + 2 |a_k| dt^2 absorbing the discretization (0 at rest),
-   and the mirror bound for q_min. Where the desired jerk fails 3 or 4, the filter bisects toward the box's
-   braking jerk and, if nothing passes, brakes at the box's limit (the stop maneuver itself).
+   and the mirror bound for q_min. Where the desired jerk fails 4, the filter bisects toward the box's braking
+   jerk and, if nothing passes, brakes at the box's limit (the stop maneuver itself).
 
 Soft limits sit below the hard ones (Franka Panda: the robot description, docs/deploy.md): position 0.02 rad
 (arm) / 0.01 rad (hand) inside, velocity, acceleration and jerk at 95 %. Every limit hit is counted
@@ -289,27 +290,33 @@ class SafetyLayer:
         v1 = st.v + a1 * dt
         return st.q + v1 * dt, v1, a1
 
-    def _check(self, q1, v1, a1, qlim, J, A, V, upward: bool):
-        """(velocity ok, position ok) of next states (any shape; J, A, V, qlim broadcast) for the upward
-        (q_max) or the downward (q_min) direction. The exact stop displacement is evaluated only where the
-        cheap bound V_peak * T_stop does not already clear the limit."""
+    def _position_ok(self, q1, v1, a1, qlim, J, A, upward: bool):
+        """Whether next states (any shape; J, A, qlim broadcast) can still stop before q_max (upward) or q_min.
+        The exact stop displacement is evaluated only where the cheap bound V_peak * T_stop does not already
+        clear the limit (V_peak = v+ + a+^2 / 2J, T_stop = (a+ + A) / J + V_peak / A + A / J)."""
         dt = self.dt
         if not upward:  # mirror: q -> -q
             q1, v1, a1, qlim = -q1, -v1, -a1, -qlim
         ap = np.maximum(a1, 0.0)
-        vp = np.maximum(v1, 0.0)
-        v_peak = vp + ap * ap / (2 * J)
-        vel_ok = v_peak + ap * dt <= V
-        pad = 2 * np.abs(v1) * dt + 2 * np.abs(a1) * dt * dt
-        room = qlim - q1 - pad
-        t_stop = (ap + A) / J + v_peak / A + A / J
-        pos_ok = v_peak * t_stop <= room
-        near = ~pos_ok
+        v_peak = np.maximum(v1, 0.0) + ap * ap / (2 * J)
+        room = qlim - q1 - (2 * np.abs(v1) * dt + 2 * np.abs(a1) * dt * dt)
+        ok = v_peak * ((ap + A) / J + v_peak / A + A / J) <= room
+        near = ~ok
         if near.any():
             idx = np.nonzero(near)
             Jn, An = np.broadcast_to(J, near.shape)[idx], np.broadcast_to(A, near.shape)[idx]
-            pos_ok[idx] = stop_displacement(v1[idx], a1[idx], Jn, An) <= room[idx]
-        return vel_ok, pos_ok
+            ok[idx] = stop_displacement(v1[idx], a1[idx], Jn, An) <= room[idx]
+        return ok
+
+    def _velocity_box(self):
+        """Jerk bounds (lo, hi) keeping Phi+ = v' + a'+^2 / 2J + a'+ dt <= V and the mirror Phi- <= V, with
+        a' = a + j dt, v' = v + a' dt: Phi+ = v + 2 a' dt + a'^2 / 2J for a' > 0, so (closed form)
+        a' <= -2 J dt + sqrt((2 J dt)^2 + 2 J (V - v))."""
+        st, dt, J, V = self._state, self.dt, self.J, self.V
+        c = 2 * J * dt
+        a_up = -c + np.sqrt(c * c + 2 * J * np.maximum(V - st.v, 0.0))
+        a_dn = -c + np.sqrt(c * c + 2 * J * np.maximum(V + st.v, 0.0))
+        return (-a_dn - st.a) / dt, (a_up - st.a) / dt
 
     def _desired_jerk(self, qd, stop):
         st, g, dt = self._state, self.gains, self.dt
@@ -357,23 +364,26 @@ class SafetyLayer:
 
         J, A = self.J, self.A
         j_des = self._desired_jerk(qd, stop)
-        j_lo = np.maximum(-J, (-A - st.a) / dt)
-        j_hi = np.minimum(J, (A - st.a) / dt)
         self._hits("jerk_limited", np.abs(j_des) > J)
-        j = np.clip(j_des, j_lo, j_hi)
+        j_lo = np.maximum(-J, (-A - st.a) / dt)  # |j| <= J and |a'| <= A; contains 0 since |a| <= A
+        j_hi = np.minimum(J, (A - st.a) / dt)
+        v_lo, v_hi = self._velocity_box()
+        # where the velocity bound asks for more than the box allows, the box's extreme (it never increases Phi)
+        hi = np.maximum(np.minimum(j_hi, v_hi), j_lo)
+        lo = np.minimum(np.maximum(j_lo, v_lo), hi)
+        self._hits("velocity_braking", (j_des > hi) & (hi < j_hi) | (j_des < lo) & (lo > j_lo))
+        j = np.clip(j_des, lo, hi)
 
         q1, v1, a1 = self._next(j)
-        vel_up, pos_up = self._check(q1, v1, a1, st.q_max, self.J, self.A, self.V, True)
-        vel_dn, pos_dn = self._check(q1, v1, a1, st.q_min, self.J, self.A, self.V, False)
-        up_bad, dn_bad = ~(vel_up & pos_up), ~(vel_dn & pos_dn)
-        self._hits("velocity_braking", ~(vel_up & vel_dn))
-        self._hits("position_braking", ~(pos_up & pos_dn))
+        up_bad = ~self._position_ok(q1, v1, a1, st.q_max, J, A, True)
+        dn_bad = ~self._position_ok(q1, v1, a1, st.q_min, J, A, False)
+        self._hits("position_braking", up_bad | dn_bad)
         conflict = up_bad & dn_bad
         self._hits("braking_conflict", conflict)
         if up_bad.any() or dn_bad.any():
-            j = self._brake(j, j_lo, j_hi, up_bad & ~conflict, dn_bad & ~conflict)
+            j = self._brake(j, lo, hi, up_bad & ~conflict, dn_bad & ~conflict)
             if conflict.any():  # cannot happen inside the invariant set: brake along the motion
-                j = np.where(conflict, np.where(st.v > 0, j_lo, j_hi), j)
+                j = np.where(conflict, np.where(st.v > 0, lo, hi), j)
 
         q1, v1, a1 = self._next(j)
         # the finite differences of the emitted numbers are the state (bit-for-bit what a differentiator sees)
@@ -400,14 +410,13 @@ class SafetyLayer:
             good, fail = sub(brake).copy(), sub(j).copy()
             st = self._state
             q0, v0, a0 = sub(st.q), sub(st.v), sub(st.a)
-            J, A, V = self.J[idx[1]], self.A[idx[1]], self.V[idx[1]]
+            J, A = self.J[idx[1]], self.A[idx[1]]
             qlim = st.q_max[idx] if upward else st.q_min[idx]
 
             def passes(jj):
                 a1 = a0 + jj * self.dt
                 v1 = v0 + a1 * self.dt
-                vel_ok, pos_ok = self._check(q0 + v1 * self.dt, v1, a1, qlim, J, A, V, upward)
-                return vel_ok & pos_ok
+                return self._position_ok(q0 + v1 * self.dt, v1, a1, qlim, J, A, upward)
 
             for _ in range(self.gains.bisection_steps):
                 mid = 0.5 * (good + fail)
