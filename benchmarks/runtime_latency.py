@@ -17,7 +17,6 @@ absolute numbers: read p50 and the ratios, and rerun on a quiet machine for the 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import time

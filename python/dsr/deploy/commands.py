@@ -5,14 +5,13 @@ object's initial pose) or, by default, the task's shipped scripted demonstration
 ``make_task_demos(task, episodes, seed)``, one per episode, used at one frame per policy step as the training
 environment's tests do). The object starts at the reference's first object pose, the arm at q_home perturbed by
 up to +/- ``--start-noise`` rad per joint, the hand at the hand IK of the reference's first fingertips perturbed
-by half that, so every episode begins with a move-to-start. Success: the task's criterion (dsr.tasks.success.SuccessTracker) at the episode's end. With
-``--compare-env`` the same policy (zero residual: kinematic retargeting) runs in the training environment
+by half that, so every episode begins with a move-to-start. Success: the task's criterion
+(dsr.tasks.success.SuccessTracker) at the episode's end. With ``--compare-env`` the same policy (zero residual: kinematic retargeting) runs in the training environment
 (DexEnv, no randomization) on the same references for the reference SR.
 """
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import time
 
@@ -71,6 +70,8 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
     from dsr.deploy.safety import COUNTER_NAMES, SafetyLayer, Watchdog
     from dsr.deploy.sim_robot import SimulatedRobot
     from dsr.deploy.streaming import TaskSpaceStreamer
+    from dsr.kernels.arm import ArmKinematics
+    from dsr.kernels.hand import HandKinematics
     from dsr.robot.description import load_description
     from dsr.tasks import load_task_config
     from dsr.tasks.success import SuccessTracker
@@ -86,9 +87,6 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
     desc = load_description()
     robot = SimulatedRobot(task)
     lay = robot.layout
-    from dsr.kernels.arm import ArmKinematics
-    from dsr.kernels.hand import HandKinematics
-
     arm = ArmKinematics.wrist(desc, (lay.base_pos, lay.base_quat))
     hand = HandKinematics.from_description(desc)
     pol = load_policy(policy)
@@ -105,7 +103,8 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
         runtime = PolicyRuntime(pol, FixedReference(ref), arm=arm, hand=hand, safety=safety, desc=desc)
         streamer = TaskSpaceStreamer(arm, hand)
         obj_pos = ref[0, FEATURE_SLICES["object_pos"]]
-        obj_quat = kernels.matrix_to_quat(kernels.rot6d_to_matrix(np.ascontiguousarray(ref[0, FEATURE_SLICES["object_rot6d"]])))
+        rot6d = np.ascontiguousarray(ref[0, FEATURE_SLICES["object_rot6d"]])
+        obj_quat = kernels.matrix_to_quat(kernels.rot6d_to_matrix(rot6d))
         robot.reset(None, obj_pos, obj_quat)
         q0 = robot.read_state().q
         q0[:7] = desc.arm.q_home + rng.uniform(-start_noise, start_noise, 7)
