@@ -6,8 +6,9 @@ object's initial pose) or, by default, the task's shipped scripted demonstration
 environment's tests do). The object starts at the reference's first object pose, the arm at q_home perturbed by
 up to +/- ``--start-noise`` rad per joint, the hand at the hand IK of the reference's first fingertips perturbed
 by half that, so every episode begins with a move-to-start. Success: the task's criterion
-(dsr.tasks.success.SuccessTracker) at the episode's end. With ``--compare-env`` the same policy (zero residual: kinematic retargeting) runs in the training environment
-(DexEnv, no randomization) on the same references for the reference SR.
+(dsr.tasks.success.SuccessTracker) at the episode's end. With ``--compare-env`` the same policy (zero residual:
+kinematic retargeting) runs in the training environment (DexEnv, no randomization) on the same references for
+the reference SR.
 """
 from __future__ import annotations
 
