@@ -26,6 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from dsr.rl import commands as rl_commands
     rl_commands.register(sub)
+    from dsr.deploy import commands as deploy_commands
+    deploy_commands.register(sub)
     return parser
 
 
