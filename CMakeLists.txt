@@ -45,7 +45,9 @@ add_library(dsr_core STATIC ${DSR_CORE_SOURCES})
 target_include_directories(dsr_core PUBLIC
   $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/cpp/include>
   $<BUILD_INTERFACE:${DSR_GENERATED_DIR}>)
-target_link_libraries(dsr_core PUBLIC Eigen3::Eigen)
+# std::thread (the batched kernels' pool, dsr/thread_pool.hpp) needs the platform's thread library.
+find_package(Threads REQUIRED)
+target_link_libraries(dsr_core PUBLIC Eigen3::Eigen Threads::Threads)
 target_compile_options(dsr_core PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wpedantic>)
 if(DSR_NATIVE)
   target_compile_options(dsr_core PUBLIC -march=native)

@@ -11,6 +11,7 @@ void bind_quintic(py::module_& m);
 void bind_arm(py::module_& m);
 void bind_hand(py::module_& m);
 void bind_reward(py::module_& m);
+void bind_batched_kinematics(py::module_& m);
 }  // namespace dsr::bindings
 
 PYBIND11_MODULE(_core, m) {
@@ -21,4 +22,5 @@ PYBIND11_MODULE(_core, m) {
   dsr::bindings::bind_arm(m);
   dsr::bindings::bind_hand(m);
   dsr::bindings::bind_reward(m);
+  dsr::bindings::bind_batched_kinematics(m);
 }

@@ -6,3 +6,4 @@ from dsr.kernels.arm import *  # noqa: F401,F403
 from dsr.kernels.residual import *  # noqa: F401,F403
 from dsr.kernels.quintic import *  # noqa: F401,F403
 from dsr.kernels.hand import *  # noqa: F401,F403
+from dsr.kernels.batched_kinematics import *  # noqa: F401,F403

@@ -34,6 +34,7 @@ import numpy as np
 
 from dsr import _core, kernels
 from dsr.kernels.arm import ArmKinematics
+from dsr.kernels.batched_kinematics import BatchedKinematics
 from dsr.kernels.hand import HandKinematics
 from dsr.kernels.quintic import QuinticInterpolator, quintic_positions
 from dsr.kernels.reward import TeacherReward
@@ -117,12 +118,12 @@ class DexEnv:
         from dsr.kernels.arm import ArmIkSettings, _core_settings
 
         self._ik_settings = _core_settings(ArmIkSettings(max_iterations=cfg.physics.ik_max_iterations))
-        S = self.substeps
-        self._arm_ctrl = np.empty((n, S, 7))
-        self._ik_buf = {"pos": np.empty((n, 3)), "quat": np.empty((n, 4)), "q": np.empty((S, n, 7)),
-                        "pos_err": np.empty(n), "rot_err": np.empty(n), "iterations": np.empty(n, np.int32),
-                        "converged": np.empty(n, np.uint8), "tips": np.empty((n * S, 4, 3)),
-                        "hand_q": np.empty((n * S, 16)), "reach": np.empty((n * S, 4))}
+        # the batched kinematics on as many threads as the physics (rows split across a persistent pool; the
+        # results do not depend on the thread count)
+        self.kin = BatchedKinematics(self.arm, self.hand, max(1, cfg.physics.nthread))
+        self._arm_cols = np.ascontiguousarray(act[:7], dtype=np.int64)
+        self._hand_cols = np.ascontiguousarray(act[7:], dtype=np.int64)
+        self._q_last = np.empty((n, 7))
         self._ring = np.zeros((n, cfg.observation.history, 67))  # proprioception history, a ring buffer
         self._head = 0  # ring row of the newest entry
         self.ref_joints: tuple[np.ndarray, np.ndarray] | None = None
@@ -217,29 +218,17 @@ class DexEnv:
         return self.observe()
 
     def _targets_to_controls(self, targets) -> None:
-        n, S = self.num_envs, self.substeps
-        arm_ctrl = hand_ctrl = None
+        """Writes the (N, S, nu) controls of the next policy step into self.ctrl and updates the joint targets."""
+        S = self.substeps
         if targets.wrist_pos is not None:
             tips = targets.tips_wrist if targets.tips_wrist is not None else self.interp.positions[:, 3:]
             smp = self.interp.step(np.concatenate([targets.wrist_pos, tips], axis=1), targets.wrist_quat)
-            pos, quat = smp.positions.pos, smp.rotations.quat_wxyz
-            arm_ctrl = self._arm_ctrl
-            q = self.arm_warm
-            b = self._ik_buf
-            for k in range(S):  # substeps: each warm-starts the next (batched over instances)
-                # the C++ IK directly on preallocated rows (the wrapper's coercion costs more than the solve at
-                # small N); the inputs are C-contiguous float64 slices copied into place
-                np.copyto(b["pos"], pos[:, k, :3])
-                np.copyto(b["quat"], quat[:, k])
-                self.arm._model.ik(b["pos"], b["quat"], q, self._ik_settings, b["q"][k], b["pos_err"], b["rot_err"],
-                                   b["iterations"], b["converged"])
-                q = b["q"][k]
-                arm_ctrl[:, k] = q
-            self.arm_warm = q.copy()
-            if targets.tips_wrist is not None:
-                np.copyto(b["tips"], pos[:, :, 3:].reshape(n * S, 4, 3))
-                self.hand._model.ik(b["tips"], b["hand_q"], b["reach"])
-                hand_ctrl = b["hand_q"].reshape(n, S, 16)
+            # one C++ call for all substeps: arm IK per substep warm-started from the previous one, hand IK,
+            # written into the actuator columns of self.ctrl (the hand's only when fingertip targets are given)
+            self.kin._model.task_space_controls(
+                smp.positions.pos, smp.rotations.quat_wxyz, self.arm_warm, self._ik_settings,
+                targets.tips_wrist is not None, self._arm_cols, self._hand_cols, self.ctrl, self._q_last)
+            self.arm_warm = self._q_last.copy()
         if targets.arm_q is not None or targets.hand_q is not None:
             p1 = self.joint_target.copy()
             if targets.arm_q is not None:
@@ -249,14 +238,12 @@ class DexEnv:
             qp = quintic_positions(self.joint_target, self.joint_v0, p1, self.dt, S)
             self.joint_v0 = qp.v1
             if targets.arm_q is not None:
-                arm_ctrl = qp.pos[:, :, :7]
+                self.ctrl[:, :, self._act_arm] = qp.pos[:, :, :7]
                 self.arm_warm = np.ascontiguousarray(targets.arm_q)
             if targets.hand_q is not None:
-                hand_ctrl = qp.pos[:, :, 7:]
-        self.ctrl[:, :, self._act_arm] = arm_ctrl
-        self.ctrl[:, :, self._act_hand] = hand_ctrl
-        self.joint_target[:, :7] = arm_ctrl[:, -1]
-        self.joint_target[:, 7:] = hand_ctrl[:, -1]
+                self.ctrl[:, :, self._act_hand] = qp.pos[:, :, 7:]
+        self.joint_target[:, :7] = self.ctrl[:, -1, self._act_arm]
+        self.joint_target[:, 7:] = self.ctrl[:, -1, self._act_hand]
 
     def step(self, actions) -> tuple[dict, np.ndarray, np.ndarray, dict]:
         """actions (N, dim) in [-1, 1] -> (obs, reward (N,), done (N,) bool, info).

@@ -1,0 +1,81 @@
+#include "dsr/batched_kinematics.hpp"
+
+#include <algorithm>
+
+#include "dsr/rotation.hpp"
+
+namespace dsr {
+namespace {
+
+// Smallest share of rows worth waking a worker for (a wake-up costs some 10 us): an IK row costs a few
+// microseconds, an FK row a fraction of one.
+constexpr Index kIkMinChunk = 8;
+constexpr Index kFkMinChunk = 256;
+
+}  // namespace
+
+BatchedKinematics::BatchedKinematics(const ArmModel& arm, const HandModel& hand, int num_threads)
+    : arm_(arm), hand_(hand), pool_(num_threads) {}
+
+void BatchedKinematics::arm_fk(const double* q, double* tool_pos, double* tool_quat, Index n) {
+  pool_.parallel_for(n, kFkMinChunk, [&](Index b, Index e) {
+    arm_.fk(q + kArmJoints * b, tool_pos + 3 * b, tool_quat + 4 * b, nullptr, nullptr, e - b);
+  });
+}
+
+void BatchedKinematics::arm_ik(const double* target_pos, const double* target_quat, const double* q_init,
+                               const ArmIkSettings& settings, double* q, double* pos_err, double* rot_err,
+                               std::int32_t* iterations, std::uint8_t* converged, Index n) {
+  pool_.parallel_for(n, kIkMinChunk, [&](Index b, Index e) {
+    arm_.ik(target_pos + 3 * b, target_quat + 4 * b, q_init + kArmJoints * b, settings, q + kArmJoints * b,
+            pos_err + b, rot_err + b, iterations + b, converged + b, e - b);
+  });
+}
+
+void BatchedKinematics::hand_fk(const double* q, double* tips, Index n) {
+  constexpr int J = HandModel::kNumJoints, F = HandModel::kNumFingers;
+  pool_.parallel_for(n, kFkMinChunk, [&](Index b, Index e) { hand_.forward(q + J * b, tips + 3 * F * b, e - b); });
+}
+
+void BatchedKinematics::hand_ik(const double* tips_target, double* q, double* reach_error, Index n) {
+  constexpr int J = HandModel::kNumJoints, F = HandModel::kNumFingers;
+  pool_.parallel_for(n, kFkMinChunk, [&](Index b, Index e) {
+    hand_.inverse(tips_target + 3 * F * b, q + J * b, reach_error + F * b, e - b);
+  });
+}
+
+void BatchedKinematics::task_space_controls(const double* positions, const double* quats, const double* q_init,
+                                            const ArmIkSettings& settings, bool solve_hand,
+                                            const ControlLayout& layout, double* ctrl, double* q_last,
+                                            double* max_pos_err, double* max_rot_err, Index n, int substeps) {
+  constexpr int J = HandModel::kNumJoints, F = HandModel::kNumFingers;
+  const Index S = substeps, nu = layout.nu;
+  // One row carries its S substeps on one thread: the warm-start chain runs along the substeps, not the rows.
+  pool_.parallel_for(n, std::max<Index>(1, kIkMinChunk / std::max<Index>(1, S)), [&](Index b, Index e) {
+    ArmData data;
+    double hand_q[J], reach[F];
+    for (Index i = b; i < e; ++i) {
+      ArmVector q = Eigen::Map<const ArmVector>(q_init + kArmJoints * i);
+      double worst_pos = 0.0, worst_rot = 0.0;
+      for (Index k = 0; k < S; ++k) {
+        const Index row = i * S + k;
+        const double* p = positions + kTaskPositionDim * row;
+        const ArmIkResult r = arm_.solve_ik(quat_to_matrix(Vec4(Eigen::Map<const Vec4>(quats + 4 * row))),
+                                            Eigen::Map<const Vec3>(p), q, data, settings);
+        worst_pos = std::max(worst_pos, r.position_error);
+        worst_rot = std::max(worst_rot, r.rotation_error);
+        double* c = ctrl + nu * row;
+        for (int j = 0; j < kArmJoints; ++j) c[layout.arm_cols[j]] = q[j];
+        if (solve_hand) {
+          hand_.inverse(p + 3, hand_q, reach, 1);
+          for (int j = 0; j < J; ++j) c[layout.hand_cols[j]] = hand_q[j];
+        }
+      }
+      Eigen::Map<ArmVector>(q_last + kArmJoints * i) = q;
+      if (max_pos_err) max_pos_err[i] = worst_pos;
+      if (max_rot_err) max_rot_err[i] = worst_rot;
+    }
+  });
+}
+
+}  // namespace dsr
