@@ -2,6 +2,7 @@
 // task-space control kernel).
 #include <pybind11/stl.h>
 
+#include <cmath>
 #include <optional>
 #include <string>
 #include <utility>
@@ -58,6 +59,38 @@ void check_outputs_apart(const std::vector<std::pair<const py::array*, const cha
       check_no_alias(*outputs[a].first, outputs[a].second, *outputs[b].first, outputs[b].second);
     }
   }
+}
+
+/// A float64 (N, nq) array whose rows may be strided but whose entries within a row are contiguous (a column
+/// slice of a wider state array); finite. Returns the row stride in elements.
+const double* strided_rows_input(const py::array& a, const char* name, py::ssize_t& n, py::ssize_t& nq,
+                                 py::ssize_t& row_stride) {
+  if (!py::isinstance<py::array_t<double>>(a) || a.dtype().kind() != 'f' || a.itemsize() != 8) {
+    throw py::value_error(std::string(name) + ": expected a float64 array of shape (N, nq), got dtype " +
+                          std::string(py::str(a.dtype())));
+  }
+  if (a.ndim() != 2 || (n >= 0 && a.shape(0) != n)) {
+    throw py::value_error(std::string(name) + ": expected shape (N, nq)" +
+                          (n >= 0 ? " with N = " + std::to_string(n) : std::string()) + ", got " + actual_shape(a));
+  }
+  n = a.shape(0);
+  nq = a.shape(1);
+  const py::ssize_t s0 = a.strides(0), s1 = a.strides(1);
+  if ((nq > 1 && s1 != 8) || s0 % 8 != 0 || (n > 1 && s0 < 8 * nq)) {
+    throw py::value_error(std::string(name) + ": rows must be contiguous float64 entries with a forward row "
+                          "stride (a column slice of a C-contiguous array); use numpy.ascontiguousarray");
+  }
+  row_stride = n > 1 ? s0 / 8 : nq;
+  const double* p = static_cast<const double*>(a.data());
+  for (py::ssize_t i = 0; i < n; ++i) {
+    for (py::ssize_t j = 0; j < nq; ++j) {
+      if (!std::isfinite(p[row_stride * i + j])) {
+        throw py::value_error(std::string(name) + ": contains a non-finite value (NaN or inf) at row " +
+                              std::to_string(i) + ", column " + std::to_string(j));
+      }
+    }
+  }
+  return p;
 }
 
 }  // namespace
@@ -140,6 +173,54 @@ void bind_batched_kinematics(py::module_& m) {
           },
           py::arg("tips_wrist"), py::arg("q_out"), py::arg("reach_error_out"),
           "tips_wrist (N, 4, 3) [m] -> q_out (N, 16), reach_error_out (N, 4) [m].")
+      .def(
+          "proprioception",
+          [](BatchedKinematics& self, const py::array& qpos, const py::array& arm_qpos, const py::array& hand_qpos,
+             const py::array& palm_in_wrist, std::optional<py::array> ref_wrist_quat, py::array& q_arm,
+             py::array& q_hand, py::array& wrist_pos, py::array& wrist_quat, py::array& R_wrist_to_world,
+             py::array& wrist_rot6d, py::array& tips_world, py::array& palm_world,
+             std::optional<py::array> wrist_angle_error) {
+            py::ssize_t n = -1, nq = 0, stride = 0, unused = -1;
+            const double* pq = strided_rows_input(qpos, "qpos", n, nq, stride);
+            ProprioceptionLayout layout;
+            layout.nq = nq;
+            read_columns(arm_qpos, "arm_qpos", kArmJoints, nq, layout.arm_qpos);
+            read_columns(hand_qpos, "hand_qpos", kJ, nq, layout.hand_qpos);
+            layout.palm_in_wrist = Eigen::Map<const Vec3>(input(palm_in_wrist, "palm_in_wrist", {3}, unused));
+            const double* pref = nullptr;
+            if (ref_wrist_quat) {
+              pref = input(*ref_wrist_quat, "ref_wrist_quat", {kBatch, 4}, n);
+              check_nonzero_quaternions(pref, n, "ref_wrist_quat");
+            }
+            ProprioceptionOutputs out;
+            out.q_arm = output(q_arm, "q_arm", {kBatch, kArmJoints}, n);
+            out.q_hand = output(q_hand, "q_hand", {kBatch, kJ}, n);
+            out.wrist_pos = output(wrist_pos, "wrist_pos", {kBatch, 3}, n);
+            out.wrist_quat = output(wrist_quat, "wrist_quat", {kBatch, 4}, n);
+            out.R_wrist_to_world = output(R_wrist_to_world, "R_wrist_to_world", {kBatch, 3, 3}, n);
+            out.wrist_rot6d = output(wrist_rot6d, "wrist_rot6d", {kBatch, 6}, n);
+            out.tips_world = output(tips_world, "tips_world", {kBatch, kF, 3}, n);
+            out.palm_world = output(palm_world, "palm_world", {kBatch, 3}, n);
+            if (wrist_angle_error) out.wrist_angle_error = output(*wrist_angle_error, "wrist_angle_error", {kBatch}, n);
+            std::vector<std::pair<const py::array*, const char*>> ins{{&qpos, "qpos"}};
+            if (ref_wrist_quat) ins.emplace_back(&*ref_wrist_quat, "ref_wrist_quat");
+            std::vector<std::pair<const py::array*, const char*>> outs{
+                {&q_arm, "q_arm"}, {&q_hand, "q_hand"}, {&wrist_pos, "wrist_pos"}, {&wrist_quat, "wrist_quat"},
+                {&R_wrist_to_world, "R_wrist_to_world"}, {&wrist_rot6d, "wrist_rot6d"},
+                {&tips_world, "tips_world"}, {&palm_world, "palm_world"}};
+            if (wrist_angle_error) outs.emplace_back(&*wrist_angle_error, "wrist_angle_error");
+            check_outputs_apart(ins, outs);
+            py::gil_scoped_release release;
+            self.proprioception(pq, stride, layout, pref, out, n);
+          },
+          py::arg("qpos"), py::arg("arm_qpos"), py::arg("hand_qpos"), py::arg("palm_in_wrist"),
+          py::arg("ref_wrist_quat"), py::arg("q_arm"), py::arg("q_hand"), py::arg("wrist_pos"),
+          py::arg("wrist_quat"), py::arg("R_wrist_to_world"), py::arg("wrist_rot6d"), py::arg("tips_world"),
+          py::arg("palm_world"), py::arg("wrist_angle_error") = py::none(),
+          "qpos (N, nq) (rows may be strided), arm_qpos (7,), hand_qpos (16,) int64 addresses, palm_in_wrist (3,), "
+          "ref_wrist_quat (N, 4) or None -> q_arm (N, 7), q_hand (N, 16), wrist_pos (N, 3), wrist_quat (N, 4), "
+          "R_wrist_to_world (N, 3, 3), wrist_rot6d (N, 6), tips_world (N, 4, 3), palm_world (N, 3) in the world, "
+          "optional wrist_angle_error (N,) to the reference [rad].")
       .def(
           "task_space_controls",
           [](BatchedKinematics& self, const py::array& positions, const py::array& quats, const py::array& q_init,

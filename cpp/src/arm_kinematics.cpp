@@ -138,13 +138,14 @@ void ArmModel::jacobian(const ArmData& data, ArmJacobian& J) const {
 }
 
 ArmIkResult ArmModel::solve_ik(const Mat3& R_target_to_world, const Vec3& p_target_in_world, ArmVector& q,
-                               ArmData& data, const ArmIkSettings& settings) const {
+                               ArmData& data, const ArmIkSettings& settings, bool data_holds_q) const {
   ArmIkResult result;
   q = q.cwiseMax(q_min_).cwiseMin(q_max_);
   ArmJacobian J;
   const double damping2 = settings.damping * settings.damping;
   for (int it = 0;; ++it) {
-    forward_kinematics(q, data);
+    // Every exit below leaves data = FK(q), which is what lets a chained solve skip its first evaluation.
+    if (it > 0 || !data_holds_q) forward_kinematics(q, data);
     const Vec3 e_pos = p_target_in_world - data.T_tool_to_world.t;
     const Vec3 e_rot = matrix_to_axis_angle(R_target_to_world * data.T_tool_to_world.R.transpose());
     const double pos_err2 = e_pos.squaredNorm();

@@ -257,5 +257,38 @@ TEST(BatchedKinematics, TaskSpaceControlsTrackReachableTargets) {
   }
 }
 
+
+TEST(BatchedKinematics, SolveIkLeavesTheFkOfItsSolutionForAChainedSolve) {
+  // The task-space kernel skips a chained solve's first FK (data_holds_q): valid only if every solve returns
+  // with data = FK(q), whether it converged or stopped at the iteration cap.
+  std::mt19937 rng(3);
+  const std::vector<double> q_true = uniform_arm_q(rng, 50), q_start = uniform_arm_q(rng, 50);
+  for (int cap : {0, 1, 3, 50}) {
+    ArmIkSettings settings;
+    settings.max_iterations = cap;
+    for (Index i = 0; i < 50; ++i) {
+      ArmData data, fresh, chained_data;
+      ArmVector q = Eigen::Map<const ArmVector>(&q_start[kArmJoints * i]);
+      arm_model().forward_kinematics(Eigen::Map<const ArmVector>(&q_true[kArmJoints * i]), fresh);
+      const Pose target = fresh.T_tool_to_world;
+      arm_model().solve_ik(target.R, target.t, q, data, settings);
+      arm_model().forward_kinematics(q, fresh);
+      EXPECT_TRUE(data.T_tool_to_world.t == fresh.T_tool_to_world.t && data.T_tool_to_world.R == fresh.T_tool_to_world.R &&
+                  data.joint_axes == fresh.joint_axes && data.joint_origins == fresh.joint_origins)
+          << "cap " << cap << " row " << i;
+      // A second, chained solve toward a nearby target: skipping its first FK changes nothing.
+      const Vec3 next_target = target.t + Vec3(0.01, -0.02, 0.015);
+      ArmVector q_a = q, q_b = q;
+      chained_data = data;
+      const ArmIkResult a = arm_model().solve_ik(target.R, next_target, q_a, fresh, settings);
+      const ArmIkResult b = arm_model().solve_ik(target.R, next_target, q_b, chained_data, settings, true);
+      EXPECT_TRUE(q_a == q_b);
+      EXPECT_EQ(a.iterations, b.iterations);
+      EXPECT_EQ(a.position_error, b.position_error);
+      EXPECT_EQ(a.rotation_error, b.rotation_error);
+    }
+  }
+}
+
 }  // namespace
 }  // namespace dsr

@@ -80,8 +80,11 @@ class ArmModel {
   /// first) and overwriting it with the solution; every update is clamped to the limits. A joint at a limit that
   /// the step would push further out is locked for that step (its column removed and the step re-solved), so
   /// the remaining joints take up the motion instead of stalling against the limit.
+  /// On return data holds forward_kinematics(q) of the returned q. With data_holds_q the caller asserts that
+  /// it already does on entry, for a q within the limits (for example the previous solve's output, when solves
+  /// are chained), and the first evaluation is skipped; the result is the same bit for bit.
   ArmIkResult solve_ik(const Mat3& R_target_to_world, const Vec3& p_target_in_world, ArmVector& q, ArmData& data,
-                       const ArmIkSettings& settings) const;
+                       const ArmIkSettings& settings, bool data_holds_q = false) const;
 
   // ---- batched over N configurations (row-major, contiguous) --------------------------------------------------
 

@@ -31,6 +31,27 @@ struct ControlLayout {
   std::int64_t hand_cols[HandModel::kNumJoints] = {};
 };
 
+/// Where the robot's joints sit in a qpos row (nq entries), and the palm point of the hand.
+struct ProprioceptionLayout {
+  Index nq = 0;
+  std::int64_t arm_qpos[kArmJoints] = {};          ///< addresses of the 7 arm joints, each in [0, nq)
+  std::int64_t hand_qpos[HandModel::kNumJoints] = {};  ///< addresses of the 16 hand joints (hand order)
+  Vec3 palm_in_wrist = Vec3::Zero();               ///< palm point in the wrist (hand root) frame [m]
+};
+
+/// Outputs of BatchedKinematics::proprioception, each (N, ...) row-major; wrist_angle_error may be null.
+struct ProprioceptionOutputs {
+  double* q_arm = nullptr;              ///< (N, 7) [rad]
+  double* q_hand = nullptr;             ///< (N, 16) [rad]
+  double* wrist_pos = nullptr;          ///< (N, 3) wrist position in the world [m]
+  double* wrist_quat = nullptr;         ///< (N, 4) wrist orientation in the world, wxyz, w >= 0
+  double* R_wrist_to_world = nullptr;   ///< (N, 3, 3) the rotation of wrist_quat
+  double* wrist_rot6d = nullptr;        ///< (N, 6) its first two columns [R00, R10, R20, R01, R11, R21]
+  double* tips_world = nullptr;         ///< (N, 4, 3) fingertips thumb, index, middle, ring in the world [m]
+  double* palm_world = nullptr;         ///< (N, 3) palm point in the world [m]
+  double* wrist_angle_error = nullptr;  ///< (N) geodesic angle between R_wrist_to_world and the reference [rad]
+};
+
 class BatchedKinematics {
  public:
   /// @param arm, hand   the models (copied; constant afterwards).
@@ -54,6 +75,16 @@ class BatchedKinematics {
 
   /// HandModel::inverse over the pool: tips_target (N, 4, 3) wrist frame [m] -> q (N, 16), reach_error (N, 4).
   void hand_ik(const double* tips_target, double* q, double* reach_error, Index n);
+
+  /// The robot part of the observations from the simulator's joint positions.
+  ///
+  /// @param qpos            (N, nq) joint positions; rows may be strided (row r starts at qpos + r *
+  ///                        qpos_row_stride, stride >= nq), entries within a row are contiguous.
+  /// @param ref_wrist_quat  (N, 4) wxyz reference wrist orientations (world), or null (then no angle error).
+  /// The wrist rotation is the matrix of the FK's quaternion (the quaternion round trip the observations
+  /// always had), fingertips and palm are mapped to the world with it: p_world = R p_wrist + wrist_pos.
+  void proprioception(const double* qpos, Index qpos_row_stride, const ProprioceptionLayout& layout,
+                      const double* ref_wrist_quat, const ProprioceptionOutputs& out, Index n);
 
   /// Joint targets of S substeps of N instances, written into the control array.
   ///

@@ -23,9 +23,9 @@ from dsr import _core
 from dsr.kernels._common import as_batch, prepare_out
 from dsr.kernels.arm import ArmIkResult, ArmIkSettings, ArmKinematics, _core_settings
 from dsr.kernels.hand import HandKinematics
-from dsr.reference.batched_kinematics import TaskSpaceControls
+from dsr.reference.batched_kinematics import Proprioception, TaskSpaceControls
 
-__all__ = ["BatchedKinematics", "TaskSpaceControls", "TASK_POSITION_DIM"]
+__all__ = ["BatchedKinematics", "Proprioception", "TaskSpaceControls", "TASK_POSITION_DIM"]
 
 TASK_POSITION_DIM = 15  #: wrist position (3) + 4 fingertips (12) per substep
 
@@ -95,6 +95,34 @@ class BatchedKinematics:
         q, err = prepare_out(o_q, "out[0]", (n, 16)), prepare_out(o_e, "out[1]", (n, 4))
         self._model.hand_ik(tb, q, err)
         return q, err
+
+    def proprioception(self, qpos, arm_qpos, hand_qpos, palm_in_wrist, ref_wrist_quat=None) -> Proprioception:
+        """The robot part of the observations from joint positions, in the world frame.
+
+        Args:
+            qpos: (N, nq) float64 joint positions; rows may be strided (a column slice of a state array), each
+                row's entries contiguous; other layouts are copied first.
+            arm_qpos, hand_qpos: (7,), (16,) integer addresses of the arm and hand joints in a qpos row.
+            palm_in_wrist: (3,) palm point in the wrist frame [m].
+            ref_wrist_quat: optional (N, 4) wxyz reference wrist orientations (world).
+        Returns:
+            Proprioception (see dsr.reference.batched_kinematics): joints, wrist pose (the rotation is the matrix
+            of the FK's quaternion), fingertips (N, 4, 3) and palm (N, 3) in the world, angle error to the
+            reference or None.
+        """
+        qp = np.asarray(qpos)
+        if qp.dtype != np.float64 or qp.ndim != 2 or (qp.shape[1] > 1 and qp.strides[1] != 8):
+            qp = np.ascontiguousarray(qp, dtype=np.float64)
+        if qp.ndim != 2:
+            raise ValueError(f"qpos: expected shape (N, nq), got {qp.shape}")
+        n = qp.shape[0]
+        ref = None if ref_wrist_quat is None else as_batch(ref_wrist_quat, "ref_wrist_quat", (4,), n=n, allow_single=False)[0]
+        out = Proprioception(np.empty((n, 7)), np.empty((n, 16)), np.empty((n, 3)), np.empty((n, 4)),
+                             np.empty((n, 3, 3)), np.empty((n, 6)), np.empty((n, 4, 3)), np.empty((n, 3)),
+                             None if ref is None else np.empty(n))
+        self._model.proprioception(qp, _columns(arm_qpos, "arm_qpos", 7), _columns(hand_qpos, "hand_qpos", 16),
+                                   np.ascontiguousarray(palm_in_wrist, dtype=np.float64), ref, *out)
+        return out
 
     def task_space_controls(self, positions, quats, q_init, arm_cols, hand_cols, ctrl=None, nu: int | None = None,
                             settings: ArmIkSettings | None = None, solve_hand: bool = True,

@@ -17,8 +17,25 @@ import numpy as np
 
 from dsr.reference import arm as arm_ref
 from dsr.reference.hand import HandReference
+from dsr.reference.rotation import geodesic_angle, matrix_to_rot6d, quat_to_matrix
 
-__all__ = ["TaskSpaceControls", "task_space_controls"]
+__all__ = ["Proprioception", "TaskSpaceControls", "proprioception", "task_space_controls"]
+
+
+class Proprioception(NamedTuple):
+    """The robot part of the observations (all in the world frame): q_arm (N, 7), q_hand (N, 16) [rad];
+    wrist_pos (N, 3) [m], wrist_quat (N, 4) wxyz, R_wrist_to_world (N, 3, 3), wrist_rot6d (N, 6); tips_world
+    (N, 4, 3), palm_world (N, 3) [m]; wrist_angle_error (N,) [rad] to the reference (None without one)."""
+
+    q_arm: np.ndarray
+    q_hand: np.ndarray
+    wrist_pos: np.ndarray
+    wrist_quat: np.ndarray
+    R_wrist_to_world: np.ndarray
+    wrist_rot6d: np.ndarray
+    tips_world: np.ndarray
+    palm_world: np.ndarray
+    wrist_angle_error: np.ndarray | None
 
 
 class TaskSpaceControls(NamedTuple):
@@ -52,3 +69,19 @@ def task_space_controls(geometry: arm_ref.ArmGeometry, hand: HandReference, posi
         q_hand, _ = hand.ik(positions[:, :, 3:].reshape(n * S, 4, 3))
         out[:, :, hand_cols] = q_hand.reshape(n, S, 16)
     return TaskSpaceControls(out, q, worst_pos, worst_rot)
+
+
+def proprioception(geometry: arm_ref.ArmGeometry, hand: HandReference, qpos, arm_qpos, hand_qpos, palm_in_wrist,
+                   ref_wrist_quat=None) -> Proprioception:
+    """qpos (N, nq) with the arm / hand joints at arm_qpos (7,) / hand_qpos (16,) -> Proprioception: the wrist
+    by the arm FK, its rotation the matrix of the FK's quaternion, fingertips (hand FK, wrist frame) and the
+    palm point palm_in_wrist (3,) mapped to the world by p_world = R p_wrist + wrist_pos; the geodesic angle to
+    ref_wrist_quat (N, 4) wxyz when given."""
+    qpos = np.asarray(qpos, dtype=np.float64)
+    q_arm, q_hand = qpos[:, np.asarray(arm_qpos)], qpos[:, np.asarray(hand_qpos)]
+    wrist_pos, wrist_quat = arm_ref.fk(geometry, q_arm)
+    R = quat_to_matrix(wrist_quat)
+    tips = np.einsum("nij,nkj->nki", R, hand.fk(q_hand)) + wrist_pos[:, None]
+    palm = wrist_pos + R @ np.asarray(palm_in_wrist, dtype=np.float64)
+    angle = None if ref_wrist_quat is None else geodesic_angle(R, quat_to_matrix(np.asarray(ref_wrist_quat, dtype=np.float64)))
+    return Proprioception(q_arm, q_hand, wrist_pos, wrist_quat, R, matrix_to_rot6d(R), tips, palm, angle)

@@ -124,6 +124,9 @@ class DexEnv:
         self._arm_cols = np.ascontiguousarray(act[:7], dtype=np.int64)
         self._hand_cols = np.ascontiguousarray(act[7:], dtype=np.int64)
         self._q_last = np.empty((n, 7))
+        self._arm_qpos = np.ascontiguousarray(lay.arm_qpos_adr, dtype=np.int64)
+        self._hand_qpos = np.ascontiguousarray(lay.hand_qpos_adr, dtype=np.int64)
+        self._palm_in_wrist = np.ascontiguousarray(lay.palm_in_wrist, dtype=np.float64)
         self._ring = np.zeros((n, cfg.observation.history, 67))  # proprioception history, a ring buffer
         self._head = 0  # ring row of the newest entry
         self.ref_joints: tuple[np.ndarray, np.ndarray] | None = None
@@ -341,11 +344,13 @@ class DexEnv:
         finite = bool(np.isfinite(check).all())
         clean = (lambda x: x) if finite else np.nan_to_num  # diverged rows are reset right after; keep them finite
         qpos, qvel = clean(qpos), clean(qvel)
-        q_arm, q_hand = _rows(qpos[:, lay.arm_qpos_adr]), _rows(qpos[:, lay.hand_qpos_adr])
-        wrist_pos, wrist_quat = self.arm.fk(q_arm)
-        R_w = kernels.quat_to_matrix(wrist_quat)
-        tips_world = (np.einsum("nij,nkj->nki", R_w, self.hand.fk(q_hand)) + wrist_pos[:, None]).reshape(n, 12)
-        palm = wrist_pos + R_w @ lay.palm_in_wrist
+        # the robot's joints, wrist pose, fingertips, palm and wrist angle error in one C++ call (split across the
+        # kinematics pool; qpos rows are read in place); fresh arrays, since the observation blocks hold them
+        q_arm, q_hand, wrist_pos, wrist_quat = np.empty((n, 7)), np.empty((n, 16)), np.empty((n, 3)), np.empty((n, 4))
+        R_w, wrist_rot6d, tips, palm, ang = np.empty((n, 3, 3)), np.empty((n, 6)), np.empty((n, 4, 3)), np.empty((n, 3)), np.empty(n)
+        self.kin._model.proprioception(qpos, self._arm_qpos, self._hand_qpos, self._palm_in_wrist, _rows(fr["wrist_quat"]),
+                                       q_arm, q_hand, wrist_pos, wrist_quat, R_w, wrist_rot6d, tips, palm, ang)
+        tips_world = tips.reshape(n, 12)
         obj_pos = qpos[:, lay.object_qpos_adr[:3]]
         obj_quat = qpos[:, lay.object_qpos_adr[3:]]
         norm = np.linalg.norm(obj_quat, axis=1, keepdims=True)
@@ -365,8 +370,6 @@ class DexEnv:
         f = (forces / np.maximum(oc.force_scale, mag)[..., None]).reshape(n, 33)
         joint_vel = np.concatenate([qvel[:, lay.arm_qvel_adr], qvel[:, lay.hand_qvel_adr]], axis=1)
         obj_vel = qvel[:, lay.object_qvel_adr]
-        wrist_rot6d = kernels.matrix_to_rot6d(R_w)
-        ang = kernels.geodesic_angle(R_w, kernels.quat_to_matrix(_rows(fr["wrist_quat"])))
         p_arm = np.concatenate([q_arm, wrist_pos, wrist_rot6d, self.joint_target[:, :7]], axis=1)
         p_hand = np.concatenate([q_hand, tips_world, self.joint_target[:, 7:]], axis=1)
         tau = np.concatenate([fr["wrist_pos"], fr["wrist_rot6d"], fr["object_pos"], fr["object_rot6d"],
