@@ -29,21 +29,34 @@ class ReferenceBank:
         self.length = np.ones(self.num_envs, dtype=np.int64)
         self._alloc(max(1, int(max_len)))
 
+    # the decoded fields, packed side by side in one (N, T, 50) buffer: a policy step's frame() is then one
+    # gather of 50 contiguous numbers per instance instead of eight scattered ones (the bank is large, so the
+    # scattered reads were cache and TLB misses)
+    _FIELDS = {"wrist_pos": 3, "wrist_quat": 4, "wrist_rot6d": 6, "object_pos": 3, "object_quat": 4,
+               "object_rot6d": 6, "tips_wrist": 12, "tips_world": 12}
+
     def _alloc(self, t: int, keep: bool = False):
         n = self.num_envs
-        shapes = {"wrist_pos": 3, "wrist_quat": 4, "wrist_rot6d": 6, "object_pos": 3, "object_quat": 4,
-                  "object_rot6d": 6, "tips_wrist": 12, "tips_world": 12}
-        for name, d in shapes.items():
-            new = np.zeros((n, t, d))
-            if name.endswith("quat"):
-                new[..., 0] = 1.0
-            if name.endswith("rot6d"):
-                new[..., 0] = new[..., 4] = 1.0
-            if keep:
-                old = getattr(self, name)
-                new[:, :old.shape[1]] = old
-                new[:, old.shape[1]:] = old[:, -1:]
-            setattr(self, name, new)
+        width = sum(self._FIELDS.values())
+        packed = np.zeros((n, t, width))
+        self._columns = {}
+        start = 0
+        for name, d in self._FIELDS.items():
+            self._columns[name] = slice(start, start + d)
+            start += d
+        if keep:
+            old = self._packed
+            packed[:, :old.shape[1]] = old
+            packed[:, old.shape[1]:] = old[:, -1:]
+        self._packed = packed
+        for name, cols in self._columns.items():
+            view = packed[:, :, cols]  # the (N, T, d) field, a view: writes through indexing reach the buffer
+            if not keep:
+                if name.endswith("quat"):
+                    view[..., 0] = 1.0
+                if name.endswith("rot6d"):
+                    view[..., 0] = view[..., 4] = 1.0
+            setattr(self, name, view)
         self.max_len = t
 
     def assign(self, env_ids, refs) -> None:
@@ -86,9 +99,10 @@ class ReferenceBank:
         self.length[ids] = [a.shape[0] for a in arrs]
 
     def frame(self, t: np.ndarray) -> dict:
-        """t (N,) int step of every instance (clamped to its length) -> dict of (N, ...) arrays at that frame."""
+        """t (N,) int step of every instance (clamped to its length) -> dict of (N, ...) arrays at that frame
+        (column views of one fresh (N, 50) array: row-strided, not C-contiguous)."""
         t = np.minimum(np.asarray(t, dtype=np.int64), self.length - 1)
-        rows = np.arange(self.num_envs)
-        return {name: getattr(self, name)[rows, t] for name in
-                ("wrist_pos", "wrist_quat", "wrist_rot6d", "object_pos", "object_quat", "object_rot6d",
-                 "tips_wrist", "tips_world")}
+        T = self._packed.shape[1]
+        flat = self._packed.reshape(self.num_envs * T, -1)
+        block = flat.take(np.arange(self.num_envs) * T + t, axis=0)
+        return {name: block[:, cols] for name, cols in self._columns.items()}
