@@ -7,10 +7,13 @@
 namespace dsr {
 namespace {
 
-// Smallest share of rows worth waking a worker for (a wake-up costs some 10 us): an IK row costs a few
-// microseconds, an FK row a fraction of one.
+// Smallest share of rows worth handing to a worker. A wake-up costs some 10 us on a quiet machine, and on a
+// loaded one a worker preempted inside its share stalls the caller until it runs again, so only work of a few
+// hundred microseconds per share is split: an IK row costs about a microsecond per substep, an FK row (arm and
+// hand) well under one.
 constexpr Index kIkMinChunk = 8;
-constexpr Index kFkMinChunk = 256;
+constexpr Index kFkMinChunk = 512;
+constexpr Index kHandIkMinChunk = 128;
 
 }  // namespace
 
@@ -39,7 +42,7 @@ void BatchedKinematics::hand_fk(const double* q, double* tips, Index n) {
 
 void BatchedKinematics::hand_ik(const double* tips_target, double* q, double* reach_error, Index n) {
   constexpr int J = HandModel::kNumJoints, F = HandModel::kNumFingers;
-  pool_.parallel_for(n, kFkMinChunk, [&](Index b, Index e) {
+  pool_.parallel_for(n, kHandIkMinChunk, [&](Index b, Index e) {
     hand_.inverse(tips_target + 3 * F * b, q + J * b, reach_error + F * b, e - b);
   });
 }
@@ -47,7 +50,7 @@ void BatchedKinematics::hand_ik(const double* tips_target, double* q, double* re
 void BatchedKinematics::proprioception(const double* qpos, Index qpos_row_stride, const ProprioceptionLayout& layout,
                                        const double* ref_wrist_quat, const ProprioceptionOutputs& out, Index n) {
   constexpr int J = HandModel::kNumJoints, F = HandModel::kNumFingers;
-  pool_.parallel_for(n, kFkMinChunk / 4, [&](Index b, Index e) {
+  pool_.parallel_for(n, kFkMinChunk, [&](Index b, Index e) {
     double tips_wrist[3 * F];
     for (Index i = b; i < e; ++i) {
       const double* row = qpos + qpos_row_stride * i;

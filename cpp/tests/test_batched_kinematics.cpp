@@ -290,5 +290,64 @@ TEST(BatchedKinematics, SolveIkLeavesTheFkOfItsSolutionForAChainedSolve) {
   }
 }
 
+TEST(BatchedKinematics, ProprioceptionIsTheWristPoseAppliedToTheHandFk) {
+  std::mt19937 rng(4);
+  const Index n = 1500, nq = 40, stride = 47;  // strided rows: a column slice of a wider state array
+  std::uniform_real_distribution<double> u(-2.0, 2.0);
+  std::vector<double> state(stride * n);
+  for (double& v : state) v = u(rng);
+  ProprioceptionLayout layout;
+  layout.nq = nq;
+  std::vector<std::int64_t> adr(nq);
+  for (Index c = 0; c < nq; ++c) adr[static_cast<size_t>(c)] = c;
+  std::shuffle(adr.begin(), adr.end(), rng);
+  for (int j = 0; j < kArmJoints; ++j) layout.arm_qpos[j] = adr[j];
+  for (int j = 0; j < kJ; ++j) layout.hand_qpos[j] = adr[kArmJoints + j];
+  layout.palm_in_wrist = Vec3(0.01, -0.02, 0.09);
+  const double* qpos = state.data() + 3;
+  std::vector<double> ref_quat(4 * n);
+  std::normal_distribution<double> g;
+  for (double& v : ref_quat) v = g(rng);
+
+  std::vector<std::vector<double>> first;
+  for (int threads : {1, 2, 3}) {
+    BatchedKinematics batched(arm_model(), hand_model(), threads);
+    std::vector<double> q_arm(7 * n), q_hand(16 * n), pos(3 * n), quat(4 * n), R(9 * n), r6(6 * n), tips(12 * n),
+        palm(3 * n), angle(n);
+    ProprioceptionOutputs out{q_arm.data(), q_hand.data(), pos.data(), quat.data(), R.data(), r6.data(),
+                              tips.data(), palm.data(), angle.data()};
+    batched.proprioception(qpos, stride, layout, ref_quat.data(), out, n);
+    const std::vector<std::vector<double>> all{q_arm, q_hand, pos, quat, R, r6, tips, palm, angle};
+    if (first.empty()) {
+      first = all;
+      for (Index i = 0; i < n; ++i) {
+        for (int j = 0; j < kArmJoints; ++j) ASSERT_EQ(q_arm[7 * i + j], qpos[stride * i + layout.arm_qpos[j]]);
+        for (int j = 0; j < kJ; ++j) ASSERT_EQ(q_hand[16 * i + j], qpos[stride * i + layout.hand_qpos[j]]);
+        ArmData data;
+        arm_model().forward_kinematics(Eigen::Map<const ArmVector>(&q_arm[7 * i]), data);
+        const Pose& T = data.T_tool_to_world;
+        EXPECT_LT((Eigen::Map<const Vec3>(&pos[3 * i]) - T.t).norm(), 1e-15);
+        const Mat3 Ri = Eigen::Map<const Mat3R>(&R[9 * i]);
+        EXPECT_LT((Ri - T.R).norm(), 1e-12);
+        EXPECT_LT((Ri - quat_to_matrix(Vec4(Eigen::Map<const Vec4>(&quat[4 * i])))).norm(), 1e-15);
+        EXPECT_EQ(r6[6 * i + 0], Ri(0, 0));
+        EXPECT_EQ(r6[6 * i + 4], Ri(1, 1));
+        EXPECT_EQ(r6[6 * i + 5], Ri(2, 1));
+        double local[12];
+        hand_model().forward(&q_hand[16 * i], local, 1);
+        for (int k = 0; k < 4; ++k) {
+          const Vec3 expected = T * Vec3(Eigen::Map<const Vec3>(local + 3 * k));
+          EXPECT_LT((Eigen::Map<const Vec3>(&tips[12 * i + 3 * k]) - expected).norm(), 1e-12);
+        }
+        EXPECT_LT((Eigen::Map<const Vec3>(&palm[3 * i]) - T * layout.palm_in_wrist).norm(), 1e-12);
+        const Mat3 R_ref = quat_to_matrix(Vec4(Eigen::Map<const Vec4>(&ref_quat[4 * i])));
+        EXPECT_NEAR(angle[i], matrix_to_axis_angle(Ri.transpose() * R_ref).norm(), 1e-9);
+      }
+    } else {
+      for (size_t a = 0; a < all.size(); ++a) EXPECT_TRUE(same_bits(all[a], first[a])) << threads << " threads, output " << a;
+    }
+  }
+}
+
 }  // namespace
 }  // namespace dsr
