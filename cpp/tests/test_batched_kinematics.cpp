@@ -12,6 +12,11 @@
 #include "dsr/default_description.hpp"
 #include "dsr/rotation.hpp"
 
+#if defined(__unix__)
+#include <sys/wait.h>
+#include <unistd.h>
+#endif
+
 namespace dsr {
 namespace {
 
@@ -89,6 +94,29 @@ TEST(ThreadPool, UsesWorkerThreadsOnLargeBatches) {
   EXPECT_GE(ids.size(), 1u);
   EXPECT_LE(ids.size(), 3u);
 }
+
+#if defined(__unix__)
+TEST(ThreadPool, WorksAndShutsDownInAForkedChild) {
+  // The child has none of the parent's workers: a call must still cover every row (on the caller alone), and
+  // destroying the pool must neither hang nor abort.
+  auto* pool = new ThreadPool(3);
+  pool->parallel_for(100, 1, [](Index, Index) {});
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    std::vector<int> hits(1000, 0);
+    pool->parallel_for(1000, 1, [&](Index b, Index e) {
+      for (Index i = b; i < e; ++i) ++hits[static_cast<size_t>(i)];
+    });
+    delete pool;
+    _exit(std::all_of(hits.begin(), hits.end(), [](int h) { return h == 1; }) ? 0 : 1);
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(pid, &status, 0), pid);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  delete pool;
+}
+#endif
 
 TEST(BatchedKinematics, FkAndIkAreBitIdenticalToTheSingleThreadedModels) {
   std::mt19937 rng(0);

@@ -7,6 +7,7 @@
 /// takes chunks too. A worker that wakes late finds no chunk left and goes back to sleep, so the caller never
 /// waits for a worker that the OS has not scheduled yet, only for chunks already taken. Rows are independent
 /// in every kernel that uses the pool, so the results do not depend on the partition or the thread count.
+/// In a child process forked from the pool's owner the workers are gone; calls there run inline on the caller.
 #pragma once
 
 #include <atomic>
@@ -59,7 +60,9 @@ class ThreadPool {
   std::vector<std::thread> workers_;
   std::mutex call_mutex_;  // serializes callers
   std::mutex mutex_;       // guards the fields below
-  std::condition_variable wake_, idle_;
+  // Owned, on the heap so that a forked child can leak them (see the destructor).
+  std::condition_variable* wake_ = new std::condition_variable;
+  std::condition_variable* idle_ = new std::condition_variable;
   std::uint64_t generation_ = 0;
   int busy_ = 0;  // workers inside the current job
   bool stop_ = false;
@@ -67,6 +70,7 @@ class ThreadPool {
   void* ctx_ = nullptr;
   Index n_ = 0, chunk_ = 1;
   std::atomic<Index> next_{0};  // first row not yet handed out
+  long owner_process_ = 0;      // the process whose threads these are (see the destructor)
 };
 
 }  // namespace dsr
