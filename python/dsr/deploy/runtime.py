@@ -23,6 +23,7 @@ from dsr.kernels.arm import ArmKinematics
 from dsr.kernels.hand import HandKinematics
 from dsr.sim.actions import ReferenceFrame, make_action
 from dsr.sim.config import ActionConfig
+from dsr.kernels.batched_kinematics import BatchedKinematics
 from dsr.sim.observations import proprioception_blocks
 from dsr.sim.reference import ReferenceBank
 
@@ -106,6 +107,7 @@ class PolicyRuntime:
         self.policy, self.provider = policy, provider
         self.arm = arm or ArmKinematics.wrist(desc)
         self.hand = hand or HandKinematics.from_description(desc)
+        self.kin = BatchedKinematics(self.arm, self.hand, num_threads=1)  # the environment's fused kinematics
         self.q_home = np.asarray(desc.arm.q_home, dtype=np.float64)
         self.action_cfg = action or ActionConfig()
         if self.action_cfg.representation not in TASK_SPACE_REPRESENTATIONS:
@@ -162,7 +164,7 @@ class PolicyRuntime:
         """The deployable observation (DEPLOY_INPUTS) at the current step; pushes it into the history."""
         fr = self.refs.frame(np.array([max(self.t, 1)]))
         jt = np.asarray(joint_target, dtype=np.float64).reshape(1, 23)
-        pro = proprioception_blocks(self.arm, self.hand, np.reshape(q_arm, (1, 7)), np.reshape(q_hand, (1, 16)), jt, fr)
+        pro = proprioception_blocks(self.kin, np.reshape(q_arm, (1, 7)), np.reshape(q_hand, (1, 16)), jt, fr)
         cur = np.concatenate([pro["p_arm"][0], pro["p_hand"][0]])
         if not self._filled:
             self._ring[:] = cur
