@@ -176,8 +176,16 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
                       ooe_deg=float(np.rad2deg(np.concatenate(res["ooe"]).mean())), episodes=int(sr.size),
                       num_envs=num_envs, trials=trials, seeds=[int(s) for s in seeds], sr_per_seed=per_seed,
                       checkpoint=str(checkpoint or ""), diverged=diverged, wall_s=time.perf_counter() - t0,
-                      env_steps=steps, label=label or (f"{stage}_{ablation}" if stage == "student" else cfg.action),
+                      env_steps=steps, label=label or _default_label(cfg.action, stage, ablation),
                       stage=stage, ablation=ablation, adaptation=monitor.summary() if monitor is not None else {})
+
+
+def _default_label(action: str, stage: str, ablation: str) -> str:
+    """The action representation for a full teacher or a baseline; the ablation and the stage otherwise, so that
+    the Table 2 writer keeps them apart."""
+    if stage == "student":
+        return f"student_{ablation}"
+    return action if ablation in ("", "full") else f"{action}_{ablation}"
 
 
 METHOD_ORDER = ("kinematic_retargeting", "joint_absolute", "joint_residual", "task_absolute", "object_centric",
