@@ -212,7 +212,10 @@ def render_side_by_side(task: str, bank: str, checkpoint, path, seed: int, width
     if max_episode_steps:
         d["sim"] = {**d.get("sim", {}), "max_episode_steps": int(max_episode_steps)}
     cfg = rl_config_from_dict(d, "demo video")
-    env, vec = make_env(cfg)
+    from dsr.rl.train import ACTOR_GROUPS
+
+    student = checkpoint is not None and ck.get("dsr_kind") == "student"  # a student reads the 'student' group
+    env, vec = make_env(cfg, groups=ACTOR_GROUPS + ("priv",) + (("student",) if student else ()))
     if checkpoint is not None:
         from dsr.rl.evaluate import load_policy
 

@@ -233,6 +233,10 @@ def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True,
         if diff:
             raise ValueError(f"resume: {run_dir} was trained with a different config ({'; '.join(diff[:5])}); "
                              "use a new run folder or the same config")
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1 and cfg.device.startswith("cuda"):
+        # torchrun: one process per GPU, each on its LOCAL_RANK's device (rsl-rl's multi-GPU contract)
+        cfg.device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
+        cfg.seed += int(os.environ.get("RANK", "0"))
     save_rl_config(cfg, run_dir / "config.yaml")
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
