@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['ArmIkSettings', 'ArmModel', 'HandModel', 'RESIDUAL_DIM', 'REWARD_CONTACT_THRESHOLD', 'REWARD_TERM_COUNT', 'ResidualIntegrator', 'ResidualParams', 'RewardParams', 'RotationComposition', 'axis_angle_to_matrix', 'geodesic_angle', 'matrix_to_axis_angle', 'matrix_to_quat', 'matrix_to_rot6d', 'quat_slerp', 'quat_to_matrix', 'quintic_positions', 'quintic_rotations', 'rot6d_to_matrix', 'teacher_reward']
+__all__: list[str] = ['ArmIkSettings', 'ArmModel', 'BatchedKinematics', 'HandModel', 'RESIDUAL_DIM', 'REWARD_CONTACT_THRESHOLD', 'REWARD_TERM_COUNT', 'ResidualIntegrator', 'ResidualParams', 'RewardParams', 'RotationComposition', 'axis_angle_to_matrix', 'geodesic_angle', 'matrix_to_axis_angle', 'matrix_to_quat', 'matrix_to_rot6d', 'quat_slerp', 'quat_to_matrix', 'quintic_positions', 'quintic_rotations', 'rot6d_to_matrix', 'teacher_reward']
 class RotationComposition:
     """
     How the wrist rotation residual dr composes with the reference R_ref.
@@ -289,6 +289,39 @@ class RewardParams:
     @property
     def w_wrist(self) -> float:
         ...
+class BatchedKinematics:
+    """
+    Arm and hand kinematics split across a persistent thread pool (num_threads, the caller included), bit-identical to ArmModel / HandModel; and the task-space control kernel.
+    """
+    def __init__(self, arm: ArmModel, hand: HandModel, num_threads: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    def arm_fk(self, q: numpy.ndarray, tool_pos: numpy.ndarray, tool_quat: numpy.ndarray) -> None:
+        """
+        q (N, 7) [rad] -> tool_pos (N, 3) [m], tool_quat (N, 4) wxyz, in the world.
+        """
+    def arm_ik(self, target_pos: numpy.ndarray, target_quat: numpy.ndarray, q_init: numpy.ndarray, settings: ArmIkSettings, q: numpy.ndarray, pos_err: numpy.ndarray, rot_err: numpy.ndarray, iterations: numpy.ndarray, converged: numpy.ndarray) -> None:
+        """
+        ArmModel.ik over the pool: target_pos (N, 3), target_quat (N, 4) wxyz, q_init (N, 7) -> q (N, 7), pos_err (N,), rot_err (N,), iterations (N,) int32, converged (N,) uint8.
+        """
+    def hand_fk(self, q: numpy.ndarray, out: numpy.ndarray) -> None:
+        """
+        q (N, 16) [rad] -> out (N, 4, 3) fingertips in the wrist frame [m].
+        """
+    def hand_ik(self, tips_wrist: numpy.ndarray, q_out: numpy.ndarray, reach_error_out: numpy.ndarray) -> None:
+        """
+        tips_wrist (N, 4, 3) [m] -> q_out (N, 16), reach_error_out (N, 4) [m].
+        """
+    def proprioception(self, qpos: numpy.ndarray, arm_qpos: numpy.ndarray, hand_qpos: numpy.ndarray, palm_in_wrist: numpy.ndarray, ref_wrist_quat: numpy.ndarray | None, q_arm: numpy.ndarray, q_hand: numpy.ndarray, wrist_pos: numpy.ndarray, wrist_quat: numpy.ndarray, R_wrist_to_world: numpy.ndarray, wrist_rot6d: numpy.ndarray, tips_world: numpy.ndarray, palm_world: numpy.ndarray, wrist_angle_error: numpy.ndarray | None = None) -> None:
+        """
+        qpos (N, nq) (rows may be strided), arm_qpos (7,), hand_qpos (16,) int64 addresses, palm_in_wrist (3,), ref_wrist_quat (N, 4) or None -> q_arm (N, 7), q_hand (N, 16), wrist_pos (N, 3), wrist_quat (N, 4), R_wrist_to_world (N, 3, 3), wrist_rot6d (N, 6), tips_world (N, 4, 3), palm_world (N, 3) in the world, optional wrist_angle_error (N,) to the reference [rad].
+        """
+    def task_space_controls(self, positions: numpy.ndarray, quats: numpy.ndarray, q_init: numpy.ndarray, settings: ArmIkSettings, solve_hand: bool, arm_cols: numpy.ndarray, hand_cols: numpy.ndarray, ctrl: numpy.ndarray, q_last: numpy.ndarray, max_pos_err: numpy.ndarray | None = None, max_rot_err: numpy.ndarray | None = None) -> None:
+        """
+        positions (N, S, 15) [wrist pos (world), 4 fingertips (wrist frame)], quats (N, S, 4) wxyz wrist targets, q_init (N, 7) warm start -> per substep arm IK (warm-started from the previous substep) and, with solve_hand, hand IK, written into ctrl (N, S, nu) at arm_cols (7,) / hand_cols (16,) int64; q_last (N, 7) the last substep's arm joints; optional max_pos_err, max_rot_err (N,) over the substeps.
+        """
+    @property
+    def num_threads(self) -> int:
+        ...
 def axis_angle_to_matrix(rotvec: numpy.ndarray, out: numpy.ndarray) -> None:
     """
     rotvec (N, 3) -> out (N, 3, 3), exponential map.
@@ -315,7 +348,7 @@ def quat_slerp(q0_wxyz: numpy.ndarray, q1_wxyz: numpy.ndarray, t: numpy.ndarray,
     """
 def quat_to_matrix(quat_wxyz: numpy.ndarray, out: numpy.ndarray) -> None:
     """
-    quat_wxyz (N, 4) -> out (N, 3, 3).
+    quat_wxyz (N, 4), normalized first -> out (N, 3, 3).
     """
 def quintic_positions(p0: numpy.ndarray, v0: numpy.ndarray, p1: numpy.ndarray, duration: typing.SupportsFloat | typing.SupportsIndex, substeps: typing.SupportsInt | typing.SupportsIndex, pos: numpy.ndarray, vel: numpy.ndarray, v1: numpy.ndarray, acc: numpy.ndarray | None = None) -> None:
     """

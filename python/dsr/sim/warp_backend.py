@@ -40,9 +40,26 @@ __all__ = ["WarpBackend", "SYNCED_FIELDS", "warp_available", "init_warp"]
 #: the contact parameters next to them). ``opt.gravity`` is synced as well.
 SYNCED_FIELDS = ("body_mass", "body_inertia", "body_ipos", "geom_friction", "geom_solref", "geom_solimp",
                  "geom_size", "geom_pos", "geom_rbound", "geom_aabb", "geom_margin", "actuator_gainprm",
-                 "actuator_biasprm", "dof_damping", "dof_frictionloss", "dof_armature", "jnt_range", "jnt_stiffness")
+                 "actuator_biasprm", "dof_damping", "dof_frictionloss", "dof_armature", "jnt_range", "jnt_stiffness",
+                 # the constants mj_setConst recomputes after a mass change (DomainRandomizer calls it)
+                 "body_invweight0", "dof_invweight0", "body_subtreemass", "actuator_acc0")
+#: instance-model fields DomainRandomizer changes that MuJoCo Warp keeps shared (no per-world copy), taken to
+#: do not change the dynamics here: dof_length (the length scale mj_setConst gives rotational dofs, used for
+#: MuJoCo's constraint-impedance heuristics and kept nominal on the device),
+#: body_simple (the CPU backend's "skip body_ipos" shortcut flags; Warp always applies body_ipos), light_poscom0
+#: (rendering)
+UNSYNCED_OK = ("dof_length", "body_simple", "light_poscom0")
 
 _INITIALIZED = False
+
+
+def _device_model_fields() -> set:
+    """The field names of mujoco_warp's Model (what can reach the device at all)."""
+    import dataclasses
+
+    import mujoco_warp as mjw
+
+    return {f.name for f in dataclasses.fields(mjw.Model)}
 
 
 def warp_available() -> bool:
@@ -312,9 +329,10 @@ class WarpBackend(PhysicsBackend):
             return []
         mm, nom = self._models[i], self.model
         out = []
+        device_fields = _device_model_fields()
         for name in dir(nom):
-            if name.startswith("_") or name in SYNCED_FIELDS:
-                continue
+            if name.startswith("_") or name in SYNCED_FIELDS or name in UNSYNCED_OK or name not in device_fields:
+                continue  # synced, or a host-only field the device model has no copy of (body_sameframe, ...)
             a = getattr(nom, name, None)
             if isinstance(a, np.ndarray) and a.size and not np.array_equal(a, getattr(mm, name), equal_nan=True):
                 out.append(name)
