@@ -105,13 +105,16 @@ def test_zero_policy_targets_are_the_reference():
 def test_rejected_outputs_hold_and_are_counted():
     ref = demo_ref(30)
     safety = SafetyLayer()
-    bad = [np.full(18, np.nan), np.full(18, np.inf), np.full(18, 1.5), np.zeros(17), np.zeros(18)]
+    bad = [np.full(18, np.nan), np.full(18, np.inf), np.full(18, 50.0), np.zeros(17), np.zeros(18),
+           np.full(18, 1.5)]
     rt = PolicyRuntime(ScriptedPolicy(bad), FixedReference(ref), safety=safety)
     q = rt.start(np.r_[0.55, 0, 0.03, 1.0, 0, 0, 0])["q"]
     out = [rt.step(q[:7], q[7:], q, np.r_[0.55, 0, 0.03, 1.0, 0, 0, 0]) for _ in bad]
-    assert out[:4] == [None] * 4 and out[4] is not None
+    assert out[:4] == [None] * 4 and out[4] is not None and out[5] is not None
     assert rt.rejected == 4 and safety.counters["rejected_policy_output"] == 4
-    assert rt.t == 1  # the reference time advanced only on the accepted output
+    # 1.5 is saturated to 1 (as the training environment clips), counted, not rejected
+    assert rt.clamped == 1 and safety.counters["policy_output_clamped"] == 1
+    assert rt.t == 2  # the reference time advanced only on the accepted outputs
 
 
 def test_periodic_requery():

@@ -95,12 +95,14 @@ class PolicyRuntime:
             as in the task scenes); hand: HandKinematics (default: the description).
         action: the ActionConfig (``task_residual`` by default; a task-space representation).
         history: K = 30; dt: the policy period [s].
-        safety: optional SafetyLayer, where rejected outputs are counted too.
+        safety: optional SafetyLayer, where rejected and clamped outputs are counted too.
+        max_abs_output: a finite output with |u| <= this is saturated to [-1, 1] (as the training environment
+            clips it) and counted; a larger one is rejected (a policy that far off its training range).
     """
 
     def __init__(self, policy: DeployablePolicy, provider: ReferenceProvider, arm: ArmKinematics | None = None,
                  hand: HandKinematics | None = None, action: ActionConfig | None = None, history: int = 30,
-                 dt: float = 0.05, safety=None, desc=None):
+                 dt: float = 0.05, safety=None, desc=None, max_abs_output: float = 5.0):
         from dsr.robot.description import load_description
 
         desc = load_description() if desc is None else desc
@@ -114,6 +116,9 @@ class PolicyRuntime:
             raise ValueError(f"action.representation: {self.action_cfg.representation!r} is not streamed in task "
                              f"space; deploy supports {TASK_SPACE_REPRESENTATIONS}")
         self.dt, self.history_len, self.safety = float(dt), int(history), safety
+        if not max_abs_output >= 1.0:
+            raise ValueError(f"max_abs_output: expected >= 1, got {max_abs_output}")
+        self.max_abs_output = float(max_abs_output)
         self.action = make_action(self.action_cfg, 1, (self.arm.q_min, self.arm.q_max),
                                   (self.hand.q_min, self.hand.q_max), self.dt)
         if policy.num_actions != self.action.dim:
@@ -122,6 +127,7 @@ class PolicyRuntime:
         self.refs = ReferenceBank(1)
         self.t = 0
         self.rejected = 0
+        self.clamped = 0
         self._ring = np.zeros((self.history_len, 67))
         self._filled = False
         self.last_obs: dict | None = None
@@ -180,7 +186,7 @@ class PolicyRuntime:
     def step(self, q_arm, q_hand, joint_target, object_pose):
         """One policy step from the measured q_arm (7,), q_hand (16,), the last joint command (23,) and the
         object pose (7,): the task-space targets (wrist_pos (3,), wrist_quat (4,), tips_wrist (12,)) of the next
-        step, or None when the policy output was rejected (non-finite, wrong shape, outside [-1, 1]): the caller
+        step, or None when the policy output was rejected (non-finite, wrong shape, |u| > max_abs_output): the caller
         then holds the last safe command and stops smoothly; the reference time does not advance."""
         obs = self.observe(q_arm, q_hand, joint_target, object_pose)
         u = np.asarray(self.policy.act(obs), dtype=np.float64)
@@ -189,8 +195,14 @@ class PolicyRuntime:
             reason = f"shape {u.shape}, expected ({self.action.dim},)"
         elif not np.all(np.isfinite(u)):
             reason = "non-finite output"
-        elif np.any(np.abs(u) > 1.0 + 1e-6):
-            reason = f"output outside [-1, 1] (max |u| = {np.max(np.abs(u)):.3g})"
+        elif np.any(np.abs(u) > self.max_abs_output):
+            reason = f"output far outside [-1, 1] (max |u| = {np.max(np.abs(u)):.3g} > {self.max_abs_output})"
+        elif np.any(np.abs(u) > 1.0):
+            # saturated like in training (the environment clips actions to [-1, 1]; a Gaussian policy's mean may
+            # exceed 1): clamped below, and counted
+            self.clamped += 1
+            if self.safety is not None:
+                self.safety.count("policy_output_clamped", 1, f"max |u| = {np.max(np.abs(u)):.3g}")
         if reason is not None:
             self.rejected += 1
             if self.safety is not None:

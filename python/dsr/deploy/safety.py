@@ -46,7 +46,7 @@ HAND_LIMITS = {"v_max": 6.0, "a_max": 200.0, "j_max": 20000.0}  # rad/s, rad/s^2
 MARGINS = {"arm_position": 0.02, "hand_position": 0.01, "velocity_factor": 0.95, "acceleration_factor": 0.95,
            "jerk_factor": 0.95}
 
-COUNTER_NAMES = ("nonfinite_command", "position_target_clipped", "jerk_limited", "acceleration_limited",
+COUNTER_NAMES = ("policy_output_clamped", "nonfinite_command", "position_target_clipped", "jerk_limited", "acceleration_limited",
                  "velocity_braking", "position_braking", "braking_conflict", "stop_ticks", "rejected_policy_output",
                  "watchdog_trips", "limit_violation")
 
