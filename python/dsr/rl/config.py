@@ -167,25 +167,25 @@ def rl_config_from_dict(d: dict, where: str = "rl") -> RlConfig:
     return _check(cfg, where)
 
 
-def load_rl_config(profile_or_path: str | Path = "cpu", **overrides) -> RlConfig:
-    """A shipped profile (``cpu``, ``paper``, ``tiny``) or a YAML path, then top-level ``overrides`` (None values
-    are ignored, nested sections merge: ``references={"source": "data"}``)."""
+def read_profile(section: str, profile_or_path, overrides: dict, error: type) -> tuple[dict, Path]:
+    """The mapping of a shipped profile ``configs/<section>/<name>.yaml`` or a YAML path, with top-level
+    ``overrides`` applied (None values ignored, nested sections merged); bad names and files raise ``error``."""
     import yaml
 
     from dsr.paths import config_dir
 
     p = Path(profile_or_path)
     if not p.suffix:
-        p = config_dir("rl", f"{profile_or_path}.yaml")
+        p = config_dir(section, f"{profile_or_path}.yaml")
         if not p.is_file():
-            known = sorted(f.stem for f in config_dir("rl").glob("*.yaml"))
-            raise RlConfigError(f"profile: unknown {profile_or_path!r}; known profiles: {known} (or a YAML path)")
+            known = sorted(f.stem for f in config_dir(section).glob("*.yaml"))
+            raise error(f"profile: unknown {profile_or_path!r}; known profiles: {known} (or a YAML path)")
     if not p.is_file():
-        raise RlConfigError(f"config: no such file {p}")
+        raise error(f"config: no such file {p}")
     with open(p) as f:
         d = yaml.safe_load(f) or {}
     if not isinstance(d, dict):
-        raise RlConfigError(f"{p}: expected a mapping at the top level, got {type(d).__name__}")
+        raise error(f"{p}: expected a mapping at the top level, got {type(d).__name__}")
     for k, v in overrides.items():
         if v is None:
             continue
@@ -193,6 +193,22 @@ def load_rl_config(profile_or_path: str | Path = "cpu", **overrides) -> RlConfig
             d[k] = {**d[k], **v}
         else:
             d[k] = v
+    return d, p
+
+
+def plain(x):
+    """A dataclass-derived value as plain YAML types (tuples as lists)."""
+    if isinstance(x, dict):
+        return {k: plain(v) for k, v in x.items()}
+    if isinstance(x, (tuple, list)):
+        return [plain(v) for v in x]
+    return x
+
+
+def load_rl_config(profile_or_path: str | Path = "cpu", **overrides) -> RlConfig:
+    """A shipped profile (``cpu``, ``paper``, ``tiny``) or a YAML path, then top-level ``overrides`` (None values
+    are ignored, nested sections merge: ``references={"source": "data"}``)."""
+    d, p = read_profile("rl", profile_or_path, overrides, RlConfigError)
     return rl_config_from_dict(d, f"{p}: rl")
 
 
@@ -227,14 +243,7 @@ def _merge(a: dict, b: dict) -> dict:
 
 
 def rl_config_to_dict(cfg: RlConfig) -> dict:
-    def conv(x):
-        if isinstance(x, dict):
-            return {k: conv(v) for k, v in x.items()}
-        if isinstance(x, (tuple, list)):
-            return [conv(v) for v in x]
-        return x
-
-    return conv(dataclasses.asdict(cfg))
+    return plain(dataclasses.asdict(cfg))
 
 
 def save_rl_config(cfg: RlConfig, path: str | Path) -> Path:

@@ -120,41 +120,16 @@ def student_config_from_dict(d: dict, where: str = "student") -> StudentConfig:
 def load_student_config(profile_or_path: str | Path = "cpu", **overrides) -> StudentConfig:
     """A shipped profile (``cpu``, ``paper``, ``tiny``) or a YAML path, then top-level ``overrides`` (None values
     are ignored, nested sections merge: ``distill={"beta_start": 0.0}``)."""
-    import yaml
+    from dsr.rl.config import read_profile
 
-    from dsr.paths import config_dir
-
-    p = Path(profile_or_path)
-    if not p.suffix:
-        p = config_dir("student", f"{profile_or_path}.yaml")
-        if not p.is_file():
-            known = sorted(f.stem for f in config_dir("student").glob("*.yaml"))
-            raise StudentConfigError(f"profile: unknown {profile_or_path!r}; known profiles: {known} (or a YAML path)")
-    if not p.is_file():
-        raise StudentConfigError(f"config: no such file {p}")
-    with open(p) as f:
-        d = yaml.safe_load(f) or {}
-    if not isinstance(d, dict):
-        raise StudentConfigError(f"{p}: expected a mapping at the top level, got {type(d).__name__}")
-    for k, v in overrides.items():
-        if v is None:
-            continue
-        if isinstance(v, dict) and isinstance(d.get(k), dict):
-            d[k] = {**d[k], **v}
-        else:
-            d[k] = v
+    d, p = read_profile("student", profile_or_path, overrides, StudentConfigError)
     return student_config_from_dict(d, f"{p}: student")
 
 
 def student_config_to_dict(cfg: StudentConfig) -> dict:
-    def conv(x):
-        if isinstance(x, dict):
-            return {k: conv(v) for k, v in x.items()}
-        if isinstance(x, (tuple, list)):
-            return [conv(v) for v in x]
-        return x
+    from dsr.rl.config import plain
 
-    return conv(dataclasses.asdict(cfg))
+    return plain(dataclasses.asdict(cfg))
 
 
 def save_student_config(cfg: StudentConfig, path: str | Path) -> Path:
