@@ -181,3 +181,56 @@ def test_cli_train_eval_plot(tmp_path, capsys):
     assert "Task-space residual (ours)" in (tmp_path / "ev.md").read_text()
     assert main(["rl", "plot", str(run), "--out", str(tmp_path / "c.png")]) == 0
     assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+def _rigid(x, R, p, frames):
+    """Features x (T, 93) with the wrist and object poses of ``frames`` moved by the world transform (R, p)."""
+    from dsr import kernels
+    from dsr.data.features import FEATURE_SLICES as FS
+
+    y = x.copy()
+    for k in ("wrist", "object"):
+        rot = kernels.rot6d_to_matrix(np.ascontiguousarray(x[frames, FS[f"{k}_rot6d"]]))
+        y[frames, FS[f"{k}_pos"]] = x[frames, FS[f"{k}_pos"]] @ R.T + p
+        y[frames, FS[f"{k}_rot6d"]] = kernels.matrix_to_rot6d(np.ascontiguousarray(R @ rot))
+    return y
+
+
+def test_anchor_to_rest_undoes_a_rigid_drift_of_the_sample_from_the_hand_arrival_on():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from dsr import kernels
+    from dsr.rl.references import anchor_to_rest, task_object_radius
+
+    demo = DataSampler("bowl", 0.05).features[0]
+    radius = task_object_radius("bowl")
+    unchanged = anchor_to_rest(demo[None], radius)[0]  # the demo's object rests until the grasp
+    np.testing.assert_allclose(unchanged[25:], demo[25:], atol=1e-9)
+
+    @settings(max_examples=15, deadline=None)
+    @given(st.lists(st.floats(-0.05, 0.05), min_size=3, max_size=3), st.floats(-0.3, 0.3))
+    def check(shift, yaw):
+        R = kernels.axis_angle_to_matrix(np.array([[0.0, 0.0, yaw]]))[0]
+        p = np.array(shift) + demo[0, 9:12] - R @ demo[0, 9:12]
+        drifted = _rigid(demo, R, p, slice(1, None))  # frame 0 stays at o0, as the samplers set it
+        fixed = anchor_to_rest(drifted[None], radius)[0]
+        from dsr.data.features import FEATURE_SLICES as FS
+        from dsr.sim.reference import FINGERTIP_KEYPOINTS
+
+        rot = kernels.rot6d_to_matrix(np.ascontiguousarray(demo[:, FS["wrist_rot6d"]]))
+        tips = np.einsum("tij,tkj->tki", rot, demo[:, FS["keypoints"]].reshape(-1, 25, 3)[:, FINGERTIP_KEYPOINTS])
+        tips += demo[:, None, FS["wrist_pos"]]
+        t_a = int(np.argmax(np.linalg.norm(tips - demo[:, None, FS["object_pos"]], axis=2).min(1) < radius + 0.05))
+        np.testing.assert_allclose(fixed[t_a:], demo[t_a:], atol=1e-9)  # the sample's grasp onto the real object
+        np.testing.assert_allclose(fixed[:t_a + 1, FS["object_pos"]], demo[:t_a + 1, FS["object_pos"]], atol=1e-12)
+        np.testing.assert_array_equal(fixed[:, FS["keypoints"]], drifted[:, FS["keypoints"]])
+
+    check()
+    with pytest.raises(ValueError, match="features"):
+        anchor_to_rest(demo, radius)
+
+
+def test_bad_anchor_flag_names_the_key():
+    with pytest.raises(RlConfigError, match=r"references\.anchor"):
+        load_rl_config("tiny", references={"anchor": "yes"})

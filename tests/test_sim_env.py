@@ -316,6 +316,7 @@ def test_randomization_off_keeps_the_nominal_model():
     ({"observation": {"histroy": 30}}, "sim.observation.histroy"),
     ({"num_envs": 0}, "sim.num_envs"),
     ({"physics": {"nthread": "two"}}, "sim.physics.nthread"),
+    ({"physics": {"object_deviation_limit": -0.1}}, "sim.physics.object_deviation_limit"),
     ({"contact": {"cone": "round"}}, "sim.contact"),
     ({"contact": {"condimm": 3}}, "sim.contact.condimm"),
 ])
@@ -447,3 +448,24 @@ def test_contact_blocks_equal_the_scene_reading_in_a_grasp():
     np.testing.assert_allclose(obs["f"], f, atol=1e-15)
     assert touched >= 1
     env.close()
+
+
+def test_object_deviation_limit_terminates_only_the_instance_that_lost_the_object():
+    """Instance 1's reference carries the object 0.3 m away from step 5 on while the object stays on the table:
+    with the limit it is terminated (not timed out) at the first step beyond 0.10 m, instance 0 runs on."""
+    refs = [handmade_reference(40), handmade_reference(40)]
+    refs[1][5:, 9:12] += np.array([0.0, 0.3, 0.0])
+    for limit, expect in ((0.10, True), (0.0, False)):
+        cfg = load_sim_config(task="bottle", num_envs=2, action={"representation": "kinematic_retargeting"},
+                              randomization={"enabled": False},
+                              physics={"nthread": 0, "object_deviation_limit": limit})
+        env = DexEnv(cfg, [r.copy() for r in refs], *scene("bottle"))
+        ended = np.zeros(2, dtype=bool)
+        for t in range(10):
+            _, _, done, info = env.step(None)
+            assert not info["time_outs"].any()
+            if info["terminated"][1] and not ended[1]:
+                assert t + 1 == 5 and info["object_pos_err"][1] > 0.10
+            ended |= info["terminated"]
+        assert ended.tolist() == [False, expect]
+        env.close()

@@ -61,13 +61,16 @@ class ReferenceConfig:
     - ``prior``: the prior is queried, batched, for the reset instances' freshly sampled initial poses;
     - ``data``: a demonstration trajectory of the task (``data``: a folder of ``.npz`` trajectories, or empty for
       the scripted demonstrations generated in memory) -- no prior needed (tests, kinematic baselines).
-    The object is placed at exactly the reference's first object pose o0.
+    The object is placed at exactly the reference's first object pose o0. ``anchor`` (prior references, bank and
+    prior sources): the object rests at o0 until the hand arrives and the rest of the sample is moved rigidly
+    onto it (dsr.rl.references.anchor_to_rest).
     """
     source: str = "bank"
     bank: str = ""
     prior_checkpoint: str = ""
     bank_size: int = 1024
     data: str = ""
+    anchor: bool = False
 
 
 @dataclass
@@ -145,6 +148,8 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
     r = cfg.references
     if r.source not in REFERENCE_SOURCES:
         bad("references.source", f"one of {list(REFERENCE_SOURCES)}", r.source)
+    if not isinstance(r.anchor, bool):
+        bad("references.anchor", "true or false", r.anchor)
     if r.bank_size < 1:
         bad("references.bank_size", ">= 1", r.bank_size)
     if r.source == "prior" and not r.prior_checkpoint:

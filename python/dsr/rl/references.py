@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["to_policy_rate", "BankSampler", "PriorSampler", "DataSampler", "make_reference_sampler",
-           "generate_task_bank", "initial_o0"]
+           "generate_task_bank", "initial_o0", "anchor_to_rest", "task_object_radius"]
 
 
 def to_policy_rate(features: np.ndarray, fps: float, policy_dt: float) -> np.ndarray:
@@ -71,16 +71,73 @@ def _start_at_o0(features: np.ndarray, o0: np.ndarray) -> np.ndarray:
     return out
 
 
+def _min_jerk(s: np.ndarray) -> np.ndarray:
+    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+def anchor_to_rest(features: np.ndarray, object_radius: float, margin: float = 0.05) -> np.ndarray:
+    """Object-centric re-anchoring of prior references (M, T, 93) whose frame 0 holds the true rest pose o0.
+
+    A prior sample's object drifts before the hand reaches it (the cpu-profile HOI-MMFP: 2.0 cm at t = 10,
+    4.3 cm at t = 20), and the hand goes where the sample's drifted object is, not where the real one rests.
+    Here the object rests at o0 until the hand arrives (frame t_a: the first frame with a fingertip within
+    ``object_radius + margin`` of the object's origin). From t_a on, every frame (wrist, object) is moved by the
+    rigid correction C = o0 o(t_a)^-1, which puts the sample's object at t_a onto o0 and keeps the hand-object
+    relation of the sample (the part that the grasp depends on); during the reach, C is blended in from the
+    identity with a minimum-jerk profile (rotation by a scaled axis-angle). Keypoints are in the wrist frame and
+    move with it. A sample whose hand never arrives is returned unchanged.
+    """
+    from dsr import kernels
+    from dsr.data.features import FEATURE_SLICES as FS
+    from dsr.sim.reference import FINGERTIP_KEYPOINTS
+
+    x = np.array(features, dtype=np.float64)
+    if x.ndim != 3 or x.shape[2] != 93:
+        raise ValueError(f"features: expected (M, T, 93), got {x.shape}")
+    M, T, _ = x.shape
+    flat = lambda k: np.ascontiguousarray(x[:, :, FS[k]].reshape(M * T, -1))  # noqa: E731
+    R_w = kernels.rot6d_to_matrix(flat("wrist_rot6d")).reshape(M, T, 3, 3)
+    R_o = kernels.rot6d_to_matrix(flat("object_rot6d")).reshape(M, T, 3, 3)
+    p_w, p_o = x[:, :, FS["wrist_pos"]], x[:, :, FS["object_pos"]]
+    tips_in_wrist = x[:, :, FS["keypoints"]].reshape(M, T, 25, 3)[:, :, FINGERTIP_KEYPOINTS]
+    tips = np.einsum("mtij,mtkj->mtki", R_w, tips_in_wrist) + p_w[:, :, None]
+    near = np.linalg.norm(tips - p_o[:, :, None], axis=3).min(axis=2) < object_radius + margin  # (M, T)
+    arrived = near.any(axis=1)
+    t_a = np.where(arrived, near.argmax(axis=1), 0)
+    rows = np.arange(M)
+    R_c = R_o[:, 0] @ np.swapaxes(R_o[rows, t_a], 1, 2)  # (M, 3, 3)
+    p_c = p_o[:, 0] - np.einsum("mij,mj->mi", R_c, p_o[rows, t_a])
+    s = _min_jerk(np.clip(np.arange(T)[None] / np.maximum(t_a, 1)[:, None], 0.0, 1.0))  # (M, T)
+    s = np.where(arrived[:, None], s, 0.0)
+    aa = kernels.matrix_to_axis_angle(np.ascontiguousarray(R_c))  # (M, 3)
+    R_s = kernels.axis_angle_to_matrix(np.ascontiguousarray((s[:, :, None] * aa[:, None]).reshape(M * T, 3)))
+    R_s = R_s.reshape(M, T, 3, 3)
+    p_s = s[:, :, None] * p_c[:, None]
+    move = lambda R, p: (R_s @ R, np.einsum("mtij,mtj->mti", R_s, p) + p_s)  # noqa: E731
+    R_w, p_w = move(R_w, p_w)
+    R_o, p_o = move(R_o, p_o)
+    resting = (np.arange(T)[None] <= t_a[:, None]) & arrived[:, None]
+    p_o = np.where(resting[:, :, None], p_o[:, :1], p_o)
+    R_o = np.where(resting[:, :, None, None], R_o[:, :1], R_o)
+    x[:, :, FS["wrist_pos"]] = p_w
+    x[:, :, FS["wrist_rot6d"]] = kernels.matrix_to_rot6d(np.ascontiguousarray(R_w.reshape(M * T, 3, 3))).reshape(M, T, 6)
+    x[:, :, FS["object_pos"]] = p_o
+    x[:, :, FS["object_rot6d"]] = kernels.matrix_to_rot6d(np.ascontiguousarray(R_o.reshape(M * T, 3, 3))).reshape(M, T, 6)
+    return x
+
+
 class BankSampler:
     """Uniform draws from a bank file (``dsr.prior.bank.load_bank``), resampled to the policy rate once."""
 
-    def __init__(self, bank_path, policy_dt: float):
+    def __init__(self, bank_path, policy_dt: float, anchor_radius: float | None = None):
         from dsr.prior.bank import load_bank
 
         bank = load_bank(bank_path)
         self.path = str(bank_path)
         self.o0 = bank["o0"]
         self.features = _start_at_o0(to_policy_rate(bank["features"], float(bank["fps"]), policy_dt), self.o0)
+        if anchor_radius is not None:
+            self.features = anchor_to_rest(self.features, anchor_radius)
 
     def __len__(self) -> int:
         return self.features.shape[0]
@@ -92,7 +149,8 @@ class BankSampler:
 class PriorSampler:
     """Batched prior queries for fresh initial poses of the reset instances."""
 
-    def __init__(self, checkpoint, task: str, policy_dt: float, device: str = "cpu"):
+    def __init__(self, checkpoint, task: str, policy_dt: float, device: str = "cpu",
+                 anchor_radius: float | None = None):
         from dsr.prior.api import Prior
 
         self.prior = Prior.load(checkpoint, device=device)
@@ -100,14 +158,15 @@ class PriorSampler:
         self.text = next((t for t, n in names.items() if n == task), None)
         if self.text is None:
             raise ValueError(f"task: {task!r} is not a training task of {checkpoint} ({sorted(names.values())})")
-        self.task, self.policy_dt = task, policy_dt
+        self.task, self.policy_dt, self.anchor_radius = task, policy_dt, anchor_radius
         self._calls = 0
 
     def __call__(self, env_ids, rng: np.random.Generator) -> np.ndarray:
         o0 = initial_o0(self.task, rng, np.asarray(env_ids).size)
         self._calls += 1
         x = self.prior.sample(self.text, o0, seed=int(rng.integers(2**31)))
-        return _start_at_o0(to_policy_rate(x, self.prior.fps(self.text), self.policy_dt), o0)
+        x = _start_at_o0(to_policy_rate(x, self.prior.fps(self.text), self.policy_dt), o0)
+        return x if self.anchor_radius is None else anchor_to_rest(x, self.anchor_radius)
 
 
 class DataSampler:
@@ -146,11 +205,19 @@ def make_reference_sampler(cfg, run_dir: Path | None = None, policy_dt: float = 
     r = cfg.references
     if r.source == "data":
         return DataSampler(cfg.task, policy_dt, r.data or None, seed=cfg.seed)
+    radius = task_object_radius(cfg.task) if r.anchor else None
     if r.source == "prior":
-        return PriorSampler(r.prior_checkpoint, cfg.task, policy_dt, device=cfg.device)
+        return PriorSampler(r.prior_checkpoint, cfg.task, policy_dt, device=cfg.device, anchor_radius=radius)
     path = Path(r.bank) if r.bank else Path(run_dir or ".") / f"bank_{cfg.task}.npz"
     if not path.is_file():
         if r.bank:
             raise FileNotFoundError(f"references.bank: no such file {path}")
         generate_task_bank(r.prior_checkpoint, path, cfg.task, r.bank_size, seed=cfg.seed, device=cfg.device)
-    return BankSampler(path, policy_dt)
+    return BankSampler(path, policy_dt, anchor_radius=radius)
+
+
+def task_object_radius(task: str) -> float:
+    """The task object's bounding-sphere radius about its frame origin [m] (the nominal scene's)."""
+    from dsr.sim.scene import build_scene
+
+    return float(build_scene(task)[1].object_bounding_radius)

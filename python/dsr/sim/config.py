@@ -38,6 +38,11 @@ class PhysicsConfig:
     max_qvel: float = 1.0e3  #: |qvel| above this counts as diverged (rad/s or m/s)
     ik_max_iterations: int = 20  #: DLS iterations per substep (warm-started from the previous substep)
     object_drop_height: float = -0.10  #: m; an object centre below this z ends the episode (terminated)
+    #: m; an object farther than this from the reference's object position of the same step ends the episode
+    #: (terminated, no bootstrap), 0: off. Early termination on tracking failure (as in reference-tracking RL)
+    #: takes away the rest of a failed episode's reward, so that losing the object costs more than the free
+    #: upright-orientation part of r_obj pays (see docs/rl.md).
+    object_deviation_limit: float = 0.0
 
 
 @dataclass
@@ -156,6 +161,8 @@ def validate(cfg: SimConfig, where: str = "sim") -> None:
         _fail(f"{w}.substeps", f"must be an integer >= 1, got {p.substeps!r}")
     if not (isinstance(p.ik_max_iterations, int) and p.ik_max_iterations >= 1):
         _fail(f"{w}.ik_max_iterations", f"must be an integer >= 1, got {p.ik_max_iterations!r}")
+    if not (isinstance(p.object_deviation_limit, (int, float)) and p.object_deviation_limit >= 0.0):
+        _fail(f"{w}.object_deviation_limit", f"must be a number >= 0 (m; 0: off), got {p.object_deviation_limit!r}")
     if not (isinstance(p.nthread, int) and 0 <= p.nthread <= 256):
         _fail(f"{w}.nthread", f"must be an integer in [0, 256], got {p.nthread!r}")
     a, w = cfg.action, f"{where}.action"

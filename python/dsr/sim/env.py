@@ -291,7 +291,11 @@ class DexEnv:
         reward = np.where(bad, 0.0, reward)
         self.episode_return += reward
         time_outs = (self.t >= self.episode_length()) & ~bad
-        terminated = (st["obj_center"][:, 2] < self.cfg.physics.object_drop_height) & ~bad
+        pos_err = np.linalg.norm(st["obj_pos"] - fr["object_pos"], axis=1)
+        terminated = st["obj_center"][:, 2] < self.cfg.physics.object_drop_height
+        if self.cfg.physics.object_deviation_limit > 0.0:
+            terminated |= pos_err > self.cfg.physics.object_deviation_limit
+        terminated &= ~bad
         done = time_outs | terminated | bad
         obj_vel = np.where(bad[:, None], 0.0, st["obj_vel"])
         self.success_tracker.update(st["obj_pos"], st["obj_quat"], obj_vel[:, :3], obj_vel[:, 3:])
@@ -306,7 +310,6 @@ class DexEnv:
                 ok = self.success_tracker.evaluate(st["obj_pos"], st["obj_quat"], obj_vel[:, :3], ref_pos, ref_quat)
             success = np.asarray(ok, dtype=bool) & (time_outs | terminated)
         # the evaluation metrics of this step (OTE, OOE before averaging over the episode), against frame t
-        pos_err = np.linalg.norm(st["obj_pos"] - fr["object_pos"], axis=1)
         rot_err = self.success_tracker.orientation_error(kernels.quat_to_matrix(_rows(st["obj_quat"])),
                                                          kernels.quat_to_matrix(_rows(fr["object_quat"])))
         ep_ret = np.where(done, self.episode_return, 0.0)
