@@ -234,3 +234,39 @@ def test_anchor_to_rest_undoes_a_rigid_drift_of_the_sample_from_the_hand_arrival
 def test_bad_anchor_flag_names_the_key():
     with pytest.raises(RlConfigError, match=r"references\.anchor"):
         load_rl_config("tiny", references={"anchor": "yes"})
+
+
+def test_evaluation_scores_whole_episodes_and_merges_sim_sections():
+    from dsr.rl.evaluate import _eval_sim_overrides
+
+    base = {"physics": {"object_deviation_limit": 0.1, "substeps": 6}, "randomization": {"enabled": True}}
+    out = _eval_sim_overrides(base, {"randomization": {"enabled": False}, "max_episode_steps": 7})
+    assert out["physics"] == {"object_deviation_limit": 0.0, "substeps": 6}
+    assert out["randomization"] == {"enabled": False} and out["max_episode_steps"] == 7
+    assert base["physics"]["object_deviation_limit"] == 0.1  # the run's own config is left alone
+
+
+def test_fine_tuning_starts_from_the_checkpoint_and_the_randomization_ramp_follows_its_schedule(tmp_path, monkeypatch):
+    from dsr.rl.train import TeacherRunner
+
+    src = train(_tiny(iterations=1), tmp_path / "src", progress=False)
+    start = torch.load(src, weights_only=False)["actor_state_dict"]
+    seen = {}
+    real = TeacherRunner.learn
+
+    def spy(self, iterations):  # the weights the first fine-tuning iteration starts from, and the ramp
+        seen["actor"] = {k: v.clone() for k, v in self.runner.alg._raw_actor.state_dict().items()}
+        seen["strength"] = [self.randomization_strength(i) for i in range(6)]
+        seen["at_start"] = self.env.randomizer.strength
+        return real(self, iterations)
+
+    monkeypatch.setattr(TeacherRunner, "learn", spy)
+    cfg = _tiny(iterations=1, init_checkpoint=str(src), randomization_ramp_start=1, randomization_ramp_iterations=2,
+                sim={"randomization": {"enabled": True}})
+    train(cfg, tmp_path / "ft", progress=False)
+    assert all(torch.equal(seen["actor"][k], start[k]) for k in start)
+    assert seen["strength"] == [0.0, 0.0, 0.5, 1.0, 1.0, 1.0] and seen["at_start"] == 0.0
+    with pytest.raises(RlConfigError, match="init_checkpoint"):
+        _tiny(init_checkpoint=str(tmp_path / "missing.pt"))
+    with pytest.raises(RlConfigError, match="randomization_ramp_iterations"):
+        _tiny(randomization_ramp_iterations=-1)

@@ -469,3 +469,35 @@ def test_object_deviation_limit_terminates_only_the_instance_that_lost_the_objec
             ended |= info["terminated"]
         assert ended.tolist() == [False, expect]
         env.close()
+
+
+def test_randomization_strength_shrinks_every_range_toward_the_nominal_model():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    model, index = scene("bowl")
+    from dsr.sim.layout import SceneLayout
+
+    rnd = DomainRandomizer(RandomizationConfig(), model, SceneLayout.from_index(model, index), 4)
+    full = rnd.ranges()
+    rnd.strength = 0.0
+    for name, (lo, hi) in rnd.ranges().items():  # strength 0: the nominal value (clipped into the Table 9 range)
+        np.testing.assert_allclose(lo, hi)
+        np.testing.assert_allclose(lo, np.clip(rnd.nominal[name], *full[name]))
+
+    @settings(max_examples=25, deadline=None)
+    @given(st.floats(0.0, 1.0), st.floats(0.0, 1.0))
+    def nested(a, b):
+        (a, b) = sorted((a, b))
+        rnd.strength = a
+        ra = rnd.ranges()
+        rnd.strength = b
+        rb = rnd.ranges()
+        for name in full:  # a weaker strength's range lies inside a stronger one's, all inside Table 9's
+            assert np.all(rb[name][0] <= ra[name][0] + 1e-12) and np.all(ra[name][1] <= rb[name][1] + 1e-12)
+            assert np.all(full[name][0] - 1e-12 <= rb[name][0]) and np.all(rb[name][1] <= full[name][1] + 1e-12)
+        draws = rnd.sample(np.random.default_rng(0), 64)
+        for name, v in draws.items():
+            assert np.all(v >= rb[name][0] - 1e-12) and np.all(v <= rb[name][1] + 1e-12)
+
+    nested()

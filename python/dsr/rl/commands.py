@@ -24,7 +24,8 @@ def _train(args) -> int:
     else:
         cfg = load_rl_config(args.profile, task=args.task, action=args.action, seed=args.seed,
                              num_envs=args.num_envs, iterations=args.iterations, threads=args.threads,
-                             device=args.device, backend=args.backend, references=refs or None)
+                             device=args.device, backend=args.backend, references=refs or None,
+                             init_checkpoint=args.init_from)
         if latest_checkpoint(out) is not None and not args.resume:
             raise ValueError(f"--out: {out} already holds checkpoints; pass --resume to continue it or choose "
                              "another folder")
@@ -42,19 +43,20 @@ def _eval(args) -> int:
 
     results = []
     refs = {k: v for k, v in (("source", args.references), ("bank", args.bank)) if v is not None}
+    sim = None if args.randomization == "config" else {"randomization": {"enabled": args.randomization == "on"}}
     for target in args.runs:
         p = Path(target)
         ckpt = latest_checkpoint(p) if p.is_dir() else p
         if ckpt is None or not ckpt.is_file():
             raise FileNotFoundError(f"eval: {target}: no checkpoint (a run folder with model_*.pt, or a .pt file)")
         results.append(evaluate(None, None, checkpoint=ckpt, num_envs=args.num_envs, trials=args.trials,
-                                seeds=range(args.seeds), references=refs or None, progress=not args.no_progress))
+                                seeds=range(args.seeds), references=refs or None, progress=not args.no_progress, sim=sim))
     for method in args.baseline or []:
         if not args.task:
             raise ValueError("--baseline needs --task")
         results.append(evaluate(args.task, method, num_envs=args.num_envs, trials=args.trials,
                                 seeds=range(args.seeds), references=refs or None, profile=args.profile,
-                                progress=not args.no_progress))
+                                progress=not args.no_progress, sim=sim))
     if not results:
         raise ValueError("eval: give run folders/checkpoints and/or --task T --baseline kinematic_retargeting")
     for r in results:
@@ -151,6 +153,8 @@ def register(sub) -> None:
     t.add_argument("--bank", default=None, help="a reference bank .npz (dsr rl bank)")
     t.add_argument("--prior", default=None, help="a prior checkpoint (to generate the bank or query at reset)")
     t.add_argument("--ablation", choices=("full", "no_contact", "no_dynamics"), default="full")
+    t.add_argument("--init-from", default=None, metavar="CKPT",
+                   help="start a new run from this teacher checkpoint's actor and critic (fine-tuning; optimizer fresh)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=_train)
@@ -181,6 +185,8 @@ def register(sub) -> None:
     e.add_argument("--seeds", type=int, default=10, help="seeds 0..K-1 (default 10)")
     e.add_argument("--references", choices=("bank", "prior", "data"), default=None)
     e.add_argument("--bank", default=None, help="evaluate every method on this bank's references")
+    e.add_argument("--randomization", choices=("config", "on", "off"), default="config",
+                   help="domain randomization of the evaluation: as each run's config (default), or on/off for all")
     e.add_argument("--out", default=None, help="writes OUT.json, OUT.md and OUT.csv")
     e.add_argument("--table3", action="store_true",
                    help="also OUT_table3.md/.csv: teacher/student x Full/w/o Contact/w/o Dynamics, adaptation metrics")

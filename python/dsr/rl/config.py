@@ -100,6 +100,14 @@ class RlConfig:
     references: ReferenceConfig = field(default_factory=ReferenceConfig)
     #: overrides of the sim config (dsr.sim.config.SimConfig keys, e.g. {randomization: {enabled: false}})
     sim: dict = field(default_factory=dict)
+    #: domain-randomization curriculum: the Table 9 ranges grow linearly from the nominal values (strength 0) to
+    #: their full width (strength 1) over iterations [randomization_ramp_start, + randomization_ramp_iterations]
+    #: (0 iterations: full width from the start, the paper's setting)
+    randomization_ramp_start: int = 0
+    randomization_ramp_iterations: int = 0
+    #: a teacher checkpoint whose actor and critic (with their observation normalizers and action std) start a
+    #: new run; the optimizer and the iteration count start fresh ("": random initialization). Ignored on resume.
+    init_checkpoint: str = ""
 
 
 def _check(cfg: RlConfig, where: str) -> RlConfig:
@@ -115,6 +123,11 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
     for key in ("num_envs", "iterations", "num_steps_per_env", "save_interval", "threads", "torch_threads"):
         if getattr(cfg, key) < 1:
             bad(key, "an integer >= 1", getattr(cfg, key))
+    for key in ("randomization_ramp_start", "randomization_ramp_iterations"):
+        if not (isinstance(getattr(cfg, key), int) and getattr(cfg, key) >= 0):
+            bad(key, "an integer >= 0", getattr(cfg, key))
+    if cfg.init_checkpoint and not Path(cfg.init_checkpoint).is_file():
+        bad("init_checkpoint", "an existing teacher checkpoint (.pt) or ''", cfg.init_checkpoint)
     if not cfg.reward_scale > 0:
         bad("reward_scale", "> 0", cfg.reward_scale)
     if cfg.backend not in ("rollout", "warp"):

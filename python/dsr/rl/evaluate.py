@@ -153,8 +153,7 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
         d.update(num_envs=num_envs, seed=int(s))
         if references:
             d["references"] = {**d["references"], **references}
-        if sim:
-            d["sim"] = {**d.get("sim", {}), **sim}
+        d["sim"] = _eval_sim_overrides(d.get("sim", {}), sim)
         cfg = rl_config_from_dict(d, "eval")
         env, vec = make_env(cfg, run_dir=Path(checkpoint).parent if checkpoint else None, groups=groups)
         torch.manual_seed(int(s))
@@ -178,6 +177,17 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
                       checkpoint=str(checkpoint or ""), diverged=diverged, wall_s=time.perf_counter() - t0,
                       env_steps=steps, label=label or _default_label(cfg.action, stage, ablation),
                       stage=stage, ablation=ablation, adaptation=monitor.summary() if monitor is not None else {})
+
+
+def _eval_sim_overrides(base: dict, sim: dict | None) -> dict:
+    """The sim section of an evaluation: the run's, with ``sim`` merged in per section, and the tracking-failure
+    termination (``physics.object_deviation_limit``, a training device) always off, so that every method is
+    scored on whole episodes: SR at the episode's end, OTE/OOE over all of its steps."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in (base or {}).items()}
+    for k, v in (sim or {}).items():
+        out[k] = {**out.get(k, {}), **v} if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    out["physics"] = {**out.get("physics", {}), "object_deviation_limit": 0.0}
+    return out
 
 
 def _default_label(action: str, stage: str, ablation: str) -> str:

@@ -138,8 +138,29 @@ class TeacherRunner:
             with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints a block per iteration
                 log(**kw)
             self._record(kw)
+            self.set_randomization_strength(int(kw["it"]) + 1)  # for the next iteration's rollouts
 
         self.runner.logger.log = log_and_record
+
+    def randomization_strength(self, iteration: int) -> float:
+        """The curriculum's strength (dsr.sim.randomization.DomainRandomizer.ranges) at an iteration."""
+        n = self.cfg.randomization_ramp_iterations
+        if n <= 0:
+            return 1.0
+        return float(np.clip((iteration - self.cfg.randomization_ramp_start) / n, 0.0, 1.0))
+
+    def set_randomization_strength(self, iteration: int) -> None:
+        self.env.randomizer.strength = self.randomization_strength(iteration)
+
+    def init_from(self, checkpoint) -> None:
+        """Actor and critic (normalizers and action std included) from a teacher checkpoint; optimizer fresh."""
+        ck = torch.load(checkpoint, map_location=self.cfg.device, weights_only=False)
+        if "dsr_config" not in ck:
+            raise ValueError(f"init_checkpoint: {checkpoint} is not a dsr teacher checkpoint (no 'dsr_config')")
+        try:
+            self.runner.alg.load(ck, {"actor": True, "critic": True}, strict=True)
+        except RuntimeError as e:
+            raise ValueError(f"init_checkpoint: {checkpoint} does not fit this run's networks: {e}") from None
 
     def _record(self, kw: dict) -> None:
         from dsr.kernels.reward import TERM_NAMES
@@ -245,6 +266,9 @@ def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True,
     save_sim_config(env.cfg, run_dir / "sim_config.yaml")
     runner = TeacherRunner(env, vec, cfg, run_dir, ablation=ablation, progress=progress)
     start = runner.resume(last) if last is not None else 0
+    if last is None and cfg.init_checkpoint:
+        runner.init_from(cfg.init_checkpoint)
+    runner.set_randomization_strength(start)
     try:
         runner.learn(cfg.iterations - start)
     finally:

@@ -77,6 +77,7 @@ class DomainRandomizer:
         self.robot_geoms, self.object_geoms, self.desk_geoms = robot_geoms, lay.object_geom_ids, lay.desk_geom_ids
         self.robot_bodies = lay.robot_body_ids
         self.nominal = self._nominal_params()
+        self.strength = 1.0  #: fraction of the Table 9 range widths sampled (see ranges())
         self.params = {k: np.repeat(v[None], self.num_envs, axis=0) for k, v in self.nominal.items()}
         self._refresh()
 
@@ -106,12 +107,24 @@ class DomainRandomizer:
         }
 
     def sample(self, rng: np.random.Generator, count: int) -> dict:
-        """Uniform samples of every Table 9 parameter for ``count`` instances (name -> (count,) or (count, 3))."""
+        """Uniform samples of every Table 9 parameter for ``count`` instances (name -> (count,) or (count, 3)),
+        in the ranges shrunk by ``strength`` (``ranges()``)."""
         out = {}
-        for name in PARAM_NAMES:
-            lo, hi = getattr(self.cfg, name)
+        for name, (lo, hi) in self.ranges().items():
             shape = (count, 3) if name == "object_com_offset" else (count,)
             out[name] = rng.uniform(lo, hi, size=shape)
+        return out
+
+    def ranges(self) -> dict:
+        """name -> (lo, hi) sampled now: each Table 9 range [a, b] shrunk toward its nominal value c (clipped
+        into [a, b]) to [c + s (a - c), c + s (b - c)] with s = ``strength`` in [0, 1] (1: the configured
+        ranges, the default; 0: the nominal model; a curriculum raises it during training)."""
+        s = float(np.clip(self.strength, 0.0, 1.0))
+        out = {}
+        for name in PARAM_NAMES:
+            lo, hi = (np.asarray(v, dtype=np.float64) for v in getattr(self.cfg, name))
+            c = np.clip(self.nominal[name], lo, hi)
+            out[name] = (c + s * (lo - c), c + s * (hi - c))
         return out
 
     def randomize(self, backend, env_ids: np.ndarray, rng: np.random.Generator) -> None:
