@@ -12,6 +12,7 @@ void bind_arm(py::module_& m);
 void bind_hand(py::module_& m);
 void bind_reward(py::module_& m);
 void bind_batched_kinematics(py::module_& m);
+void bind_safety_filter(py::module_& m);
 }  // namespace dsr::bindings
 
 PYBIND11_MODULE(_core, m) {
@@ -23,4 +24,5 @@ PYBIND11_MODULE(_core, m) {
   dsr::bindings::bind_hand(m);
   dsr::bindings::bind_reward(m);
   dsr::bindings::bind_batched_kinematics(m);
+  dsr::bindings::bind_safety_filter(m);
 }

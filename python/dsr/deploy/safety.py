@@ -26,15 +26,24 @@ Soft limits sit below the hard ones (Franka Panda: the robot description, docs/d
 (arm) / 0.01 rad (hand) inside, velocity, acceleration and jerk at 95 %. Every limit hit is counted
 (``counters``) and logged (python logging: the onset of a run of hits at INFO, each hit at DEBUG; ``summary()`` for a WARNING per
 episode).
+
+Implementation: the arithmetic runs in the C++ kernel dsr._core.safety_filter_step (cpp/src/safety_filter.cpp: a
+const SafetyFilterModel, a preallocated SafetyFilterState, no allocation per tick, ~1 us for 23 joints) by
+default; its NumPy reference, operation for operation the same, is dsr.reference.safety_filter (``backend=
+"numpy"``). Both return per-tick hit counts (robots per event and joint); the counters and the logging stay here.
 """
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["JointLimits", "TrackerGains", "SafetyLayer", "Watchdog", "HAND_LIMITS", "MARGINS", "COUNTER_NAMES"]
+from dsr.reference.safety_filter import JOINT_EVENTS, ROW_EVENTS, FilterState, initial_state, stop_displacement
+from dsr.reference.safety_filter import step as reference_step
+
+__all__ = ["JointLimits", "TrackerGains", "SafetyLayer", "Watchdog", "HAND_LIMITS", "MARGINS", "COUNTER_NAMES",
+           "BACKENDS", "stop_displacement"]
 
 log = logging.getLogger("dsr.deploy.safety")
 
@@ -131,38 +140,6 @@ class TrackerGains:
     bisection_steps: int = 6
 
 
-def stop_displacement(v, a, J, A):
-    """Displacement of the time-optimal stop of upward motion (the largest q reached), >= 0, elementwise.
-
-    The maneuver: jerk -J until the acceleration reaches a_m >= -A, hold it, jerk +J to end at v = 0, a = 0
-    (or, when the velocity runs out first, ramp a up at +J and stop counting when v crosses 0). v [rad/s],
-    a [rad/s^2] current velocity and acceleration; J, A the jerk and acceleration limits (broadcastable).
-    """
-    v, a = np.broadcast_arrays(np.asarray(v, float), np.asarray(a, float))
-    J = np.broadcast_to(J, v.shape)
-    A = np.broadcast_to(A, v.shape)
-    # case (i): decelerating with little velocity left: ramp a up right away, v hits 0 at t*
-    ramp = (a <= 0) & (v <= a * a / (2 * J))
-    disc = np.maximum(a * a - 2 * J * v, 0.0)
-    t_star = np.maximum((-a - np.sqrt(disc)) / J, 0.0)
-    d_ramp = np.where(v > 0, t_star * (v + t_star * (a / 2 + t_star * J / 6)), 0.0)
-    # case (ii): down to a_m, hold, up to 0
-    s2 = J * v + a * a / 2
-    s = np.sqrt(np.maximum(s2, 0.0))
-    a_m = -np.minimum(A, s)
-    T1 = np.maximum((a - a_m) / J, 0.0)
-    T2 = np.where(s > A, (s2 - A * A) / (J * A), 0.0)
-    T3 = -a_m / J
-    q = np.zeros_like(v)
-    vv, aa = v.copy(), a.copy()
-    for jj, T in ((-J, T1), (0.0, T2), (J, T3)):
-        q = q + T * (vv + T * (aa / 2 + T * jj / 6))
-        vv = vv + aa * T + jj * T * T / 2
-        aa = aa + jj * T
-    d_full = np.where(s2 > 0, np.maximum(q, 0.0), 0.0)
-    return np.where(ramp, d_ramp, d_full)
-
-
 class Watchdog:
     """Counts 1 kHz ticks since the last policy step; expired after ``deadline_ticks`` ticks without one
     (a policy step is due every 50 ticks at 20 Hz; the default deadline allows 1 tick of slack)."""
@@ -191,17 +168,10 @@ class Watchdog:
         self.tripped = False
 
 
-@dataclass
-class _State:
-    q: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    qd_prev: np.ndarray
-    vr_prev: np.ndarray
-    ar_prev: np.ndarray
-    q_min: np.ndarray
-    q_max: np.ndarray
-    hitting: dict = field(default_factory=dict)
+# Names whose "run of hits" flag is cleared by a tick without a hit (the others latch until reset()): the onset of
+# a run is logged at INFO, the rest of the run at DEBUG.
+_CLEARED_EVENTS = frozenset(JOINT_EVENTS[:-1])
+BACKENDS = ("cpp", "numpy")
 
 
 class SafetyLayer:
@@ -214,21 +184,46 @@ class SafetyLayer:
         gains: the tracking cascade.
         hard_limits: checked on every emitted command (a hit counts ``limit_violation`` and is logged at
             ERROR; by the construction above it never happens). Default ``JointLimits.hard()``.
+        backend: "cpp" (the C++ kernel dsr._core.safety_filter_step, the default) or "numpy" (the reference
+            dsr.reference.safety_filter.step); both emit the same numbers and count the same hits.
     """
 
     def __init__(self, limits: JointLimits | None = None, batch: int = 1, dt: float = 0.001,
-                 gains: TrackerGains = TrackerGains(), hard_limits: JointLimits | None = None):
+                 gains: TrackerGains = TrackerGains(), hard_limits: JointLimits | None = None,
+                 backend: str = "cpp"):
         self.limits = limits or JointLimits.soft()
         self.hard = hard_limits or (JointLimits.hard() if limits is None else limits)
         self.batch, self.n, self.dt = int(batch), self.limits.n, float(dt)
         if not (self.dt > 0 and np.isfinite(self.dt)):
             raise ValueError(f"dt: expected a finite value > 0, got {dt!r}")
+        if self.batch < 1:
+            raise ValueError(f"batch: expected >= 1, got {batch!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+        self.backend = backend
         self.gains = gains
         L = self.limits
         self.J, self.A, self.V = L.j_max, L.a_max, L.v_max
         self.counters = {k: 0 for k in COUNTER_NAMES}
-        self._state: _State | None = None
         self._names = L.names or tuple(f"joint{i}" for i in range(self.n))
+        self._ref: FilterState | None = None  # the numpy backend's state
+        self._kernel_state = None  # the cpp backend's state (dsr._core.SafetyFilterState)
+        self._hitting: dict | None = None  # per counter: inside a run of hits (None before reset)
+        self._hitting_cleared = False  # whether any _CLEARED_EVENTS flag is set
+        self._all_stop = np.ones(self.batch, bool)
+        if backend == "cpp":
+            from dsr import _core
+
+            H = self.hard
+            c = np.ascontiguousarray
+            self._model = _core.SafetyFilterModel(
+                c(L.q_min), c(L.q_max), c(L.v_max), c(L.a_max), c(L.j_max), c(H.q_min), c(H.q_max), c(H.v_max),
+                c(H.a_max), dt=self.dt, kq=gains.kq, kv=gains.kv, sqrt_acc_fraction=gains.sqrt_acc_fraction,
+                stop_kv=gains.stop_kv, stop_fraction=gains.stop_fraction, bisection_steps=gains.bisection_steps)
+            self._kernel_step = _core.safety_filter_step
+            self._kernel_state = _core.SafetyFilterState(self._model, self.batch)
+            self._row_hits = self._kernel_state.row_hits[0]  # read-only views, updated by every tick
+            self._joint_hits = self._kernel_state.joint_hits
 
     # -- state ----------------------------------------------------------------------------------------------
     def reset(self, q0) -> None:
@@ -239,193 +234,105 @@ class SafetyLayer:
             raise ValueError("q0: contains non-finite values")
         if np.any(q0 < self.hard.q_min) or np.any(q0 > self.hard.q_max):
             raise ValueError("q0: outside the hard joint limits")
-        q_min = np.minimum(np.broadcast_to(self.limits.q_min, q0.shape), q0)
-        q_max = np.maximum(np.broadcast_to(self.limits.q_max, q0.shape), q0)
-        if np.any(q_min < self.limits.q_min) or np.any(q_max > self.limits.q_max):
+        if np.any(q0 < self.limits.q_min) or np.any(q0 > self.limits.q_max):
             log.warning("q0: outside the soft limits (inside the hard ones): soft limits widened to q0 there")
-        z = np.zeros_like(q0)
-        self._state = _State(q0.copy(), z.copy(), z.copy(), q0.copy(), z.copy(), z.copy(), q_min, q_max)
+        if self._kernel_state is not None:
+            self._kernel_state.reset(self._model, q0)
+        else:
+            self._ref = initial_state(q0, self.limits.q_min, self.limits.q_max)
+        self._hitting = {}
+        self._hitting_cleared = False
+
+    def _state_array(self, name: str) -> np.ndarray:
+        if self._hitting is None:
+            raise RuntimeError("SafetyLayer: call reset(q0) first")
+        if self._kernel_state is not None:
+            return np.array(getattr(self._kernel_state, name))  # a snapshot, as the reference's arrays are
+        return getattr(self._ref, name)
 
     def effective_limits(self, row: int = 0) -> JointLimits:
         """The soft limits of a row with its position limits as widened by reset()."""
-        st = self._state
-        return JointLimits(st.q_min[row].copy(), st.q_max[row].copy(), self.V, self.A, self.J, self._names)
+        return JointLimits(self._state_array("q_min")[row].copy(), self._state_array("q_max")[row].copy(), self.V,
+                           self.A, self.J, self._names)
 
     @property
     def q(self) -> np.ndarray:
-        """(B, n) the last emitted command."""
-        return self._state.q
+        """(B, n) the last emitted command (a snapshot: the next step does not change it)."""
+        return self._state_array("q")
 
     @property
     def v(self) -> np.ndarray:
-        return self._state.v
+        """(B, n) the emitted stream's last velocity (its finite difference) [rad/s]."""
+        return self._state_array("v")
 
     @property
     def a(self) -> np.ndarray:
-        return self._state.a
+        """(B, n) the emitted stream's last acceleration (its second finite difference) [rad/s^2]."""
+        return self._state_array("a")
 
     def count(self, name: str, hits: int = 1, detail: str = "") -> None:
         """Counts (and logs) an event of ``name`` (one of COUNTER_NAMES)."""
         if hits <= 0:
             return
         self.counters[name] += int(hits)
-        st = self._state
-        first = st is None or not st.hitting.get(name, False)
-        if st is not None:
-            st.hitting[name] = True
+        first = self._hitting is None or not self._hitting.get(name, False)
+        if self._hitting is not None:
+            self._hitting[name] = True
+            if name in _CLEARED_EVENTS:
+                self._hitting_cleared = True
         (log.info if first else log.debug)("safety: %s x%d %s", name, hits, detail)
 
-    def _hits(self, name: str, mask: np.ndarray) -> None:
-        k = int(mask.sum())
+    def _hits(self, name: str, per_joint: np.ndarray) -> None:
+        """per_joint (n,): robots hitting ``name`` at each joint this tick."""
+        k = int(per_joint.sum())
         if k:
-            joints = sorted({self._names[i] for i in np.flatnonzero(mask.any(axis=0))})
+            joints = sorted({self._names[i] for i in np.flatnonzero(per_joint)})
             self.count(name, k, f"({', '.join(joints[:6])}{'...' if len(joints) > 6 else ''})")
-        elif self._state is not None:
-            self._state.hitting[name] = False
+        elif self._hitting is not None:
+            self._hitting[name] = False
+
+    def _record(self, row_hits, joint_hits) -> None:
+        """Counters and log records of one tick's hit counts (the layout of dsr.reference.safety_filter.step)."""
+        for e, name in enumerate(ROW_EVENTS):
+            if row_hits[e]:
+                self.count(name, int(row_hits[e]))
+        for e, name in enumerate(JOINT_EVENTS):
+            if name == "limit_violation":
+                if joint_hits[e].any():
+                    log.error("safety: emitted a command beyond a hard limit (a bug)")
+                    self._hits(name, joint_hits[e])
+            else:
+                self._hits(name, joint_hits[e])
+        self._hitting_cleared = any(self._hitting.get(k, False) for k in _CLEARED_EVENTS)
 
     # -- the filter -----------------------------------------------------------------------------------------
-    def _next(self, j):
-        st, dt = self._state, self.dt
-        a1 = st.a + j * dt
-        v1 = st.v + a1 * dt
-        return st.q + v1 * dt, v1, a1
-
-    def _position_ok(self, q1, v1, a1, qlim, J, A, upward: bool):
-        """Whether next states (any shape; J, A, qlim broadcast) can still stop before q_max (upward) or q_min.
-        The exact stop displacement is evaluated only where the cheap bound V_peak * T_stop does not already
-        clear the limit (V_peak = v+ + a+^2 / 2J, T_stop = (a+ + A) / J + V_peak / A + A / J)."""
-        dt = self.dt
-        if not upward:  # mirror: q -> -q
-            q1, v1, a1, qlim = -q1, -v1, -a1, -qlim
-        ap = np.maximum(a1, 0.0)
-        v_peak = np.maximum(v1, 0.0) + ap * ap / (2 * J)
-        room = qlim - q1 - (2 * np.abs(v1) * dt + 2 * np.abs(a1) * dt * dt)
-        ok = v_peak * ((ap + A) / J + v_peak / A + A / J) <= room
-        near = ~ok
-        if near.any():
-            idx = np.nonzero(near)
-            Jn, An = np.broadcast_to(J, near.shape)[idx], np.broadcast_to(A, near.shape)[idx]
-            ok[idx] = stop_displacement(v1[idx], a1[idx], Jn, An) <= room[idx]
-        return ok
-
-    def _velocity_box(self):
-        """Jerk bounds (lo, hi) keeping Phi+ = v' + a'+^2 / 2J + a'+ dt <= V and the mirror Phi- <= V, with
-        a' = a + j dt, v' = v + a' dt: Phi+ = v + 2 a' dt + a'^2 / 2J for a' > 0, so (closed form)
-        a' <= -2 J dt + sqrt((2 J dt)^2 + 2 J (V - v))."""
-        st, dt, J, V = self._state, self.dt, self.J, self.V
-        c = 2 * J * dt
-        a_up = -c + np.sqrt(c * c + 2 * J * np.maximum(V - st.v, 0.0))
-        a_dn = -c + np.sqrt(c * c + 2 * J * np.maximum(V + st.v, 0.0))
-        return (-a_dn - st.a) / dt, (a_up - st.a) / dt
-
-    def _desired_jerk(self, qd, stop):
-        st, g, dt = self._state, self.gains, self.dt
-        J, A, V = self.J, self.A, self.V
-        vr = np.clip((qd - st.qd_prev) / dt, -V, V)
-        ar = np.clip((vr - st.vr_prev) / dt, -A, A)
-        e_q = st.qd_prev - st.q
-        a_c = g.sqrt_acc_fraction * A
-        f = np.sign(e_q) * np.minimum(g.kq * np.abs(e_q), np.sqrt(2 * a_c * np.abs(e_q)))
-        e_v = (st.vr_prev - st.v) + f
-        a_cmd = ar + g.kv * e_v
-        self._hits("acceleration_limited", np.abs(a_cmd) > A)
-        a_cmd = np.clip(a_cmd, -A, A)
-        j_track = (a_cmd - st.a) / dt
-        if stop is not None and np.any(stop):
-            s = g.stop_fraction
-            a_stop = np.clip(-g.stop_kv * st.v, -s * A, s * A)
-            j_stop = np.clip((a_stop - st.a) / dt, -s * J, s * J)
-            j_track = np.where(stop[:, None], j_stop, j_track)
-        st.vr_prev, st.ar_prev = vr, ar
-        return j_track
-
     def step(self, q_cmd, stop=None) -> np.ndarray:
         """One control tick: the commanded joint positions q_cmd (B, n) or (n,) [rad] (NaN/Inf allowed: that
-        row holds its last safe command and stops smoothly) and ``stop`` (B,) bool or a bool (the watchdog's or
-        a rejected policy output's smooth stop) -> the safe command (B, n) or (n,), also in ``self.q``."""
-        if self._state is None:
+        row holds its last safe command and stops smoothly; None: hold the last command) and ``stop`` (B,) bool
+        or a bool (the watchdog's or a rejected policy output's smooth stop) -> the safe command (B, n) or (n,)
+        (a new array)."""
+        if self._hitting is None:
             raise RuntimeError("SafetyLayer.step: call reset(q0) first")
-        st, dt = self._state, self.dt
-        qd = np.array(np.broadcast_to(np.asarray(st.q if q_cmd is None else q_cmd, dtype=np.float64),
-                                      (self.batch, self.n)))
-        stop = np.zeros(self.batch, bool) if stop is None else np.array(np.broadcast_to(stop, (self.batch,)), bool)
-        bad = ~np.isfinite(qd)
-        if bad.any():
-            bad_rows = bad.any(axis=1)
-            self.count("nonfinite_command", int(bad_rows.sum()))
-            stop |= bad_rows
-            qd[bad] = st.qd_prev[bad]
-        if stop.any():
-            self.count("stop_ticks", int(stop.sum()))
-            qd[stop] = st.qd_prev[stop]  # a stop holds the last target (the feed-forward vanishes)
-        clipped = (qd < st.q_min) | (qd > st.q_max)
-        self._hits("position_target_clipped", clipped)
-        qd = np.clip(qd, st.q_min, st.q_max)
-
-        J, A = self.J, self.A
-        j_des = self._desired_jerk(qd, stop)
-        self._hits("jerk_limited", np.abs(j_des) > J)
-        j_lo = np.maximum(-J, (-A - st.a) / dt)  # |j| <= J and |a'| <= A; contains 0 since |a| <= A
-        j_hi = np.minimum(J, (A - st.a) / dt)
-        v_lo, v_hi = self._velocity_box()
-        # where the velocity bound asks for more than the box allows, the box's extreme (it never increases Phi)
-        hi = np.maximum(np.minimum(j_hi, v_hi), j_lo)
-        lo = np.minimum(np.maximum(j_lo, v_lo), hi)
-        self._hits("velocity_braking", (j_des > hi) & (hi < j_hi) | (j_des < lo) & (lo > j_lo))
-        j = np.clip(j_des, lo, hi)
-
-        q1, v1, a1 = self._next(j)
-        up_bad = ~self._position_ok(q1, v1, a1, st.q_max, J, A, True)
-        dn_bad = ~self._position_ok(q1, v1, a1, st.q_min, J, A, False)
-        self._hits("position_braking", up_bad | dn_bad)
-        conflict = up_bad & dn_bad
-        self._hits("braking_conflict", conflict)
-        if up_bad.any() or dn_bad.any():
-            j = self._brake(j, lo, hi, up_bad & ~conflict, dn_bad & ~conflict)
-            if conflict.any():  # cannot happen inside the invariant set: brake along the motion
-                j = np.where(conflict, np.where(st.v > 0, lo, hi), j)
-
-        q1, v1, a1 = self._next(j)
-        # the finite differences of the emitted numbers are the state (bit-for-bit what a differentiator sees)
-        v_fd = (q1 - st.q) / dt
-        a_fd = (v_fd - st.v) / dt
-        st.q, st.v, st.a = q1, v_fd, a_fd
-        st.qd_prev = qd
-        viol = (q1 < self.hard.q_min) | (q1 > self.hard.q_max) | (np.abs(v_fd) > self.hard.v_max) | \
-            (np.abs(a_fd) > self.hard.a_max)
-        if viol.any():
-            log.error("safety: emitted a command beyond a hard limit (a bug)")
-            self._hits("limit_violation", viol)
-        out = st.q.copy()
-        return out[0] if self.batch == 1 and (q_cmd is None or np.ndim(q_cmd) == 1) else out
-
-    def _brake(self, j, j_lo, j_hi, up_bad, dn_bad):
-        """Rows/joints failing the upward (downward) check: the largest (smallest) jerk between the box's
-        braking jerk and the desired one that passes, by bisection; the braking jerk if none does."""
-        for bad, brake, upward in ((up_bad, j_lo, True), (dn_bad, j_hi, False)):
-            if not bad.any():
-                continue
-            idx = np.nonzero(bad)
-            sub = lambda x: x[idx]  # noqa: E731
-            good, fail = sub(brake).copy(), sub(j).copy()
-            st = self._state
-            q0, v0, a0 = sub(st.q), sub(st.v), sub(st.a)
-            J, A = self.J[idx[1]], self.A[idx[1]]
-            qlim = st.q_max[idx] if upward else st.q_min[idx]
-
-            def passes(jj):
-                a1 = a0 + jj * self.dt
-                v1 = v0 + a1 * self.dt
-                return self._position_ok(q0 + v1 * self.dt, v1, a1, qlim, J, A, upward)
-
-            for _ in range(self.gains.bisection_steps):
-                mid = 0.5 * (good + fail)
-                p = passes(mid)
-                good = np.where(p, mid, good)
-                fail = np.where(p, fail, mid)
-            j = j.copy()
-            j[idx] = good
-        return j
+        B, n = self.batch, self.n
+        single = self.batch == 1 and (q_cmd is None or np.ndim(q_cmd) == 1)
+        if self._kernel_state is None:
+            out, row_hits, joint_hits = reference_step(self._ref, q_cmd, stop, self.limits, self.hard, self.gains,
+                                                       self.dt)
+            self._record(row_hits, joint_hits)
+            return out[0] if single else out
+        if q_cmd is not None:
+            if not (type(q_cmd) is np.ndarray and q_cmd.dtype == np.float64 and q_cmd.flags.c_contiguous and
+                    (q_cmd.shape == (B, n) or (single and q_cmd.shape == (n,)))):
+                q_cmd = np.ascontiguousarray(np.broadcast_to(np.asarray(q_cmd, dtype=np.float64), (B, n)))
+        if stop is not None:
+            if type(stop) is bool or isinstance(stop, np.bool_):
+                stop = self._all_stop if stop else None
+            else:
+                stop = np.ascontiguousarray(np.broadcast_to(stop, (B,)), dtype=bool)
+        out = np.empty((B, n))
+        if self._kernel_step(self._model, self._kernel_state, q_cmd, stop, out) or self._hitting_cleared:
+            self._record(self._row_hits, self._joint_hits)
+        return out[0] if single else out
 
     def summary(self, what: str = "episode") -> dict:
         """The non-zero counters, logged at WARNING when there are any (INFO otherwise)."""

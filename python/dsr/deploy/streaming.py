@@ -32,13 +32,20 @@ class TaskSpaceStreamer:
         self.substeps = int(substeps)
         self.interp = QuinticInterpolator(1, 15, policy_dt, self.substeps)
         self._settings = _core_settings(ArmIkSettings(max_iterations=ik_max_iterations))
-        self._pos, self._quat = np.empty((1, self.substeps, 15)), np.empty((1, self.substeps, 4))
-        self._k = self.substeps  # next sample; == substeps: exhausted
-        self._q_arm = np.empty((1, 7))
-        self._buf = {"pos": np.empty((1, 3)), "quat": np.empty((1, 4)), "q": np.empty((1, 7)), "pos_err": np.empty(1),
-                     "rot_err": np.empty(1), "iterations": np.empty(1, np.int32), "converged": np.empty(1, np.uint8),
-                     "tips": np.empty((1, 4, 3)), "hand_q": np.empty((1, 16)), "reach": np.empty((1, 4))}
+        S = self.substeps
+        # this policy step's samples, one contiguous (1, ...) view per tick, passed to the bindings as they are
+        # (the tick copies nothing but the arm solution, its next warm start)
+        self._wrist_pos, self._wrist_quat, self._tips = np.empty((S, 3)), np.empty((S, 4)), np.empty((S, 4, 3))
+        self._samples = [(self._wrist_pos[k:k + 1], self._wrist_quat[k:k + 1], self._tips[k:k + 1]) for k in range(S)]
+        self._k = S  # next sample; == substeps: exhausted
+        self._q_arm = np.empty((1, 7))  # the warm start: the previous tick's arm solution
         self.command = np.empty(23)
+        # the IK solutions are written straight into the command (arm 7, hand 16)
+        self._command_arm, self._command_hand = self.command[:7].reshape(1, 7), self.command[7:].reshape(1, 16)
+        self._pos_err, self._rot_err = np.empty(1), np.empty(1)
+        self._iterations, self._converged = np.empty(1, np.int32), np.empty(1, np.uint8)
+        self._reach = np.empty((1, 4))
+        self._arm_ik, self._hand_ik = self.arm._model.ik, self.hand._model.ik
         self.ik_not_converged = 0
 
     def reset(self, q_arm, wrist_pos, wrist_quat, tips_wrist) -> None:
@@ -53,8 +60,10 @@ class TaskSpaceStreamer:
         frame -> the 50 quintic samples of this step (consumed by ``tick``)."""
         smp = self.interp.step(np.concatenate([np.reshape(wrist_pos, 3), np.reshape(tips_wrist, 12)])[None],
                                np.reshape(wrist_quat, (1, 4)))
-        self._pos[...] = smp.positions.pos
-        self._quat[...] = smp.rotations.quat_wxyz
+        pos = smp.positions.pos[0]
+        self._wrist_pos[...] = pos[:, :3]
+        self._tips[...] = pos[:, 3:].reshape(self.substeps, 4, 3)
+        self._wrist_quat[...] = smp.rotations.quat_wxyz[0]
         self._k = 0
 
     @property
@@ -67,17 +76,12 @@ class TaskSpaceStreamer:
         step's samples are exhausted (the policy missed its deadline: the watchdog's case)."""
         if self._k >= self.substeps:
             return None
-        b, k = self._buf, self._k
-        b["pos"][0] = self._pos[0, k, :3]
-        b["quat"][0] = self._quat[0, k]
-        self.arm._model.ik(b["pos"], b["quat"], self._q_arm, self._settings, b["q"], b["pos_err"], b["rot_err"],
-                           b["iterations"], b["converged"])
-        if not b["converged"][0]:
+        pos, quat, tips = self._samples[self._k]
+        self._arm_ik(pos, quat, self._q_arm, self._settings, self._command_arm, self._pos_err, self._rot_err,
+                     self._iterations, self._converged)
+        if not self._converged[0]:
             self.ik_not_converged += 1
-        self._q_arm[...] = b["q"]
-        b["tips"][0] = self._pos[0, k, 3:].reshape(4, 3)
-        self.hand._model.ik(b["tips"], b["hand_q"], b["reach"])
-        self.command[:7] = b["q"][0]
-        self.command[7:] = b["hand_q"][0]
+        np.copyto(self._q_arm, self._command_arm)
+        self._hand_ik(tips, self._command_hand, self._reach)
         self._k += 1
         return self.command

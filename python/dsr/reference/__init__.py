@@ -6,3 +6,4 @@ from dsr.reference import residual  # noqa: F401
 from dsr.reference import quintic  # noqa: F401
 from dsr.reference import hand  # noqa: F401
 from dsr.reference import batched_kinematics  # noqa: F401
+from dsr.reference import safety_filter  # noqa: F401
