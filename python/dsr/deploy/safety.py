@@ -237,7 +237,7 @@ class SafetyLayer:
         if np.any(q0 < self.limits.q_min) or np.any(q0 > self.limits.q_max):
             log.warning("q0: outside the soft limits (inside the hard ones): soft limits widened to q0 there")
         if self._kernel_state is not None:
-            self._kernel_state.reset(self._model, q0)
+            self._kernel_state.reset(self._model, np.ascontiguousarray(q0))
         else:
             self._ref = initial_state(q0, self.limits.q_min, self.limits.q_max)
         self._hitting = {}
