@@ -282,28 +282,32 @@ class SafetyLayer:
                 self._hitting_cleared = True
         (log.info if first else log.debug)("safety: %s x%d %s", name, hits, detail)
 
-    def _hits(self, name: str, per_joint: np.ndarray) -> None:
-        """per_joint (n,): robots hitting ``name`` at each joint this tick."""
-        k = int(per_joint.sum())
-        if k:
-            joints = sorted({self._names[i] for i in np.flatnonzero(per_joint)})
-            self.count(name, k, f"({', '.join(joints[:6])}{'...' if len(joints) > 6 else ''})")
-        elif self._hitting is not None:
-            self._hitting[name] = False
-
     def _record(self, row_hits, joint_hits) -> None:
-        """Counters and log records of one tick's hit counts (the layout of dsr.reference.safety_filter.step)."""
+        """Counters and log records of one tick's hit counts (the layout of dsr.reference.safety_filter.step):
+        row_hits (2,) robots, joint_hits (7, n) robots per joint."""
         for e, name in enumerate(ROW_EVENTS):
             if row_hits[e]:
                 self.count(name, int(row_hits[e]))
+        totals = joint_hits.sum(axis=1).tolist()
         for e, name in enumerate(JOINT_EVENTS):
-            if name == "limit_violation":
-                if joint_hits[e].any():
+            if totals[e]:
+                if name == "limit_violation":
                     log.error("safety: emitted a command beyond a hard limit (a bug)")
-                    self._hits(name, joint_hits[e])
-            else:
-                self._hits(name, joint_hits[e])
+                self._count_joints(name, totals[e], joint_hits[e])
+            elif name != "limit_violation":  # its flag latches (it is only ever looked at when it fires)
+                self._hitting[name] = False
         self._hitting_cleared = any(self._hitting.get(k, False) for k in _CLEARED_EVENTS)
+
+    def _count_joints(self, name: str, hits: int, per_joint: np.ndarray) -> None:
+        """``count`` of ``hits`` joint-ticks, per_joint (n,) the robots hitting at each joint; the joints' names
+        are formatted only when the record is emitted."""
+        self.counters[name] += hits
+        level = logging.DEBUG if self._hitting.get(name, False) else logging.INFO
+        self._hitting[name] = True
+        if log.isEnabledFor(level):
+            joints = sorted({self._names[i] for i in np.flatnonzero(per_joint)})
+            log.log(level, "safety: %s x%d %s", name, hits,
+                    f"({', '.join(joints[:6])}{'...' if len(joints) > 6 else ''})")
 
     # -- the filter -----------------------------------------------------------------------------------------
     def step(self, q_cmd, stop=None) -> np.ndarray:
