@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['ArmIkSettings', 'ArmModel', 'BatchedKinematics', 'HandModel', 'RESIDUAL_DIM', 'REWARD_CONTACT_THRESHOLD', 'REWARD_TERM_COUNT', 'ResidualIntegrator', 'ResidualParams', 'RewardParams', 'RotationComposition', 'axis_angle_to_matrix', 'geodesic_angle', 'matrix_to_axis_angle', 'matrix_to_quat', 'matrix_to_rot6d', 'quat_slerp', 'quat_to_matrix', 'quintic_positions', 'quintic_rotations', 'rot6d_to_matrix', 'teacher_reward']
+__all__: list[str] = ['ArmIkSettings', 'ArmModel', 'BatchedKinematics', 'HandModel', 'RESIDUAL_DIM', 'REWARD_CONTACT_THRESHOLD', 'REWARD_TERM_COUNT', 'ResidualIntegrator', 'ResidualParams', 'RewardParams', 'RotationComposition', 'SafetyFilterModel', 'SafetyFilterState', 'axis_angle_to_matrix', 'geodesic_angle', 'matrix_to_axis_angle', 'matrix_to_quat', 'matrix_to_rot6d', 'quat_slerp', 'quat_to_matrix', 'quintic_positions', 'quintic_rotations', 'rot6d_to_matrix', 'safety_filter_step', 'teacher_reward']
 class RotationComposition:
     """
     How the wrist rotation residual dr composes with the reference R_ref.
@@ -322,6 +322,68 @@ class BatchedKinematics:
     @property
     def num_threads(self) -> int:
         ...
+class SafetyFilterModel:
+    """
+    Const model of the safety layer's jerk-limited tracking filter: soft limits (enforced), hard limits (checked
+    on every emitted command), the tracking gains and dt [s]. Limit arrays (n,) [rad, rad/s, rad/s^2, rad/s^3].
+    """
+    def __init__(self, q_min: numpy.ndarray, q_max: numpy.ndarray, v_max: numpy.ndarray, a_max: numpy.ndarray, j_max: numpy.ndarray, hard_q_min: numpy.ndarray, hard_q_max: numpy.ndarray, hard_v_max: numpy.ndarray, hard_a_max: numpy.ndarray, dt: typing.SupportsFloat | typing.SupportsIndex = 0.001, kq: typing.SupportsFloat | typing.SupportsIndex = 20.0, kv: typing.SupportsFloat | typing.SupportsIndex = 100.0, sqrt_acc_fraction: typing.SupportsFloat | typing.SupportsIndex = 0.5, stop_kv: typing.SupportsFloat | typing.SupportsIndex = 50.0, stop_fraction: typing.SupportsFloat | typing.SupportsIndex = 0.5, bisection_steps: typing.SupportsInt | typing.SupportsIndex = 6) -> None:
+        ...
+    @property
+    def dt(self) -> float:
+        ...
+    @property
+    def num_joints(self) -> int:
+        ...
+class SafetyFilterState:
+    """
+    Preallocated filter state of B robots (arrays (B, n), read-only views into it) and the last tick's hit counts:
+    row_hits (1, 2) [nonfinite_command, stop_ticks] robots; joint_hits (7, n) robots per joint of
+    [position_target_clipped, acceleration_limited, jerk_limited, velocity_braking, position_braking,
+    braking_conflict, limit_violation].
+    """
+    def __init__(self, model: SafetyFilterModel, batch: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    def reset(self, model: SafetyFilterModel, q0: numpy.ndarray) -> None:
+        """
+        At rest at q0 (B, n) [rad]; each row's position limits = the soft ones widened to include q0.
+        """
+    @property
+    def a(self) -> numpy.ndarray:
+        ...
+    @property
+    def ar_prev(self) -> numpy.ndarray:
+        ...
+    @property
+    def batch(self) -> int:
+        ...
+    @property
+    def joint_hits(self) -> numpy.ndarray:
+        ...
+    @property
+    def num_joints(self) -> int:
+        ...
+    @property
+    def q(self) -> numpy.ndarray:
+        ...
+    @property
+    def q_max(self) -> numpy.ndarray:
+        ...
+    @property
+    def q_min(self) -> numpy.ndarray:
+        ...
+    @property
+    def qd_prev(self) -> numpy.ndarray:
+        ...
+    @property
+    def row_hits(self) -> numpy.ndarray:
+        ...
+    @property
+    def v(self) -> numpy.ndarray:
+        ...
+    @property
+    def vr_prev(self) -> numpy.ndarray:
+        ...
 def axis_angle_to_matrix(rotvec: numpy.ndarray, out: numpy.ndarray) -> None:
     """
     rotvec (N, 3) -> out (N, 3, 3), exponential map.
@@ -361,6 +423,12 @@ def quintic_rotations(q0_wxyz: numpy.ndarray, w0: numpy.ndarray, q1_wxyz: numpy.
 def rot6d_to_matrix(rot6d: numpy.ndarray, out: numpy.ndarray) -> None:
     """
     rot6d (N, 6) -> out (N, 3, 3), Gram-Schmidt.
+    """
+def safety_filter_step(model: SafetyFilterModel, state: SafetyFilterState, q_cmd: typing.Any, stop: typing.Any, q_out: numpy.ndarray) -> int:
+    """
+    One 1 kHz tick: q_cmd (B, n) [rad] (or (n,) when B = 1; NaN/Inf allowed: that robot holds and stops; None:
+    hold), stop (B,) bool or None (smooth stop) -> q_out (B, n) the safe command. Returns the bitmask of this
+    tick's events (bit 0 nonfinite_command, 1 stop_ticks, 2 + k joint event k of state.joint_hits).
     """
 def teacher_reward(params: RewardParams, object_pos: numpy.ndarray, object_quat_wxyz: numpy.ndarray, ref_object_pos: numpy.ndarray, ref_object_quat_wxyz: numpy.ndarray, fingertip_pos: numpy.ndarray, ref_fingertip_pos: numpy.ndarray, wrist_pos: numpy.ndarray, wrist_quat_wxyz: numpy.ndarray, ref_wrist_pos: numpy.ndarray, ref_wrist_quat_wxyz: numpy.ndarray, palm_pos: numpy.ndarray, object_center: numpy.ndarray, object_radius: numpy.ndarray, contact: numpy.ndarray, hand_contact_forces: numpy.ndarray, arm_contact_forces: numpy.ndarray, joint_vel: numpy.ndarray, latch: numpy.ndarray, total: numpy.ndarray, terms: numpy.ndarray) -> None:
     """
