@@ -318,6 +318,15 @@ def _print_table(rows, log) -> str:
     return text
 
 
+def _policy_sim(checkpoint, sim: dict | None) -> dict | None:
+    """The sim overrides a shipped policy was trained (and is evaluated) with, so that kinematic retargeting is
+    scored in the same simulator settings (randomization on or off, the same per-section values)."""
+    import torch
+
+    trained = torch.load(checkpoint, map_location="cpu", weights_only=False)["dsr_config"].get("sim", {}) or {}
+    return {**trained, **(sim or {})} or None
+
+
 def run_demo(cfg: DemoConfig | None = None, log=print, **overrides) -> dict:
     """Runs the demo (see the module docstring); returns {"results": [...], "timings": {...}, "out": Path}.
     Raises dsr.assets.AssetError when the shipped prior is missing or a shipped file is corrupt."""
@@ -404,7 +413,8 @@ def run_demo(cfg: DemoConfig | None = None, log=print, **overrides) -> dict:
     for task in _bar(tasks, "kinematic retargeting", cfg.progress):
         refs = {"source": "bank", "bank": str(banks[task])}
         kr[task] = evaluate(task, "kinematic_retargeting", num_envs=cfg.num_envs, trials=cfg.trials, seeds=[cfg.seed],
-                            references=refs, profile=cfg.profile, progress=False, sim=sim)
+                            references=refs, profile=cfg.profile, progress=False,
+                            sim=_policy_sim(policies[task][1], sim) if task in policies else sim)
     stages.end(f"{sum(r.episodes for r in kr.values())} episodes")
 
     stages.start("policy")

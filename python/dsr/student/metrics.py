@@ -67,5 +67,7 @@ class AdaptationMonitor:
             mean = self.z_sum / self.samples
             var = float((self.z_sumsq / self.samples - mean ** 2).clamp_min(0).mean())
             out["z_mse"] = mse
-            out["z_rel"] = mse / var if var > 0 else float("nan")
+            # a constant z_dyna (randomization off) leaves only the sum-of-squares cancellation error in var
+            constant = var <= 1e-9 * float((mean ** 2).mean()) + 1e-30
+            out["z_rel"] = float("nan") if constant else mse / var
         return out
