@@ -37,12 +37,16 @@ from dsr.deploy.safety import SafetyLayer  # noqa: E402
 from dsr.deploy.streaming import TaskSpaceStreamer  # noqa: E402
 
 
-def latencies(fn, reps: int, warmup: int = 50) -> np.ndarray:
-    """Seconds of each of ``reps`` calls (after ``warmup``)."""
+def latencies(fn, reps: int, warmup: int = 50, before=None) -> np.ndarray:
+    """Seconds of each of ``reps`` calls (after ``warmup``); ``before()``, if given, runs untimed before each."""
     for _ in range(warmup):
+        if before is not None:
+            before()
         fn()
     out = np.empty(reps)
     for i in range(reps):
+        if before is not None:
+            before()
         t0 = time.perf_counter()
         fn()
         out[i] = time.perf_counter() - t0
@@ -66,8 +70,8 @@ def main(argv=None) -> dict:
     f_np = feat.numpy()
     results = {}
 
-    def record(name, fn, reps=args.reps):
-        t = latencies(fn, reps)
+    def record(name, fn, reps=args.reps, before=None):
+        t = latencies(fn, reps, before=before)
         results[name] = {"p50_us": float(np.median(t) * 1e6), "p99_us": float(np.percentile(t, 99) * 1e6)}
 
     record("baseline: numpy matmul (1,305)@(305,512)", lambda: f_np @ W)
@@ -113,15 +117,20 @@ def main(argv=None) -> dict:
     streamer = TaskSpaceStreamer(rt.arm, rt.hand)
     streamer.reset(q[:7], start["wrist_pos"], start["wrist_quat"], start["tips_wrist"])
 
-    def next_sample():
+    def refill():
+        # the 20 Hz policy step that hands the streamer its next 50 samples: on the policy's thread in a
+        # deployment, timed above as PolicyRuntime.step, so it is kept out of the 1 kHz tick's timing
         if streamer.remaining == 0:
             if rt.done:
                 rt.t = 0
             c = safety.q[0]
             streamer.push(*rt.step(c[:7], c[7:], c, pose))
+
+    def next_sample():
+        refill()
         return streamer.tick()
 
-    record("streaming: IK tick (arm DLS + hand)", next_sample, reps=args.reps * 5)
+    record("streaming: IK tick (arm DLS + hand)", streamer.tick, reps=args.reps * 5, before=refill)
     cmds = [next_sample().copy() for _ in range(500)]
     j = [0]
 
@@ -130,7 +139,8 @@ def main(argv=None) -> dict:
         j[0] += 1
 
     record("streaming: SafetyLayer.step", safe, reps=args.reps * 5)
-    record("streaming: full tick (IK + safety)", lambda: safety.step(next_sample()), reps=args.reps * 5)
+    record("streaming: full tick (IK + safety)", lambda: safety.step(streamer.tick()), reps=args.reps * 5,
+           before=refill)
 
     base = results["baseline: numpy matmul (1,305)@(305,512)"]["p50_us"]
     print(f"{'item':48s} {'p50 [us]':>10s} {'p99 [us]':>10s} {'p50 / baseline':>15s}")

@@ -105,7 +105,7 @@ def test_zero_policy_targets_are_the_reference():
 def test_rejected_outputs_hold_and_are_counted():
     ref = demo_ref(30)
     safety = SafetyLayer()
-    bad = [np.full(18, np.nan), np.full(18, np.inf), np.full(18, 50.0), np.zeros(17), np.zeros(18),
+    bad = [np.full(18, np.nan), np.full(18, np.inf), np.full(18, 5.0e3), np.zeros(17), np.zeros(18),
            np.full(18, 1.5)]
     rt = PolicyRuntime(ScriptedPolicy(bad), FixedReference(ref), safety=safety)
     q = rt.start(np.r_[0.55, 0, 0.03, 1.0, 0, 0, 0])["q"]
@@ -215,3 +215,32 @@ def test_watchdog_in_the_loop_stops_smoothly():
     for q in res.commands[1:]:
         chk.push(q[None], safety.effective_limits().q_min, safety.effective_limits().q_max)
     chk.assert_safe()
+
+
+def test_deploy_sim_references_are_at_the_policy_rate_and_the_env_comparison_runs_the_given_policy():
+    from dsr.deploy.commands import _env_success, episode_references
+    from dsr.deploy.policy import ZeroResidualPolicy
+    from dsr.rl.references import DataSampler
+
+    refs = episode_references("bowl", 2, seed=0)
+    from dsr.data.demos import make_task_demos
+
+    demos = make_task_demos("bowl", num=2, seed=0)
+    for r, d in zip(refs, demos):  # 30 fps demonstrations -> 20 Hz over the same duration, as DataSampler does
+        assert r.shape[0] == int(np.floor((d.num_frames - 1) / d.meta.fps * 20 + 1e-9)) + 1
+    assert DataSampler("bowl", 0.05).features[0].shape[1] == refs[0].shape[1] == 93
+    short = [r[:70] for r in refs]  # through the grasp and the lift
+    # the zero residual through the task-space residual pipeline is kinematic retargeting, episode for episode
+    ok0, err0 = _env_success("bowl", short, 0, ZeroResidualPolicy())
+    ok_kr, err_kr = _env_success("bowl", short, 0)
+    np.testing.assert_array_equal(ok0, ok_kr)
+    np.testing.assert_allclose(err0, err_kr, atol=1e-9)
+
+    class Raise(ZeroResidualPolicy):  # the wrist residual +z at full scale: the hand leaves the bowl behind
+        def act(self, obs):
+            u = np.zeros(self.num_actions)
+            u[2] = 1.0
+            return u
+
+    _, err_up = _env_success("bowl", short, 0, Raise())
+    assert np.abs(err_up - err_kr).max() > 0.005  # the given policy acts in the comparison

@@ -8,9 +8,11 @@ folder ``R``::
     dsr data augment --out R/data --seed S [--num-per-task K]
     dsr prior train  --data R/data --out R/prior --config P --methods mmfp --seed S
     dsr rl bank      --prior R/prior/mmfp/checkpoint.pt --task T --num M --seed S --out R/banks/T.npz     (per task)
-    dsr rl train     --task T --action task_residual --profile P --seed S --references bank
+    dsr rl train     --task T --action task_residual --profile P' --seed S --references bank
                      --bank R/banks/T.npz --out R/rl/T                                                  (per task)
     <the student command of the manifest>                                                        (per task, if any)
+
+P' is the profile's teacher profile (``PROFILES``: cpu -> cpu_nodr).
 
 The student's distillation is not part of this code base's fixed pipeline; its command string is taken from the
 existing manifest's student entries, with ``{teacher}`` (the new teacher run folder), ``{bank}``, ``{task}``,
@@ -26,10 +28,12 @@ from pathlib import Path
 
 __all__ = ["RetrainStep", "retrain_steps", "retrain", "PROFILES"]
 
-#: per profile: the prior config, the augmented trajectories per task (None: the data config's) and the bank size
-PROFILES = {"cpu": {"prior": "cpu", "augment": None, "bank": 1024},
-            "paper": {"prior": "paper", "augment": None, "bank": 1024},
-            "tiny": {"prior": "tiny", "augment": 4, "bank": 16}}
+#: per profile: the prior config, the augmented trajectories per task (None: the data config's), the bank size and
+#: the teacher's RL profile (cpu: ``cpu_nodr``, randomization off, as the shipped teachers: from scratch with Table 9
+#: randomization on, the cpu budget does not learn the bowl; docs/rl.md)
+PROFILES = {"cpu": {"prior": "cpu", "augment": None, "bank": 1024, "teacher": "cpu_nodr"},
+            "paper": {"prior": "paper", "augment": None, "bank": 1024, "teacher": "paper"},
+            "tiny": {"prior": "tiny", "augment": 4, "bank": 16, "teacher": "tiny"}}
 
 
 @dataclass
@@ -75,7 +79,7 @@ def retrain_steps(root, tasks, profile: str = "cpu", seed: int = 0, assets_root=
     for task in tasks:
         run = R / "rl" / task
         steps.append(RetrainStep("teacher", ["rl", "train", "--task", task, "--action", "task_residual", "--profile",
-                                             profile, "--seed", s, "--references", "bank", "--bank",
+                                             p["teacher"], "--seed", s, "--references", "bank", "--bank",
                                              str(R / "banks" / f"{task}.npz"), "--out", str(run)] + quiet, task,
                                  produces={"kind": "teacher", "path": str(run), "method": "task_residual"}))
     for task in tasks:

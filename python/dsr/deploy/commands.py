@@ -2,13 +2,13 @@
 
 References (offline): ``--bank PATH`` (a dsr.prior.bank .npz: row i is episode i's reference, its o0 the
 object's initial pose) or, by default, the task's shipped scripted demonstrations (dsr.data.demos:
-``make_task_demos(task, episodes, seed)``, one per episode, used at one frame per policy step as the training
-environment's tests do). The object starts at the reference's first object pose, the arm at q_home perturbed by
+``make_task_demos(task, episodes, seed)``, one per episode), both resampled to the policy rate as the training
+environment's reference samplers do (dsr.rl.references: a bank's first frame set to its o0). The object starts at the reference's first object pose, the arm at q_home perturbed by
 up to +/- ``--start-noise`` rad per joint, the hand at the hand IK of the reference's first fingertips perturbed
 by half that, so every episode begins with a move-to-start. Success: the task's criterion
 (dsr.tasks.success.SuccessTracker) at the episode's end. With ``--compare-env`` the same policy (zero residual:
-kinematic retargeting) runs in the training environment (DexEnv, no randomization) on the same references for
-the reference SR.
+kinematic retargeting) runs in the training environment (DexEnv, task-space residual actions, no randomization)
+on the same references for the reference SR.
 """
 from __future__ import annotations
 
@@ -21,42 +21,67 @@ import numpy as np
 __all__ = ["register", "deploy_sim", "episode_references"]
 
 
-def episode_references(task: str, episodes: int, seed: int, bank: str | None = None) -> list[np.ndarray]:
-    """``episodes`` (T, 93) references: the bank's first rows, or the task's demonstrations."""
+def episode_references(task: str, episodes: int, seed: int, bank: str | None = None,
+                       policy_dt: float = 0.05) -> list[np.ndarray]:
+    """``episodes`` (T, 93) references at the policy rate: the bank's first rows, or the task's demonstrations."""
     if bank:
-        from dsr.prior.bank import load_bank
+        from dsr.rl.references import BankSampler
 
-        feats = load_bank(bank)["features"]
+        feats = BankSampler(bank, policy_dt).features
         if feats.shape[0] < episodes:
             raise ValueError(f"--bank: {bank} has {feats.shape[0]} references, --episodes asks for {episodes}")
         return [np.asarray(f, dtype=np.float64) for f in feats[:episodes]]
     from dsr.data.demos import TASK_NAMES, make_task_demos
     from dsr.data.features import to_features
+    from dsr.data.poses import resample_trajectory
 
     if task not in TASK_NAMES:
         raise ValueError(f"--task: expected one of {TASK_NAMES}, got {task!r}")
-    return [to_features(tr) for tr in make_task_demos(task, num=episodes, seed=seed)]
+    return [to_features(resample_trajectory(tr, fps=1.0 / policy_dt))
+            for tr in make_task_demos(task, num=episodes, seed=seed)]
 
 
-def _env_success(task: str, refs: list, seed: int) -> np.ndarray:
-    """Success of kinematic retargeting (= the zero residual) in the training environment, per reference."""
+def _env_success(task: str, refs: list, seed: int, policy=None) -> np.ndarray:
+    """Success per reference of the same deployable policy in the training environment (task-space residual
+    actions, no randomization; ``policy`` None: the zero residual = kinematic retargeting). The policy sees only
+    the deployable inputs (dsr.deploy.policy.DEPLOY_INPUTS), one instance at a time, as on the robot; its output
+    goes through the runtime's own check (finite, |u| <= max_abs_output, then clipped to [-1, 1])."""
+    from dsr.deploy.runtime import PolicyRuntime
     from dsr.sim.config import load_sim_config
     from dsr.sim.env import DexEnv
 
-    cfg = load_sim_config(task=task, num_envs=len(refs), seed=seed, action={"representation": "kinematic_retargeting"},
+    rep = "kinematic_retargeting" if policy is None else "task_residual"
+    cfg = load_sim_config(task=task, num_envs=len(refs), seed=seed, action={"representation": rep},
                           randomization={"enabled": False})
     env = DexEnv(cfg, refs)
-    ok = np.zeros(len(refs), dtype=bool)
-    finished = np.zeros(len(refs), dtype=bool)
+    n = len(refs)
+    ok = np.zeros(n, dtype=bool)
+    finished = np.zeros(n, dtype=bool)
+    err_sum, steps = np.zeros(n), np.zeros(n)
+    obj = env.layout.object_qpos_adr
+    limit = PolicyRuntime.MAX_ABS_OUTPUT
+    if policy is not None:
+        policy.reset()
     for _ in range(int(env.episode_length().max())):
-        _, _, done, info = env.step(None)
+        actions = None
+        if policy is not None:
+            o = env.observe(history=True)
+            pose = env.backend.qpos()[:, obj]
+            actions = np.zeros((n, env.num_actions))
+            for i in range(n):  # the deployable policy's single-robot interface (a comparison tool, not a hot path)
+                u = policy.act({"p_arm": o["p_arm"][i], "p_hand": o["p_hand"][i], "tau_hat": o["tau_hat"][i],
+                                "H_full": o["H_full"][i], "object_pose": pose[i]})
+                actions[i] = np.clip(u, -1.0, 1.0) if np.all(np.isfinite(u)) and np.abs(u).max() <= limit else 0.0
+        _, _, done, info = env.step(actions)
+        err_sum += np.where(finished, 0.0, info["object_pos_err"])
+        steps += ~finished
         first = done & ~finished
         ok[first] = info["success"][first]
         finished |= done
         if finished.all():
             break
     env.close()
-    return ok
+    return ok, err_sum / np.maximum(steps, 1)
 
 
 def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 0, bank: str | None = None,
@@ -145,7 +170,7 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
            "success": success, "limit_hits": totals, "episodes_detail": results,
            "wall_s": round(time.perf_counter() - t_all, 2)}
     if compare_env:
-        ok_env = _env_success(task, refs, seed)
+        ok_env, _ = _env_success(task, refs, seed, None if policy == "zero" else pol)
         out["env_success_rate"] = float(ok_env.mean())
         out["env_success"] = ok_env.tolist()
     return out

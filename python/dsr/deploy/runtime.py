@@ -97,12 +97,17 @@ class PolicyRuntime:
         history: K = 30; dt: the policy period [s].
         safety: optional SafetyLayer, where rejected and clamped outputs are counted too.
         max_abs_output: a finite output with |u| <= this is saturated to [-1, 1] (as the training environment
-            clips it) and counted; a larger one is rejected (a policy that far off its training range).
+            clips it) and counted; a larger one is rejected (a policy that far off its training range);
+            None: MAX_ABS_OUTPUT.
     """
+
+    #: a trained PPO actor's raw mean saturates well past +/-1 (the shipped bowl student: |u| = 5.5 at its first
+    #: step), which the training environment clips; only a far larger output means a broken policy or export
+    MAX_ABS_OUTPUT = 1.0e3
 
     def __init__(self, policy: DeployablePolicy, provider: ReferenceProvider, arm: ArmKinematics | None = None,
                  hand: HandKinematics | None = None, action: ActionConfig | None = None, history: int = 30,
-                 dt: float = 0.05, safety=None, desc=None, max_abs_output: float = 5.0):
+                 dt: float = 0.05, safety=None, desc=None, max_abs_output: float | None = None):
         from dsr.robot.description import load_description
 
         desc = load_description() if desc is None else desc
@@ -116,6 +121,7 @@ class PolicyRuntime:
             raise ValueError(f"action.representation: {self.action_cfg.representation!r} is not streamed in task "
                              f"space; deploy supports {TASK_SPACE_REPRESENTATIONS}")
         self.dt, self.history_len, self.safety = float(dt), int(history), safety
+        max_abs_output = self.MAX_ABS_OUTPUT if max_abs_output is None else max_abs_output
         if not max_abs_output >= 1.0:
             raise ValueError(f"max_abs_output: expected >= 1, got {max_abs_output}")
         self.max_abs_output = float(max_abs_output)
