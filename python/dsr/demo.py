@@ -35,7 +35,7 @@ __all__ = ["DemoConfig", "run_demo", "reference_playback_frames", "render_side_b
 class DemoConfig:
     out: str = "runs/demo"
     seed: int = 0
-    num_envs: int = 16
+    num_envs: int = 100  #: per task; at 16 a cell moves by +-10 % between seeds (bowl: 18.8 % vs 1.0 % at 100)
     tasks: tuple = ()  #: empty: every task
     trials: int = 1  #: episodes per environment and method
     profile: str = "cpu"  #: the RL/sim profile of the kinematic-retargeting baseline

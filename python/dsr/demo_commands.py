@@ -47,7 +47,7 @@ def register(sub) -> None:
                                     "results table, videos, plots")
     d.add_argument("--out", default="runs/demo", help="run folder (default runs/demo)")
     d.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    d.add_argument("--num-envs", type=int, default=16, help="environments (initial object poses) per task (default 16)")
+    d.add_argument("--num-envs", type=int, default=100, help="environments (initial object poses) per task (default 100)")
     d.add_argument("--tasks", nargs="+", choices=TASK_NAMES, default=None, help="tasks (default: all five)")
     d.add_argument("--trials", type=int, default=1, help="episodes per environment and method (default 1)")
     d.add_argument("--policy", choices=("auto", "teacher", "student"), default="auto",
