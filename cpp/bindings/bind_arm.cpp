@@ -105,14 +105,7 @@ void bind_arm(py::module_& m) {
           [](const ArmModel& self, const py::array& target_pos, const py::array& target_quat, const py::array& q_init,
              const ArmIkSettings& settings, py::array& q, py::array& pos_err, py::array& rot_err,
              py::array& iterations, py::array& converged) {
-            if (settings.max_iterations < 0) throw py::value_error("settings.max_iterations: must be >= 0");
-            if (!(settings.damping >= 0.0) || !(settings.error_damping >= 0.0) || !(settings.max_step > 0.0) ||
-                !(settings.tol_position > 0.0) || !(settings.tol_rotation > 0.0)) {
-              throw py::value_error("settings: damping, error_damping must be >= 0; max_step, tolerances > 0");
-            }
-            if (settings.damping == 0.0 && settings.error_damping == 0.0) {
-              throw py::value_error("settings: damping and error_damping cannot both be 0 (singular systems)");
-            }
+            check_ik_settings(settings);
             py::ssize_t n = -1;
             const double* pp = input(target_pos, "target_pos", {kBatch, 3}, n);
             const double* pquat = input(target_quat, "target_quat", {kBatch, 4}, n);

@@ -18,17 +18,6 @@ namespace {
 constexpr int kF = HandModel::kNumFingers;
 constexpr int kJ = HandModel::kNumJoints;
 
-void check_ik_settings(const ArmIkSettings& settings) {
-  if (settings.max_iterations < 0) throw py::value_error("settings.max_iterations: must be >= 0");
-  if (!(settings.damping >= 0.0) || !(settings.error_damping >= 0.0) || !(settings.max_step > 0.0) ||
-      !(settings.tol_position > 0.0) || !(settings.tol_rotation > 0.0)) {
-    throw py::value_error("settings: damping, error_damping must be >= 0; max_step, tolerances > 0");
-  }
-  if (settings.damping == 0.0 && settings.error_damping == 0.0) {
-    throw py::value_error("settings: damping and error_damping cannot both be 0 (singular systems)");
-  }
-}
-
 /// int64 actuator columns (count,), each in [0, nu).
 void read_columns(const py::array& cols, const char* name, int count, py::ssize_t nu, std::int64_t* out) {
   if (!py::isinstance<py::array_t<std::int64_t>>(cols) || !cols.dtype().is(py::dtype::of<std::int64_t>())) {

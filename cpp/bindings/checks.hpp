@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include "dsr/arm_kinematics.hpp"
+
 namespace dsr::bindings {
 
 namespace py = pybind11;
@@ -118,6 +120,18 @@ inline void check_nonzero_quaternions(const double* q, py::ssize_t count, const 
 }
 
 /// Outputs must not overlap inputs (kernels read inputs while writing outputs).
+/// Raises ValueError for IK settings the solver cannot run with (negative counts, damping, tolerances).
+inline void check_ik_settings(const ArmIkSettings& settings) {
+  if (settings.max_iterations < 0) throw py::value_error("settings.max_iterations: must be >= 0");
+  if (!(settings.damping >= 0.0) || !(settings.error_damping >= 0.0) || !(settings.max_step > 0.0) ||
+      !(settings.tol_position > 0.0) || !(settings.tol_rotation > 0.0)) {
+    throw py::value_error("settings: damping, error_damping must be >= 0; max_step, tolerances > 0");
+  }
+  if (settings.damping == 0.0 && settings.error_damping == 0.0) {
+    throw py::value_error("settings: damping and error_damping cannot both be 0 (singular systems)");
+  }
+}
+
 inline void check_no_alias(const py::array& in, const char* in_name, const py::array& out, const char* out_name) {
   const char* a0 = static_cast<const char*>(in.data());
   const char* a1 = a0 + in.nbytes();

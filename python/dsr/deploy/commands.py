@@ -6,9 +6,9 @@ object's initial pose) or, by default, the task's shipped scripted demonstration
 environment's reference samplers do (dsr.rl.references: a bank's first frame set to its o0). The object starts at the reference's first object pose, the arm at q_home perturbed by
 up to +/- ``--start-noise`` rad per joint, the hand at the hand IK of the reference's first fingertips perturbed
 by half that, so every episode begins with a move-to-start. Success: the task's criterion
-(dsr.tasks.success.SuccessTracker) at the episode's end. With ``--compare-env`` the same policy (zero residual:
-kinematic retargeting) runs in the training environment (DexEnv, task-space residual actions, no randomization)
-on the same references for the reference SR.
+(dsr.tasks.success.SuccessTracker) at the episode's end. With ``--compare-env`` the same policy (``zero``:
+kinematic retargeting) runs in the training environment (DexEnv, no randomization) on the same references, through
+the same deployable inputs, for the reference SR.
 """
 from __future__ import annotations
 
@@ -45,8 +45,9 @@ def _env_success(task: str, refs: list, seed: int, policy=None) -> np.ndarray:
     """Success per reference of the same deployable policy in the training environment (task-space residual
     actions, no randomization; ``policy`` None: the zero residual = kinematic retargeting). The policy sees only
     the deployable inputs (dsr.deploy.policy.DEPLOY_INPUTS), one instance at a time, as on the robot; its output
-    goes through the runtime's own check (finite, |u| <= max_abs_output, then clipped to [-1, 1])."""
-    from dsr.deploy.runtime import PolicyRuntime
+    goes through the runtime's own check (dsr.deploy.runtime.output_problem; a rejected output acts as zero),
+    then is clipped to [-1, 1]."""
+    from dsr.deploy.runtime import PolicyRuntime, output_problem
     from dsr.sim.config import load_sim_config
     from dsr.sim.env import DexEnv
 
@@ -71,7 +72,8 @@ def _env_success(task: str, refs: list, seed: int, policy=None) -> np.ndarray:
             for i in range(n):  # the deployable policy's single-robot interface (a comparison tool, not a hot path)
                 u = policy.act({"p_arm": o["p_arm"][i], "p_hand": o["p_hand"][i], "tau_hat": o["tau_hat"][i],
                                 "H_full": o["H_full"][i], "object_pose": pose[i]})
-                actions[i] = np.clip(u, -1.0, 1.0) if np.all(np.isfinite(u)) and np.abs(u).max() <= limit else 0.0
+                u = np.asarray(u, dtype=np.float64)
+                actions[i] = 0.0 if output_problem(u, env.num_actions, limit) else np.clip(u, -1.0, 1.0)
         _, _, done, info = env.step(actions)
         err_sum += np.where(finished, 0.0, info["object_pos_err"])
         steps += ~finished

@@ -28,11 +28,23 @@ from dsr.sim.observations import proprioception_blocks
 from dsr.sim.reference import ReferenceBank
 
 __all__ = ["ReferenceProvider", "FixedReference", "PriorReference", "PolicyRuntime", "TASK_SPACE_REPRESENTATIONS",
-           "pose_to_matrix"]
+           "pose_to_matrix", "output_problem"]
 
 log = logging.getLogger("dsr.deploy.runtime")
 
 TASK_SPACE_REPRESENTATIONS = ("task_residual", "task_absolute", "kinematic_retargeting")
+
+
+def output_problem(u: np.ndarray, num_actions: int, max_abs_output: float) -> str | None:
+    """Why a policy output u must be rejected (wrong shape, non-finite, |u| > max_abs_output), or None: then it
+    is used, saturated to [-1, 1] as the training environment does."""
+    if u.shape != (num_actions,):
+        return f"shape {u.shape}, expected ({num_actions},)"
+    if not np.all(np.isfinite(u)):
+        return "non-finite output"
+    if np.any(np.abs(u) > max_abs_output):
+        return f"output far outside [-1, 1] (max |u| = {np.max(np.abs(u)):.3g} > {max_abs_output})"
+    return None
 
 
 def pose_to_matrix(pose) -> np.ndarray:
@@ -196,14 +208,8 @@ class PolicyRuntime:
         then holds the last safe command and stops smoothly; the reference time does not advance."""
         obs = self.observe(q_arm, q_hand, joint_target, object_pose)
         u = np.asarray(self.policy.act(obs), dtype=np.float64)
-        reason = None
-        if u.shape != (self.action.dim,):
-            reason = f"shape {u.shape}, expected ({self.action.dim},)"
-        elif not np.all(np.isfinite(u)):
-            reason = "non-finite output"
-        elif np.any(np.abs(u) > self.max_abs_output):
-            reason = f"output far outside [-1, 1] (max |u| = {np.max(np.abs(u)):.3g} > {self.max_abs_output})"
-        elif np.any(np.abs(u) > 1.0):
+        reason = output_problem(u, self.action.dim, self.max_abs_output)
+        if reason is None and np.any(np.abs(u) > 1.0):
             # saturated like in training (the environment clips actions to [-1, 1]; a Gaussian policy's mean may
             # exceed 1): clamped below, and counted
             self.clamped += 1
