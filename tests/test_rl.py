@@ -162,9 +162,12 @@ def test_eval_harness_counts_trials_and_writes_table(tmp_path):
                  progress=False, sim={"randomization": {"enabled": False}})
     assert r.episodes == 3 * 2 * 2 and 0.0 <= r.sr <= 1.0 and len(r.sr_per_seed) == 2
     assert np.isfinite(r.ote_m) and r.ote_m > 0 and np.isfinite(r.ooe_deg)
+    assert list(r.conditions) == ["pos", "angle", "upright", "region", "rest"]  # the bowl's criterion
+    assert all(0.0 <= v <= 1.0 for v in r.conditions.values()) and r.sr <= min(r.conditions.values())
     (tmp_path / "r.json").write_text(json.dumps([r.to_json()]))
     md = write_tables(load_results([tmp_path / "r.json"]), tmp_path / "t.md", tmp_path / "t.csv")
     assert "Kinematic retargeting" in md and "bowl SR (%)" in md
+    assert "| method | pos | angle | upright | region | rest |" in md
     assert (tmp_path / "t.csv").read_text().splitlines()[1].startswith("bowl,kinematic_retargeting")
 
 

@@ -8,6 +8,7 @@ come from this config, and the episode lasts the task's ``episode_s``.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -63,7 +64,9 @@ class ReferenceConfig:
       the scripted demonstrations generated in memory) -- no prior needed (tests, kinematic baselines).
     The object is placed at exactly the reference's first object pose o0. ``anchor`` (prior references, bank and
     prior sources): the object rests at o0 until the hand arrives and the rest of the sample is moved rigidly
-    onto it (dsr.rl.references.anchor_to_rest).
+    onto it (dsr.rl.references.anchor_to_rest). Also for prior references: ``smooth_s`` [s], the standard
+    deviation of a Gaussian low-pass along time (0 = off), and ``screen``, keep only references that meet the
+    task's success criterion on their own (dsr.rl.reference_filters).
     """
     source: str = "bank"
     bank: str = ""
@@ -71,6 +74,8 @@ class ReferenceConfig:
     bank_size: int = 1024
     data: str = ""
     anchor: bool = False
+    smooth_s: float = 0.0
+    screen: bool = False
 
 
 @dataclass
@@ -163,6 +168,11 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
         bad("references.source", f"one of {list(REFERENCE_SOURCES)}", r.source)
     if not isinstance(r.anchor, bool):
         bad("references.anchor", "true or false", r.anchor)
+    if not isinstance(r.screen, bool):
+        bad("references.screen", "true or false", r.screen)
+    number = isinstance(r.smooth_s, (int, float)) and not isinstance(r.smooth_s, bool)
+    if not (number and math.isfinite(r.smooth_s) and 0 <= r.smooth_s <= 1.0):
+        bad("references.smooth_s", "a number in [0, 1] [s]", r.smooth_s)
     if r.bank_size < 1:
         bad("references.bank_size", ">= 1", r.bank_size)
     if r.source == "prior" and not r.prior_checkpoint:

@@ -47,6 +47,8 @@ class EvalResult:
     stage: str = ""  #: "teacher", "student", or "" (no policy)
     ablation: str = ""  #: "full", "no_contact", "no_dynamics" (policies)
     adaptation: dict = field(default_factory=dict)  #: a student's dsr.student.metrics summary
+    #: the fraction of episodes that met each condition of the task's criterion (dsr.tasks.success) at their end
+    conditions: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -76,12 +78,14 @@ def load_policy(checkpoint, vec_env, device: str = "cpu"):
 
 def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None, monitor=None) -> dict:
     """Runs every instance for ``trials`` episodes (extra episodes are discarded); returns per-episode arrays
-    success (E,), ote (E,) m, ooe (E,) rad, and the env steps taken. ``monitor(obs)``, if given, sees every
+    success (E,), ote (E,) m, ooe (E,) rad, conditions ({name: (E,) bool}, each condition of the task's criterion at
+    the episode's end, where the env reports them), and the env steps taken. ``monitor(obs)``, if given, sees every
     step's observation before the policy acts (e.g. dsr.student.metrics.AdaptationMonitor)."""
     n = env.num_envs
     count = np.zeros(n, dtype=np.int64)
     pos_sum, rot_sum, steps = np.zeros(n), np.zeros(n), np.zeros(n)
     success, ote, ooe = [], [], []
+    conditions: dict[str, list] = {}
     diverged = 0
     obs = vec_env.get_observations()
     limit = max_steps or trials * int(env.episode_length().max()) * 3
@@ -107,12 +111,14 @@ def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None
             if info["diverged"][i]:
                 continue  # a diverged episode is not scored (counted in ``diverged``), the instance runs another
             success.append(bool(info["success"][i]))
+            for name, held in info.get("conditions", {}).items():
+                conditions.setdefault(name, []).append(bool(held[i]))
             ote.append(pos_sum[i] / max(steps[i], 1))
             ooe.append(rot_sum[i] / max(steps[i], 1))
             count[i] += 1
         pos_sum[done], rot_sum[done], steps[done] = 0.0, 0.0, 0.0
     return {"success": np.array(success), "ote": np.array(ote), "ooe": np.array(ooe), "steps": taken * n,
-            "diverged": diverged}
+            "diverged": diverged, "conditions": {k: np.array(v) for k, v in conditions.items()}}
 
 
 def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trials: int = 10, seeds=range(10),
@@ -141,6 +147,7 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
         base = rl_config_to_dict(load_rl_config(profile, task=task, action=method, references=references))
     seeds = list(seeds)
     res = {"success": [], "ote": [], "ooe": []}
+    conditions: dict[str, list] = {}
     per_seed, diverged, steps = [], 0, 0
     t0 = time.perf_counter()
     bar = None
@@ -162,6 +169,8 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
         env.close()
         for k in res:
             res[k].append(out[k])
+        for name, held in out["conditions"].items():
+            conditions.setdefault(name, []).append(held)
         per_seed.append(float(out["success"].mean()))
         diverged += out["diverged"]
         steps += out["steps"]
@@ -176,7 +185,8 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
                       num_envs=num_envs, trials=trials, seeds=[int(s) for s in seeds], sr_per_seed=per_seed,
                       checkpoint=str(checkpoint or ""), diverged=diverged, wall_s=time.perf_counter() - t0,
                       env_steps=steps, label=label or _default_label(cfg.action, stage, ablation),
-                      stage=stage, ablation=ablation, adaptation=monitor.summary() if monitor is not None else {})
+                      stage=stage, ablation=ablation, adaptation=monitor.summary() if monitor is not None else {},
+                      conditions={k: float(np.concatenate(v).mean()) for k, v in conditions.items()})
 
 
 def _eval_sim_overrides(base: dict, sim: dict | None) -> dict:
@@ -233,6 +243,7 @@ def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "
     any_r = results[0]
     lines += ["", f"{any_r.num_envs} environments x {any_r.trials} trials x {len(any_r.seeds)} seeds per cell "
               f"({any_r.episodes} episodes); OTE/OOE averaged over each episode, then over episodes."]
+    lines += _conditions_tables(results, tasks, labels)
     md = "\n".join(lines) + "\n"
     atomic_write_text(out_md, md)
     if out_csv is not None:
@@ -245,6 +256,23 @@ def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "
             rows.append(",".join(f"{d[c]:.6g}" if isinstance(d[c], float) else str(d[c]) for c in cols))
         atomic_write_text(out_csv, "\n".join(rows) + "\n")
     return md
+
+
+def _conditions_tables(results: list[EvalResult], tasks: list, labels: list) -> list[str]:
+    """Markdown lines: per task, the % of episodes that met each condition of its criterion, by method (what
+    a zero SR is made of)."""
+    lines = []
+    for t in tasks:
+        rows = [(m, r) for m in labels for r in results if r.task == t and r.label == m and r.conditions]
+        if not rows:
+            continue
+        names = list(rows[0][1].conditions)
+        lines += ["", f"Success conditions met at the episode's end, {t} (% of episodes; docs/tasks.md):", "",
+                  "| method | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+        for m, r in rows:
+            lines.append(f"| {METHOD_NAMES.get(m, m)} | "
+                         + " | ".join(f"{100 * r.conditions.get(k, float('nan')):.1f}" for k in names) + " |")
+    return lines
 
 
 ABLATION_ORDER = ("full", "no_contact", "no_dynamics")

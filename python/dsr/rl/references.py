@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["to_policy_rate", "BankSampler", "PriorSampler", "DataSampler", "make_reference_sampler",
+__all__ = ["to_policy_rate", "ReferenceRefiner", "BankSampler", "PriorSampler", "DataSampler", "make_reference_sampler",
            "generate_task_bank", "initial_o0", "anchor_to_rest", "task_object_radius"]
 
 
@@ -126,18 +126,47 @@ def anchor_to_rest(features: np.ndarray, object_radius: float, margin: float = 0
     return x
 
 
-class BankSampler:
-    """Uniform draws from a bank file (``dsr.prior.bank.load_bank``), resampled to the policy rate once."""
+class ReferenceRefiner:
+    """The post-processing of prior references (dsr.rl.reference_filters), in order: the Gaussian low-pass
+    (``smooth_s`` [s], 0 = off), the first object pose set to o0, the re-anchoring (``anchor_radius``, None =
+    off) and the screen against the task's own success criterion (``screen_task``, None = off)."""
 
-    def __init__(self, bank_path, policy_dt: float, anchor_radius: float | None = None):
+    def __init__(self, policy_dt: float, smooth_s: float = 0.0, anchor_radius: float | None = None,
+                 screen_task: str | None = None):
+        self.policy_dt, self.smooth_s = policy_dt, smooth_s
+        self.anchor_radius, self.screen_task = anchor_radius, screen_task
+
+    def __call__(self, features: np.ndarray, o0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M, T, 93) references at the policy rate and their rest poses o0 (M, 9) -> (refined (M, T, 93),
+        kept (M,) bool: the ones that pass the screen, all True without one)."""
+        from dsr.rl.reference_filters import screen_references, smooth_references
+
+        x = smooth_references(features, self.smooth_s, self.policy_dt) if self.smooth_s > 0 else features
+        x = _start_at_o0(x, o0)
+        if self.anchor_radius is not None:
+            x = anchor_to_rest(x, self.anchor_radius)
+        if self.screen_task is None:
+            return x, np.ones(x.shape[0], dtype=bool)
+        return x, screen_references(x, self.screen_task, self.policy_dt)["ok"]
+
+
+class BankSampler:
+    """Uniform draws from a bank file (``dsr.prior.bank.load_bank``), resampled to the policy rate and refined
+    (:class:`ReferenceRefiner`) once; a screened bank keeps only the references that pass."""
+
+    def __init__(self, bank_path, policy_dt: float, anchor_radius: float | None = None,
+                 refiner: ReferenceRefiner | None = None):
         from dsr.prior.bank import load_bank
 
         bank = load_bank(bank_path)
         self.path = str(bank_path)
-        self.o0 = bank["o0"]
-        self.features = _start_at_o0(to_policy_rate(bank["features"], float(bank["fps"]), policy_dt), self.o0)
-        if anchor_radius is not None:
-            self.features = anchor_to_rest(self.features, anchor_radius)
+        refiner = refiner or ReferenceRefiner(policy_dt, anchor_radius=anchor_radius)
+        x, kept = refiner(to_policy_rate(bank["features"], float(bank["fps"]), policy_dt), bank["o0"])
+        if not kept.any():
+            raise ValueError(f"references.screen: none of the {kept.size} references of {bank_path} meets the "
+                             f"{refiner.screen_task} success criterion on its own")
+        self.kept_fraction = float(kept.mean())
+        self.o0, self.features = bank["o0"][kept], x[kept]
 
     def __len__(self) -> int:
         return self.features.shape[0]
@@ -147,10 +176,14 @@ class BankSampler:
 
 
 class PriorSampler:
-    """Batched prior queries for fresh initial poses of the reset instances."""
+    """Batched prior queries for fresh initial poses of the reset instances. With a screening refiner, the
+    instances whose sample fails are queried again (fresh poses), up to ``max_rounds`` times; any still failing
+    then take a passing sample of the same batch, or, when none passed, keep their own (counted in
+    ``unscreened``)."""
 
     def __init__(self, checkpoint, task: str, policy_dt: float, device: str = "cpu",
-                 anchor_radius: float | None = None):
+                 anchor_radius: float | None = None, refiner: ReferenceRefiner | None = None,
+                 max_rounds: int = 4):
         from dsr.prior.api import Prior
 
         self.prior = Prior.load(checkpoint, device=device)
@@ -158,15 +191,34 @@ class PriorSampler:
         self.text = next((t for t, n in names.items() if n == task), None)
         if self.text is None:
             raise ValueError(f"task: {task!r} is not a training task of {checkpoint} ({sorted(names.values())})")
-        self.task, self.policy_dt, self.anchor_radius = task, policy_dt, anchor_radius
+        self.task, self.policy_dt, self.max_rounds = task, policy_dt, max_rounds
+        self.refiner = refiner or ReferenceRefiner(policy_dt, anchor_radius=anchor_radius)
         self._calls = 0
+        self.unscreened = 0
 
-    def __call__(self, env_ids, rng: np.random.Generator) -> np.ndarray:
-        o0 = initial_o0(self.task, rng, np.asarray(env_ids).size)
+    def _draw(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        o0 = initial_o0(self.task, rng, n)
         self._calls += 1
         x = self.prior.sample(self.text, o0, seed=int(rng.integers(2**31)))
-        x = _start_at_o0(to_policy_rate(x, self.prior.fps(self.text), self.policy_dt), o0)
-        return x if self.anchor_radius is None else anchor_to_rest(x, self.anchor_radius)
+        return self.refiner(to_policy_rate(x, self.prior.fps(self.text), self.policy_dt), o0)
+
+    def __call__(self, env_ids, rng: np.random.Generator) -> np.ndarray:
+        x, kept = self._draw(np.asarray(env_ids).size, rng)
+        for _ in range(self.max_rounds):
+            if kept.all():
+                break
+            redo = np.flatnonzero(~kept)
+            x_new, kept_new = self._draw(redo.size, rng)
+            if x_new.shape[1] != x.shape[1]:
+                break
+            x[redo], kept[redo] = x_new, kept_new
+        if not kept.all():
+            bad = np.flatnonzero(~kept)
+            if kept.any():
+                x[bad] = x[rng.choice(np.flatnonzero(kept), size=bad.size)]
+            else:
+                self.unscreened += bad.size
+        return x
 
 
 class DataSampler:
@@ -205,15 +257,17 @@ def make_reference_sampler(cfg, run_dir: Path | None = None, policy_dt: float = 
     r = cfg.references
     if r.source == "data":
         return DataSampler(cfg.task, policy_dt, r.data or None, seed=cfg.seed)
-    radius = task_object_radius(cfg.task) if r.anchor else None
+    refiner = ReferenceRefiner(policy_dt, smooth_s=r.smooth_s,
+                               anchor_radius=task_object_radius(cfg.task) if r.anchor else None,
+                               screen_task=cfg.task if r.screen else None)
     if r.source == "prior":
-        return PriorSampler(r.prior_checkpoint, cfg.task, policy_dt, device=cfg.device, anchor_radius=radius)
+        return PriorSampler(r.prior_checkpoint, cfg.task, policy_dt, device=cfg.device, refiner=refiner)
     path = Path(r.bank) if r.bank else Path(run_dir or ".") / f"bank_{cfg.task}.npz"
     if not path.is_file():
         if r.bank:
             raise FileNotFoundError(f"references.bank: no such file {path}")
         generate_task_bank(r.prior_checkpoint, path, cfg.task, r.bank_size, seed=cfg.seed, device=cfg.device)
-    return BankSampler(path, policy_dt, anchor_radius=radius)
+    return BankSampler(path, policy_dt, refiner=refiner)
 
 
 def task_object_radius(task: str) -> float:

@@ -257,7 +257,8 @@ class DexEnv:
         time_outs, terminated, success (at the instances' termination, else False), diverged (N,) bool,
         num_diverged, warnings, reward_terms (N, 6), episode_return (of the done ones, else 0), object_pos_err (m)
         and object_rot_err (rad; symmetric objects: the symmetry axes' angle) against the reference frame of this
-        step (N,) (NaN for diverged instances).
+        step (N,) (NaN for diverged instances), and conditions: each condition of the task's criterion (N,) bool
+        (dsr.tasks.success), at the steps where some instance is done and the task's criterion is in use, else {}.
         """
         n = self.num_envs
         actions = np.zeros((n, 0)) if self.num_actions == 0 and actions is None else actions
@@ -300,6 +301,7 @@ class DexEnv:
         obj_vel = np.where(bad[:, None], 0.0, st["obj_vel"])
         self.success_tracker.update(st["obj_pos"], st["obj_quat"], obj_vel[:, :3], obj_vel[:, 3:])
         success = np.zeros(n, dtype=bool)
+        conditions = {}
         if done.any():
             last = self.refs.length - 1
             rows = np.arange(n)
@@ -307,7 +309,9 @@ class DexEnv:
             if self.success_fn is not None:
                 ok = self.success_fn(st["obj_pos"], st["obj_quat"], ref_pos, ref_quat)
             else:
-                ok = self.success_tracker.evaluate(st["obj_pos"], st["obj_quat"], obj_vel[:, :3], ref_pos, ref_quat)
+                conditions = self.success_tracker.conditions(st["obj_pos"], st["obj_quat"], obj_vel[:, :3], ref_pos,
+                                                             ref_quat)
+                ok = np.logical_and.reduce(list(conditions.values()))
             success = np.asarray(ok, dtype=bool) & (time_outs | terminated)
         # the evaluation metrics of this step (OTE, OOE before averaging over the episode), against frame t
         rot_err = self.success_tracker.orientation_error(kernels.quat_to_matrix(_rows(st["obj_quat"])),
@@ -322,7 +326,7 @@ class DexEnv:
         info = {"time_outs": time_outs, "terminated": terminated, "success": success, "diverged": bad,
                 "num_diverged": int(bad.sum()), "warnings": int(np.sum(getattr(self.backend, "last_warnings", 0))),
                 "reward_terms": terms, "episode_return": ep_ret, "object_pos_err": np.where(bad, np.nan, pos_err),
-                "object_rot_err": np.where(bad, np.nan, rot_err)}
+                "object_rot_err": np.where(bad, np.nan, rot_err), "conditions": conditions}
         return obs, reward, done, info
 
     def _reward_masked(self, st, fr, bad):
