@@ -2,11 +2,14 @@
 bound, against the CPU backend (mujoco.rollout) measured in the same run.
 
 For each N (default 1024, 4096, 8192 worlds; ``--smoke``: N = 2 on Warp's CPU device, a few steps):
-- ``env``: DexEnv policy steps/s with backend=WarpBackend (task-space residual action, random actions, quintic,
-  arm/hand IK, physics, observations, teacher reward). The per-step kernels still run in C++ on the host (the
-  torch versions of issue 11 are not wired in yet), so each step copies controls to and state from the device;
+- ``env``: the device-resident environment (dsr.sim.device_env.DeviceDexEnv) on WarpBackend: task-space residual
+  action (random actions), quintic, arm/hand IK, physics, observations and teacher reward, all in torch on the
+  Warp device (``--dtype``, default float64; ``--no-early-exit``: the sync-free IK);
 - ``bound``: WarpBackend.step alone with the same controls (policy steps/s the physics allows, 6 substeps each);
+- ``host_env`` (``--host-env``): DexEnv on WarpBackend (the C++ kernels on the host, controls and state copied
+  every step), the path before the device env;
 - ``cpu_env``: DexEnv on RolloutBackend (all CPU threads) at the same N, the baseline; ratio = env / cpu_env.
+Episodes are long (no resets while timed: resets go through the host and are measured separately by training).
 The training part (Bowl with the paper profile, SR against wall-clock time) is skipped with a message until
 ``dsr rl train --backend warp`` exists.
 
@@ -31,16 +34,32 @@ from dsr.sim.env import DexEnv  # noqa: E402
 from dsr.sim.scene import build_scene  # noqa: E402
 
 
+def _sync(device) -> None:
+    import torch
+
+    if getattr(device, "type", "cpu") == "cuda":
+        torch.cuda.synchronize(device)
+
+
 def time_env(env, steps: int, warmup: int, rng) -> tuple[float, list]:
+    """Policy steps/s of env (DexEnv: NumPy actions; DeviceDexEnv: actions staged on its device) and the
+    controls of the timed steps."""
     n = env.num_envs
     acts = [rng.uniform(-0.3, 0.3, (n, env.num_actions)) for _ in range(warmup + steps)]
+    device = getattr(env, "device", None)
+    if device is not None:
+        import torch
+
+        acts = [torch.as_tensor(a, dtype=env.dtype, device=device) for a in acts]
     for a in acts[:warmup]:
         env.step(a)
     ctrls = []
+    _sync(device)
     t0 = time.perf_counter()
     for a in acts[warmup:]:
         env.step(a)
-        ctrls.append(env.ctrl.copy())
+        ctrls.append(env.ctrl.clone() if device is not None else env.ctrl.copy())
+    _sync(device)
     return n * steps / (time.perf_counter() - t0), ctrls
 
 
@@ -51,11 +70,22 @@ def time_bound(backend, ctrls) -> float:
     dctrls = [torch.as_tensor(c, device=dev, dtype=torch.float32) for c in ctrls]  # staged on the device
     backend.set_controls(dctrls[0])
     backend.step(dctrls[0].shape[1])
+    _sync(dev)
     t0 = time.perf_counter()
     for c in dctrls:
         backend.set_controls(c)
         backend.step(c.shape[1])
+    _sync(dev)
     return backend.num_envs * len(dctrls) / (time.perf_counter() - t0)
+
+
+def _stepped(model, cfg):
+    """A copy of the scene model with the physics timestep DexEnv uses (policy_dt / substeps)."""
+    import copy
+
+    m = copy.copy(model)
+    m.opt.timestep = cfg.physics.policy_dt / cfg.physics.substeps
+    return m
 
 
 def main(argv=None):
@@ -65,10 +95,17 @@ def main(argv=None):
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--device", default=None, help="Warp device (default: Warp's default, the GPU if any)")
     ap.add_argument("--smoke", action="store_true", help="N = 2 on Warp's CPU device, 3 steps")
+    ap.add_argument("--dtype", choices=("float64", "float32"), default="float64",
+                    help="dtype of the device env's per-step computation")
+    ap.add_argument("--no-early-exit", action="store_true", help="sync-free arm IK (fixed iteration count)")
+    ap.add_argument("--host-env", action="store_true", help="also time DexEnv on Warp (C++ kernels on the host)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     if args.smoke:
         args.sizes, args.steps, args.warmup, args.device = [2], 3, 1, "cpu"
+    import torch
+
+    from dsr.sim.device_env import DeviceDexEnv
     from dsr.sim.warp_backend import WarpBackend, init_warp, warp_available
 
     if not warp_available():
@@ -80,25 +117,34 @@ def main(argv=None):
     refs = [grasp_reference(s) for s in range(4)] + [free_reference()]
     nthread = os.cpu_count() or 1
     print(f"# device {device} ({device.name}), cpus {nthread}, load average {os.getloadavg()}")
-    print(f"{'N':>6} {'env/s':>10} {'bound/s':>10} {'env/bound':>9} {'cpu_env/s':>10} {'env/cpu':>8} {'phys/s':>11}")
+    print(f"# env = DeviceDexEnv ({args.dtype}, IK early exit {not args.no_early_exit}) on WarpBackend")
+    print(f"{'N':>6} {'env/s':>10} {'bound/s':>10} {'env/bound':>9} {'host_env/s':>10} {'cpu_env/s':>10} "
+          f"{'env/cpu':>8} {'phys/s':>11}")
     rows = []
     for n in args.sizes:
         rr = [refs[i % len(refs)] for i in range(n)]
         cfg = load_sim_config(task="bottle", num_envs=n, seed=0, randomization={"enabled": False},
                               physics={"nthread": nthread}, max_episode_steps=10_000)
         t0 = time.perf_counter()
-        env = DexEnv(cfg, rr, model=model, index=index, backend=WarpBackend(model, n, device=str(device)))
+        env = DeviceDexEnv(cfg, rr, model=model, index=index, backend=WarpBackend(_stepped(model, cfg), n, device=str(device)),
+                           dtype=getattr(torch, args.dtype), ik_early_exit=not args.no_early_exit)
         env_rate, ctrls = time_env(env, args.steps, args.warmup, np.random.default_rng(0))
         bound = time_bound(env.backend, ctrls)
         env.close()
         setup = time.perf_counter() - t0
+        host_rate = float("nan")
+        if args.host_env:
+            host = DexEnv(cfg, rr, model=model, index=index, backend=WarpBackend(_stepped(model, cfg), n, device=str(device)))
+            host_rate, _ = time_env(host, args.steps, args.warmup, np.random.default_rng(0))
+            host.close()
         cpu = DexEnv(cfg, rr, model=model, index=index)
         cpu_rate, _ = time_env(cpu, args.steps, args.warmup, np.random.default_rng(0))
         cpu.close()
-        r = {"num_envs": n, "env_steps_per_s": env_rate, "bound_steps_per_s": bound, "cpu_env_steps_per_s": cpu_rate,
+        r = {"num_envs": n, "env_steps_per_s": env_rate, "bound_steps_per_s": bound, "host_env_steps_per_s": host_rate,
+             "cpu_env_steps_per_s": cpu_rate,
              "env_over_bound": env_rate / bound, "env_over_cpu": env_rate / cpu_rate, "warp_seconds": setup}
         rows.append(r)
-        print(f"{n:6d} {env_rate:10.0f} {bound:10.0f} {r['env_over_bound']:9.3f} {cpu_rate:10.0f} "
+        print(f"{n:6d} {env_rate:10.0f} {bound:10.0f} {r['env_over_bound']:9.3f} {host_rate:10.0f} {cpu_rate:10.0f} "
               f"{r['env_over_cpu']:8.3f} {bound * 6:11.0f}", flush=True)
     print("# training (Bowl, paper profile, SR vs wall-clock): skipped: `dsr rl train --backend warp` is not "
           "implemented yet")

@@ -3,7 +3,7 @@
 Parity on the same physics: both environments on RolloutBackend (float64), built from the same SimConfig (the
 ``tiny`` RL profile, bowl, 2 instances, no randomization) with the same references and reference sampler (the
 scripted demonstrations), stepped with the same random actions through contacts (from step ~40), a termination
-and automatic resets: observations, rewards, reward terms, histories and episode returns within 1e-9 (measured:
+and automatic resets (terminations: a drop height that ends every step): observations, rewards, reward terms, histories and episode returns within 1e-9 (measured:
 see docs/warp_backend.md), dones / time-outs / terminations / successes equal. On WarpBackend (Warp's CPU
 device, float32 physics) the same comparison within the Warp tolerances of docs/warp_backend.md.
 
@@ -113,6 +113,18 @@ def test_reset_and_sync_free_ik_match_dexenv(setup):
     oa, ob = a.reset([1], references=new), b.reset(torch.tensor([1]), references=new)
     assert max(max_diff(oa[k], ob[k]) for k in OBS_DIMS) <= TOL
     worst, _ = run_parity(a, b, 4, np.random.default_rng(3))
+    assert max(worst.values()) <= TOL, worst
+
+
+def test_terminations_and_success_match_dexenv(setup):
+    """A drop height above the table ends every episode at every step (terminated, success evaluated on the
+    host, automatic reset): the same dones, successes, conditions and observations as DexEnv."""
+    _, model, index, sampler, refs = setup
+    sim = sim_config(physics={"object_drop_height": 10.0})
+    a = DexEnv(sim, refs, model=model, index=index, reference_sampler=sampler)
+    b = DeviceDexEnv(sim, refs, model=model, index=index, reference_sampler=sampler)
+    worst, events = run_parity(a, b, 3, np.random.default_rng(4))
+    assert events["terminated"] == 3 * N and events["done"] == 3 * N
     assert max(worst.values()) <= TOL, worst
 
 
