@@ -2,10 +2,11 @@
 
 Parity on the same physics: both environments on RolloutBackend (float64), built from the same SimConfig (the
 ``tiny`` RL profile, bowl, 2 instances, no randomization) with the same references and reference sampler (the
-scripted demonstrations), stepped with the same random actions through contacts (from step ~40), a termination
-and automatic resets (terminations: a drop height that ends every step): observations, rewards, reward terms, histories and episode returns within 1e-9 (measured:
-see docs/warp_backend.md), dones / time-outs / terminations / successes equal. On WarpBackend (Warp's CPU
-device, float32 physics) the same comparison within the Warp tolerances of docs/warp_backend.md.
+scripted demonstrations), stepped with the same random actions through contacts (from step ~40), time-outs,
+terminations (a drop height that ends every step) and automatic resets: observations, rewards, reward terms,
+histories and episode returns within 1e-9 (docs/warp_backend.md), dones / time-outs / terminations / successes
+equal. On WarpBackend (Warp's CPU device, float32 physics) the same comparison within the Warp tolerances of
+docs/warp_backend.md.
 
 The hot path makes no host round trip: a torch function mode fails on Tensor.cpu / numpy / item / tolist (and
 counts bool() reads) outside the backend boundary during steps where no instance is done.

@@ -155,6 +155,35 @@ def test_training_smoke_checkpoints_atomically_and_resumes(tmp_path):
         train(_tiny(iterations=4, seed=5), run, progress=False)
 
 
+def test_training_on_the_device_env_matches_the_host_env(tmp_path):
+    """device_env "on" (DeviceDexEnv on the rollout backend, torch kernels) trains as DexEnv does: the same seed
+    gives the same first iteration's episodes, returns and reward terms (the envs agree to 1e-9, docs/warp_backend.md;
+    the learner sees float32 groups either way)."""
+    from dsr.rl.train import make_env, uses_device_env
+    from dsr.sim.device_env import DeviceDexEnv
+
+    assert uses_device_env(_tiny(backend="warp")) and not uses_device_env(_tiny())
+    assert uses_device_env(_tiny(device_env="on")) and not uses_device_env(_tiny(backend="warp", device_env="off"))
+    env, _ = make_env(_tiny(device_env="on"), device_env=True)
+    assert isinstance(env, DeviceDexEnv)
+    env.close()
+    host = (tmp_path / "host", _tiny(iterations=1))
+    dev = (tmp_path / "dev", _tiny(iterations=1, device_env="on"))
+    rows = {}
+    for run, cfg in (host, dev):
+        train(cfg, run, progress=False)
+        lines = (run / "progress.csv").read_text().strip().splitlines()
+        rows[run.name] = dict(zip(lines[0].split(","), lines[1].split(",")))
+    skip = {"wall_s", "collect_s", "learn_s"}
+    for key, a in rows["host"].items():
+        if key not in skip:
+            np.testing.assert_allclose(float(rows["dev"][key]), float(a), rtol=1e-4, atol=1e-6, err_msg=key)
+    with pytest.raises(RlConfigError, match="device_env"):
+        _tiny(device_env="gpu")
+    with pytest.raises(RlConfigError, match="device_env"):
+        _tiny(device_env="on", action="joint_residual")
+
+
 def test_eval_harness_counts_trials_and_writes_table(tmp_path):
     from dsr.rl.evaluate import evaluate, load_results, write_tables
 

@@ -119,7 +119,6 @@ inline void check_nonzero_quaternions(const double* q, py::ssize_t count, const 
   }
 }
 
-/// Outputs must not overlap inputs (kernels read inputs while writing outputs).
 /// Raises ValueError for IK settings the solver cannot run with (negative counts, damping, tolerances).
 inline void check_ik_settings(const ArmIkSettings& settings) {
   if (settings.max_iterations < 0) throw py::value_error("settings.max_iterations: must be >= 0");
@@ -132,6 +131,7 @@ inline void check_ik_settings(const ArmIkSettings& settings) {
   }
 }
 
+/// Outputs must not overlap inputs (kernels read inputs while writing outputs).
 inline void check_no_alias(const py::array& in, const char* in_name, const py::array& out, const char* out_name) {
   const char* a0 = static_cast<const char*>(in.data());
   const char* a1 = a0 + in.nbytes();

@@ -24,7 +24,8 @@ def _train(args) -> int:
     else:
         cfg = load_rl_config(args.profile, task=args.task, action=args.action, seed=args.seed,
                              num_envs=args.num_envs, iterations=args.iterations, threads=args.threads,
-                             device=args.device, backend=args.backend, references=refs or None,
+                             device=args.device, backend=args.backend, device_env=args.device_env,
+                             references=refs or None,
                              init_checkpoint=args.init_from)
         if latest_checkpoint(out) is not None and not args.resume:
             raise ValueError(f"--out: {out} already holds checkpoints; pass --resume to continue it or choose "
@@ -149,6 +150,8 @@ def register(sub) -> None:
     t.add_argument("--device", default=None, help="torch device of the learner (and of the warp backend)")
     t.add_argument("--backend", choices=("rollout", "warp"), default=None,
                    help="physics: rollout (CPU threads, default) or warp (MuJoCo Warp; pip install '.[warp]')")
+    t.add_argument("--device-env", choices=("auto", "on", "off"), default=None,
+                   help="the policy step in torch on --device (auto: with --backend warp and task_residual)")
     t.add_argument("--references", choices=("bank", "prior", "data"), default=None)
     t.add_argument("--bank", default=None, help="a reference bank .npz (dsr rl bank)")
     t.add_argument("--prior", default=None, help="a prior checkpoint (to generate the bank or query at reset)")

@@ -100,6 +100,10 @@ class RlConfig:
     reward_scale: float = 0.05
     #: physics backend: "rollout" (CPU, mujoco.rollout threads) or "warp" (MuJoCo Warp on cfg.device; extra `warp`)
     backend: str = "rollout"
+    #: the policy step on cfg.device (dsr.sim.device_env.DeviceDexEnv, torch kernels, no host round trip per step):
+    #: "auto" = with the warp backend and the task-space residual action; "on" = always (task_residual only; on the
+    #: rollout backend its NumPy state is converted at the backend boundary); "off" = DexEnv and the C++ kernels
+    device_env: str = "auto"
     network: NetworkConfig = field(default_factory=NetworkConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     references: ReferenceConfig = field(default_factory=ReferenceConfig)
@@ -139,6 +143,11 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
         bad("backend", "'rollout' or 'warp'", cfg.backend)
     if not cfg.device.startswith(("cpu", "cuda")):
         bad("device", "'cpu' or 'cuda[:k]'", cfg.device)
+    if cfg.device_env not in ("auto", "on", "off"):
+        bad("device_env", "'auto', 'on' or 'off'", cfg.device_env)
+    if cfg.device_env == "on" and cfg.action != "task_residual":
+        bad("device_env", "'auto' or 'off' with action " + repr(cfg.action) + " (the device env implements "
+            "'task_residual' only)", cfg.device_env)
     n = cfg.network
     for key in ("actor_hidden_dims", "critic_hidden_dims", "encoder_hidden_dims"):
         dims = getattr(n, key)

@@ -26,8 +26,8 @@ import torch
 
 from dsr.rl.config import RlConfig, load_rl_config, make_sim_config, rl_config_to_dict, save_rl_config
 
-__all__ = ["ppo_train_cfg", "make_env", "TeacherRunner", "train", "latest_checkpoint", "ACTOR_GROUPS",
-           "CRITIC_GROUPS", "PROGRESS_COLUMNS", "ablation_groups"]
+__all__ = ["ppo_train_cfg", "make_env", "uses_device_env", "TeacherRunner", "train", "latest_checkpoint",
+           "ACTOR_GROUPS", "CRITIC_GROUPS", "PROGRESS_COLUMNS", "ablation_groups"]
 
 ACTOR_GROUPS = ("e", "p_hand", "p_arm", "b", "f", "tau_hat")
 CRITIC_GROUPS = ("priv", "p_hand", "p_arm", "b", "f", "tau_hat", "e")
@@ -71,10 +71,19 @@ def ppo_train_cfg(cfg: RlConfig, ablation: str = "full") -> dict:
     }
 
 
+def uses_device_env(cfg: RlConfig) -> bool:
+    """Whether ``cfg.device_env`` selects DeviceDexEnv ("auto": warp backend and task-space residual action)."""
+    if cfg.device_env == "auto":
+        return cfg.backend == "warp" and cfg.action == "task_residual"
+    return cfg.device_env == "on"
+
+
 def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", reference_sampler=None,
-             groups=ACTOR_GROUPS + ("priv",)):
-    """(DexEnv, RslRlVecEnv) for the config: the action representation's sim config, references from the
-    config's source (or ``reference_sampler``) drawn for the first episodes and at every reset."""
+             groups=ACTOR_GROUPS + ("priv",), device_env: bool = False):
+    """(env, vec_env) for the config: DexEnv and RslRlVecEnv, or (``device_env``, training passes
+    ``uses_device_env(cfg)``) DeviceDexEnv on ``device`` and DeviceRslRlVecEnv; the action representation's sim
+    config, references from the config's source (or ``reference_sampler``) drawn for the first episodes and at
+    every reset. Evaluation, play and distillation use DexEnv (NumPy results), on either backend."""
     from dsr.rl.references import make_reference_sampler
     from dsr.sim.env import DexEnv
     from dsr.sim.rslrl import RslRlVecEnv
@@ -91,8 +100,16 @@ def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", re
         model, index = build_scene(sim.task, contact=contact_settings_from_dict(sim.contact, "sim.contact"))
         model.opt.timestep = sim.physics.policy_dt / sim.physics.substeps
         backend = WarpBackend(model, sim.num_envs, device=cfg.device, max_qvel=sim.physics.max_qvel)
+    groups = tuple(dict.fromkeys(groups))
+    if device_env:
+        from dsr.sim.device_env import DeviceDexEnv
+        from dsr.sim.device_rslrl import DeviceRslRlVecEnv
+
+        env = DeviceDexEnv(sim, first, model=model, index=index, reference_sampler=sampler, backend=backend,
+                           device=device)
+        return env, DeviceRslRlVecEnv(env, groups=groups, reward_scale=cfg.reward_scale)
     env = DexEnv(sim, first, model=model, index=index, reference_sampler=sampler, backend=backend)
-    return env, RslRlVecEnv(env, device=device, groups=tuple(dict.fromkeys(groups)), reward_scale=cfg.reward_scale)
+    return env, RslRlVecEnv(env, device=device, groups=groups, reward_scale=cfg.reward_scale)
 
 
 _CKPT = re.compile(r"model_(\d+)\.pt$")
@@ -262,7 +279,8 @@ def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True,
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     torch.set_num_threads(cfg.torch_threads)
-    env, vec = make_env(cfg, run_dir, device=cfg.device, reference_sampler=reference_sampler)
+    env, vec = make_env(cfg, run_dir, device=cfg.device, reference_sampler=reference_sampler,
+                        device_env=uses_device_env(cfg))
     save_sim_config(env.cfg, run_dir / "sim_config.yaml")
     runner = TeacherRunner(env, vec, cfg, run_dir, ablation=ablation, progress=progress)
     start = runner.resume(last) if last is not None else 0

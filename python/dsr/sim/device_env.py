@@ -244,6 +244,11 @@ class DeviceDexEnv:
         return out
 
     # -- public API -----------------------------------------------------------------------------------------
+    @property
+    def randomizer(self):
+        """The host env's DomainRandomizer (its draws reach the device at each reset)."""
+        return self.host.randomizer
+
     def episode_length(self) -> torch.Tensor:
         """(N,) int64 policy steps of each instance's episode."""
         return self._ep_len
