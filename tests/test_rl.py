@@ -200,6 +200,27 @@ def test_eval_harness_counts_trials_and_writes_table(tmp_path):
     assert (tmp_path / "t.csv").read_text().splitlines()[1].startswith("bowl,kinematic_retargeting")
 
 
+def test_tables_refuse_two_results_for_one_cell_and_the_cli_keeps_them_apart(tmp_path):
+    """Two teachers of one representation on one task: the writers raise instead of keeping the last one
+    silently; distinct_labels (what `dsr rl eval` applies) gives each its own row."""
+    from dsr.rl.evaluate import EvalResult, distinct_labels, write_table3, write_tables
+
+    def result(run, sr):
+        return EvalResult(task="bowl", method="task_residual", label="task_residual", stage="teacher",
+                          ablation="full", sr=sr, ote_m=0.1, ooe_deg=1.0, episodes=400, num_envs=100, trials=2,
+                          seeds=[0, 1], checkpoint=f"runs/{run}/model_599.pt")
+
+    a, b = result("bowl_s0", 0.088), result("bowl_std05", 0.448)
+    with pytest.raises(ValueError, match="two results.*bowl_s0.*bowl_std05"):
+        write_tables([a, b], tmp_path / "t.md")
+    with pytest.raises(ValueError, match="stage, adaptation and task"):
+        write_table3([a, b], tmp_path / "t3.md")
+    md = write_tables(distinct_labels([a, b]), tmp_path / "t.md")
+    assert "task_residual (bowl_s0/model_599) | 8.8 |" in md and "task_residual (bowl_std05/model_599) | 44.8 |" in md
+    one = distinct_labels([result("bowl_s0", 0.5)])
+    assert one[0].label == "task_residual"  # a label nobody else has is left as it is
+
+
 def test_cli_train_eval_plot(tmp_path, capsys):
     from dsr.cli import main
 
@@ -211,6 +232,11 @@ def test_cli_train_eval_plot(tmp_path, capsys):
     assert main(["rl", "eval", str(run), "--num-envs", "2", "--trials", "1", "--seeds", "1", "--out",
                  str(tmp_path / "ev"), "--no-progress"]) == 0
     assert "Task-space residual (ours)" in (tmp_path / "ev.md").read_text()
+    # one run twice for one Table 3 cell: refused before anything is evaluated or written
+    with pytest.raises(ValueError, match="--table3: .* both the teacher 'full' of bowl"):
+        main(["rl", "eval", str(run), str(run / "model_0.pt"), "--table3", "--out", str(tmp_path / "t3"),
+              "--no-progress"])
+    assert not (tmp_path / "t3.json").exists()
     assert main(["rl", "plot", str(run), "--out", str(tmp_path / "c.png")]) == 0
     assert (tmp_path / "c.png").stat().st_size > 1000
 

@@ -39,17 +39,29 @@ def _train(args) -> int:
 
 def _eval(args) -> int:
     from dsr.io_utils import atomic_write_json
-    from dsr.rl.evaluate import evaluate, write_tables
+    from dsr.rl.evaluate import checkpoint_role, distinct_labels, evaluate, write_tables
     from dsr.rl.train import latest_checkpoint
 
     results = []
     refs = {k: v for k, v in (("source", args.references), ("bank", args.bank)) if v is not None}
     sim = None if args.randomization == "config" else {"randomization": {"enabled": args.randomization == "on"}}
+    checkpoints = []
     for target in args.runs:
         p = Path(target)
         ckpt = latest_checkpoint(p) if p.is_dir() else p
         if ckpt is None or not ckpt.is_file():
             raise FileNotFoundError(f"eval: {target}: no checkpoint (a run folder with model_*.pt, or a .pt file)")
+        checkpoints.append(ckpt)
+    if args.table3:  # checked before the (long) evaluation: a Table 3 cell holds one run
+        seen = {}
+        for ckpt in checkpoints:
+            role = checkpoint_role(ckpt)
+            if role in seen:
+                raise ValueError(f"--table3: {seen[role]} and {ckpt} are both the {role[1]} {role[2]!r} of "
+                                 f"{role[0]}; expected one run per stage and adaptation (evaluate the other without "
+                                 "--table3 or in another call)")
+            seen[role] = ckpt
+    for ckpt in checkpoints:
         results.append(evaluate(None, None, checkpoint=ckpt, num_envs=args.num_envs, trials=args.trials,
                                 seeds=range(args.seeds), references=refs or None, progress=not args.no_progress, sim=sim))
     for method in args.baseline or []:
@@ -60,6 +72,7 @@ def _eval(args) -> int:
                                 progress=not args.no_progress, sim=sim))
     if not results:
         raise ValueError("eval: give run folders/checkpoints and/or --task T --baseline kinematic_retargeting")
+    distinct_labels(results)
     for r in results:
         print(f"{r.task:>12} {r.label:<22} SR {100 * r.sr:5.1f}%  OTE {r.ote_m:.3f} m  OOE {r.ooe_deg:5.1f} deg  "
               f"({r.episodes} episodes, {r.diverged} diverged, {r.wall_s:.0f} s)")

@@ -137,7 +137,7 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
     if checkpoint is not None:
         ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
         base = ck["dsr_config"]  # a student's is its environment: the teacher's
-        stage, ablation = ("student" if ck.get("dsr_kind") == "student" else "teacher"), ck.get("dsr_ablation", "full")
+        _, stage, ablation = _role(ck)
         if stage == "student":
             from dsr.student.metrics import AdaptationMonitor
 
@@ -215,6 +215,42 @@ METHOD_NAMES = {"kinematic_retargeting": "Kinematic retargeting", "joint_absolut
                 "object_centric": "Object-centric hybrid", "task_residual": "Task-space residual (ours)"}
 
 
+def _role(ck: dict) -> tuple[str, str, str]:
+    stage = "student" if ck.get("dsr_kind") == "student" else "teacher"
+    return ck["dsr_config"]["task"], stage, ck.get("dsr_ablation", "full")
+
+
+def checkpoint_role(checkpoint) -> tuple[str, str, str]:
+    """(task, stage, ablation) of a teacher or student checkpoint, as ``evaluate`` labels its result."""
+    return _role(torch.load(checkpoint, map_location="cpu", weights_only=False))
+
+
+def _one_per(results: list[EvalResult], key, what: str) -> dict:
+    """{key(r): r}, or ValueError naming the results that share a key (a table cell holds one result)."""
+    by: dict = {}
+    for r in results:
+        k = key(r)
+        if k in by:
+            raise ValueError(f"{what} {k}: two results ({by[k].checkpoint or by[k].method!r} and "
+                             f"{r.checkpoint or r.method!r}); expected one per cell: give them distinct labels or "
+                             "tabulate them in separate calls")
+        by[k] = r
+    return by
+
+
+def distinct_labels(results: list[EvalResult]) -> list[EvalResult]:
+    """The results with the labels that two of them share on one task extended by their run folder's name (so
+    that two teachers of one representation keep separate rows)."""
+    from collections import Counter
+
+    counts = Counter((r.label, r.task) for r in results)
+    for r in results:
+        if counts[(r.label, r.task)] > 1 and r.checkpoint:
+            ck = Path(r.checkpoint)
+            r.label = f"{r.label} ({ck.parent.name}/{ck.stem})"
+    return results
+
+
 def load_results(paths) -> list[EvalResult]:
     out = []
     for p in paths:
@@ -231,7 +267,7 @@ def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "
     tasks = [t for t in ("bottle", "hammer", "watering_can", "book", "bowl") if any(r.task == t for r in results)]
     labels = sorted({r.label for r in results},
                     key=lambda m: (METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER), m))
-    by = {(r.label, r.task): r for r in results}
+    by = _one_per(results, lambda r: (r.label, r.task), "write_tables: method and task")
     head = "| method | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |"
     lines = ([f"{title}", ""] if title else []) + [head, "|---|" + "---:|" * (3 * len(tasks))]
     for m in labels:
@@ -289,7 +325,7 @@ def write_table3(results: list[EvalResult], out_md, out_csv=None, title: str = "
     if not rs:
         raise ValueError("write_table3: no teacher or student results")
     tasks = [t for t in ("bottle", "hammer", "watering_can", "book", "bowl") if any(r.task == t for r in rs)]
-    by = {(r.stage, r.ablation, r.task): r for r in rs}
+    by = _one_per(rs, lambda r: (r.stage, r.ablation, r.task), "write_table3: stage, adaptation and task")
     head = "| stage | adaptation | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |"
     lines = ([title, ""] if title else []) + [head, "|---|---|" + "---:|" * (3 * len(tasks))]
     for stage in ("teacher", "student"):
