@@ -2,8 +2,6 @@
 tables."""
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 
