@@ -43,6 +43,7 @@ def main(argv=None) -> int:
     sim = make_sim_config(cfg)
     sampler = DataSampler("bowl", sim.physics.policy_dt, seed=0)
     refs = sampler(np.arange(n), np.random.default_rng(0))
+    device_ms = {}
     for early_exit in (True, False):
         env = DeviceDexEnv(sim, refs, reference_sampler=sampler, ik_early_exit=early_exit)
         u = torch.zeros(n, env.num_actions, dtype=torch.float64)
@@ -54,7 +55,7 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         for _ in range(args.steps):
             env.step(u)
-        ms = (time.perf_counter() - t0) / args.steps * 1e3
+        ms = device_ms[early_exit] = (time.perf_counter() - t0) / args.steps * 1e3
         print(f"DeviceDexEnv ik_early_exit={early_exit}: {counter.calls / args.steps:.0f} torch calls per policy "
               f"step; {ms:.1f} ms per step at N = {n} on the CPU")
         env.close()
@@ -62,7 +63,9 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     for _ in range(args.steps):
         host.step(np.zeros((n, host.num_actions)))
-    print(f"DexEnv (C++ kernels): {(time.perf_counter() - t0) / args.steps * 1e3:.1f} ms per step at N = {n}")
+    host_ms = (time.perf_counter() - t0) / args.steps * 1e3
+    print(f"DexEnv (C++ kernels): {host_ms:.1f} ms per step at N = {n}; ratio DeviceDexEnv / DexEnv on the CPU: "
+          f"{device_ms[True] / host_ms:.1f} (early exit), {device_ms[False] / host_ms:.1f} (sync-free)")
     host.close()
     return 0
 
