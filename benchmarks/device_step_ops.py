@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     cfg = load_rl_config("tiny", task="bowl", num_envs=n, references={"source": "data"},
                          sim={"randomization": {"enabled": False}})
     sim = make_sim_config(cfg)
-    sampler = DataSampler("bowl", sim.physics.policy_dt, seed=0)
+    sampler = DataSampler("bowl", sim.physics.policy_dt)
     refs = sampler(np.arange(n), np.random.default_rng(0))
     device_ms = {}
     for early_exit in (True, False):

@@ -37,6 +37,8 @@ def test_profiles_load_and_paper_profile_is_table_5_and_7(profile):
     ({"network": {"latent_dimx": 3}}, "latent_dimx"), ({"ppo": {"gamma": 1.5}}, "ppo.gamma"),
     ({"references": {"source": "bank", "bank": "", "prior_checkpoint": ""}}, "references.bank"),
     ({"sim": {"physics": {"substeps": 0}}}, "substeps"), ({"network": {"actor_hidden_dims": [64, 0]}}, "actor_hidden_dims"),
+    ({"references": {"source": "data", "demo_seed": -1}}, "references.demo_seed"),
+    ({"references": {"source": "data", "demo_seed": 1.5}}, "references.demo_seed"),
 ])
 def test_bad_config_names_the_key(override, key):
     with pytest.raises(RlConfigError, match=key.replace(".", r"\.")):
@@ -108,6 +110,36 @@ def test_references_are_resampled_to_the_policy_rate():
     np.testing.assert_allclose(half[:, 1, :3], x[:, 2, :3], atol=1e-12)  # frame 1 at 10 Hz = frame 2 at 20 Hz
     refs = s(np.arange(3), np.random.default_rng(0))
     assert len(refs) == 3 and all(r.shape[1] == 93 for r in refs)
+
+
+def test_the_demonstrations_are_data_not_the_run_seed_and_shards_load(tmp_path):
+    from dsr.data.augment import augment_demos
+    from dsr.data.config import AugmentConfig
+    from dsr.data.demos import make_task_demos
+    from dsr.data.io import save_shard, save_trajectory
+    from dsr.rl.references import make_reference_sampler
+
+    def features(**cfg):
+        return make_reference_sampler(load_rl_config("tiny", **cfg), policy_dt=0.05).features
+
+    base = features(seed=0, references={"source": "data"})
+    same = features(seed=3, references={"source": "data"})  # another run seed: the same demonstrations
+    assert len(base) == len(same) and all(np.array_equal(a, b) for a, b in zip(base, same))
+    other = features(seed=0, references={"source": "data", "demo_seed": 1})
+    assert not any(a.shape == b.shape and np.allclose(a, b) for a, b in zip(base, other))
+    # a folder of single-trajectory files and of shards (dsr data augment) is read whole
+    demos = make_task_demos("bowl")
+    save_trajectory(tmp_path / "bowl_single.npz", demos[0])
+    augmented, _ = augment_demos(demos, AugmentConfig(num_per_task=5, d_range_m=0.05, num_frames=60), seed=0)
+    save_shard(tmp_path / "bowl_000.npz", augmented, {"tasks": ["bowl"]})
+    folder = DataSampler("bowl", 0.05, tmp_path)
+    assert len(folder) == 6  # sorted: the shard bowl_000 (5), then bowl_single
+    from dsr.data.features import to_features
+    from dsr.data.poses import resample_trajectory
+
+    for got, tr in zip(folder.features[:5], augmented):
+        np.testing.assert_allclose(got, to_features(resample_trajectory(tr, fps=20.0)), atol=1e-9)
+    np.testing.assert_allclose(folder.features[5], base[0], atol=1e-9)
 
 
 def test_bank_sampler_places_the_object_at_o0(tmp_path):
@@ -200,6 +232,23 @@ def test_eval_harness_counts_trials_and_writes_table(tmp_path):
     assert (tmp_path / "t.csv").read_text().splitlines()[1].startswith("bowl,kinematic_retargeting")
 
 
+def test_the_harness_counts_the_distinct_references_it_scored(tmp_path):
+    from dsr.data.demos import make_task_demos
+    from dsr.data.io import save_trajectory
+    from dsr.rl.evaluate import evaluate, write_tables
+
+    demos = make_task_demos("bowl")
+    for k in (1, 2):
+        folder = tmp_path / f"d{k}"
+        for i in range(k):
+            save_trajectory(folder / f"bowl_{i}.npz", demos[i])
+        r = evaluate("bowl", "kinematic_retargeting", num_envs=3, trials=2, seeds=[0, 1], profile="tiny",
+                     progress=False, references={"source": "data", "data": str(folder)},
+                     sim={"randomization": {"enabled": False}})
+        assert r.episodes == 12 and r.distinct_references == k  # 12 episodes, but only k different ones
+    assert "12 episodes on 2 distinct references" in write_tables([r], tmp_path / "t.md")
+
+
 def test_tables_refuse_two_results_for_one_cell_and_the_cli_keeps_them_apart(tmp_path):
     """Two teachers of one representation on one task: the writers raise instead of keeping the last one
     silently; distinct_labels (what `dsr rl eval` applies) gives each its own row."""
@@ -232,6 +281,15 @@ def test_cli_train_eval_plot(tmp_path, capsys):
     assert main(["rl", "eval", str(run), "--num-envs", "2", "--trials", "1", "--seeds", "1", "--out",
                  str(tmp_path / "ev"), "--no-progress"]) == 0
     assert "Task-space residual (ours)" in (tmp_path / "ev.md").read_text()
+    # --data: every method on a demonstration folder; a missing folder or another source is refused up front
+    assert main(["data", "demos", "--out", str(tmp_path / "d"), "--task", "bowl"]) == 0
+    assert main(["rl", "eval", str(run), "--data", str(tmp_path / "d" / "demos"), "--num-envs", "2", "--trials", "1",
+                 "--seeds", "1", "--out", str(tmp_path / "evd"), "--no-progress"]) == 0
+    assert "Task-space residual (ours)" in (tmp_path / "evd.md").read_text()
+    with pytest.raises(ValueError, match="--data: expected a folder"):
+        main(["rl", "eval", str(run), "--data", str(tmp_path / "nope"), "--no-progress"])
+    with pytest.raises(ValueError, match="--data: .* not --references bank"):
+        main(["rl", "eval", str(run), "--data", str(tmp_path / "d"), "--references", "bank", "--no-progress"])
     # one run twice for one Table 3 cell: refused before anything is evaluated or written
     with pytest.raises(ValueError, match="--table3: .* both the teacher 'full' of bowl"):
         main(["rl", "eval", str(run), str(run / "model_0.pt"), "--table3", "--out", str(tmp_path / "t3"),
@@ -328,3 +386,39 @@ def test_fine_tuning_starts_from_the_checkpoint_and_the_randomization_ramp_follo
         _tiny(init_checkpoint=str(tmp_path / "missing.pt"))
     with pytest.raises(RlConfigError, match="randomization_ramp_iterations"):
         _tiny(randomization_ramp_iterations=-1)
+
+
+def test_the_penalty_curriculum_reweights_the_reward_on_its_schedule(tmp_path, monkeypatch):
+    import dataclasses
+
+    from dsr.kernels.reward import RewardParams
+    from dsr.rl.train import TeacherRunner, make_env
+
+    # the env's reward with w_penalty 0 is the full reward minus 0.1 (p_col + p_reg), term for term the same
+    # (the device env too: its torch reward follows the same call)
+    cfg = _tiny(num_envs=3)
+    envs = [make_env(cfg)[0], make_env(cfg)[0], make_env(cfg, device_env=True)[0]]
+    for e in envs[1:]:
+        e.set_reward_params(dataclasses.replace(RewardParams(), w_penalty=0.0))
+    rng = np.random.default_rng(0)
+    for _ in range(25):
+        a = rng.uniform(-1, 1, (3, envs[0].num_actions))
+        (_, full, _, info_full), (_, free, _, info_free) = (e.step(a) for e in envs[:2])
+        np.testing.assert_allclose(info_free["reward_terms"], info_full["reward_terms"], atol=1e-12)
+        t = info_full["reward_terms"]
+        np.testing.assert_allclose(free, full - 0.1 * (t[:, 4] + t[:, 5]), atol=1e-9)
+        np.testing.assert_allclose(envs[2].step(torch.as_tensor(a))[1].numpy(), free, atol=1e-9)
+    seen = []
+    real = TeacherRunner.set_curricula
+
+    def spy(self, iteration):
+        real(self, iteration)
+        seen.append((iteration, self.env.reward_fn.params.w_penalty))
+
+    monkeypatch.setattr(TeacherRunner, "set_curricula", spy)
+    train(_tiny(iterations=4, penalty_ramp_start=1, penalty_ramp_iterations=2), tmp_path / "r", progress=False)
+    assert seen == [(0, 0.0), (1, 0.0), (2, 0.05), (3, 0.1), (4, 0.1)]
+    rows = (tmp_path / "r" / "progress.csv").read_text().splitlines()
+    assert len(rows) == 5  # the logged reward_per_step uses each iteration's weights (TeacherRunner._record)
+    with pytest.raises(RlConfigError, match="penalty_ramp_iterations"):
+        _tiny(penalty_ramp_iterations=-2)

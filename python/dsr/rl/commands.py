@@ -9,12 +9,25 @@ from dsr.sim.config import ACTION_REPRESENTATIONS
 from dsr.tasks.config import TASK_NAMES
 
 
+def _reference_overrides(args, *extra) -> dict:
+    """The references section from --references/--bank/--data (--data alone implies the data source)."""
+    refs = {k: v for k, v in (("source", args.references), ("bank", args.bank), ("data", args.data), *extra)
+            if v is not None}
+    if args.data is not None:
+        if args.references not in (None, "data"):
+            raise ValueError(f"--data: demonstration folders are the 'data' reference source, not --references "
+                             f"{args.references}")
+        if not Path(args.data).is_dir():
+            raise ValueError(f"--data: expected a folder of .npz trajectories or shards, got {args.data!r}")
+        refs["source"] = "data"
+    return refs
+
+
 def _train(args) -> int:
     from dsr.rl.config import load_rl_config
     from dsr.rl.train import latest_checkpoint, train
 
-    refs = {k: v for k, v in (("source", args.references), ("bank", args.bank),
-                              ("prior_checkpoint", args.prior)) if v is not None}
+    refs = _reference_overrides(args, ("prior_checkpoint", args.prior))
     out = Path(args.out or f"runs/rl/{args.task}_{args.action}_{args.profile}_s{args.seed or 0}")
     if args.resume and (out / "config.yaml").is_file() and latest_checkpoint(out) is not None:
         cfg = load_rl_config(out / "config.yaml", iterations=args.iterations)
@@ -41,7 +54,7 @@ def _eval(args) -> int:
     from dsr.rl.train import latest_checkpoint
 
     results = []
-    refs = {k: v for k, v in (("source", args.references), ("bank", args.bank)) if v is not None}
+    refs = _reference_overrides(args)
     sim = None if args.randomization == "config" else {"randomization": {"enabled": args.randomization == "on"}}
     checkpoints = []
     for target in args.runs:
@@ -165,6 +178,9 @@ def register(sub) -> None:
                    help="the policy step in torch on --device (auto: with --backend warp and task_residual)")
     t.add_argument("--references", choices=("bank", "prior", "data"), default=None)
     t.add_argument("--bank", default=None, help="a reference bank .npz (dsr rl bank)")
+    t.add_argument("--data", default=None, metavar="FOLDER",
+                   help="train on this folder's demonstrations (dsr data demos/augment output; implies "
+                        "--references data)")
     t.add_argument("--prior", default=None, help="a prior checkpoint (to generate the bank or query at reset)")
     t.add_argument("--ablation", choices=("full", "no_contact", "no_dynamics"), default="full")
     t.add_argument("--init-from", default=None, metavar="CKPT",
@@ -199,6 +215,9 @@ def register(sub) -> None:
     e.add_argument("--seeds", type=int, default=10, help="seeds 0..K-1 (default 10)")
     e.add_argument("--references", choices=("bank", "prior", "data"), default=None)
     e.add_argument("--bank", default=None, help="evaluate every method on this bank's references")
+    e.add_argument("--data", default=None, metavar="FOLDER",
+                   help="evaluate every method on this folder's demonstrations (e.g. a held-out dsr data augment "
+                        "set; implies --references data)")
     e.add_argument("--randomization", choices=("config", "on", "off"), default="config",
                    help="domain randomization of the evaluation: as each run's config (default), or on/off for all")
     e.add_argument("--out", default=None, help="writes OUT.json, OUT.md and OUT.csv")

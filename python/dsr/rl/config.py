@@ -60,8 +60,10 @@ class ReferenceConfig:
       object poses sampled in the task's initial region (``bank``: a ``dsr prior bank``/``dsr rl bank`` file, or
       empty to generate it from ``prior_checkpoint`` into the run folder);
     - ``prior``: the prior is queried, batched, for the reset instances' freshly sampled initial poses;
-    - ``data``: a demonstration trajectory of the task (``data``: a folder of ``.npz`` trajectories, or empty for
-      the scripted demonstrations generated in memory) -- no prior needed (tests, kinematic baselines).
+    - ``data``: a demonstration trajectory of the task (``data``: a folder of ``.npz`` trajectory files or shards,
+      such as ``dsr data demos``/``augment`` outputs, or empty for the scripted demonstrations generated in memory
+      from ``demo_seed``) -- no prior needed (tests, kinematic baselines). The demonstrations are the data: they do
+      not change with the run's ``seed``, so a seed sweep measures training, not a different data set.
     The object is placed at exactly the reference's first object pose o0. ``anchor`` (prior references, bank and
     prior sources): the object rests at o0 until the hand arrives and the rest of the sample is moved rigidly
     onto it (dsr.rl.references.anchor_to_rest). Also for prior references: ``smooth_s`` [s], the standard
@@ -73,6 +75,7 @@ class ReferenceConfig:
     prior_checkpoint: str = ""
     bank_size: int = 1024
     data: str = ""
+    demo_seed: int = 0
     anchor: bool = False
     smooth_s: float = 0.0
     screen: bool = False
@@ -114,6 +117,11 @@ class RlConfig:
     #: (0 iterations: full width from the start, the paper's setting)
     randomization_ramp_start: int = 0
     randomization_ramp_iterations: int = 0
+    #: collision-penalty curriculum: the penalty weight w_penalty (Table 5: 0.1, on p_col + p_reg) is 0 before
+    #: iteration penalty_ramp_start and grows linearly to its Table 5 value over penalty_ramp_iterations (0: the
+    #: full weight from the start, the paper's setting). Against the no-touch optimum of docs/rl.md.
+    penalty_ramp_start: int = 0
+    penalty_ramp_iterations: int = 0
     #: a teacher checkpoint whose actor and critic (with their observation normalizers and action std) start a
     #: new run; the optimizer and the iteration count start fresh ("": random initialization). Ignored on resume.
     init_checkpoint: str = ""
@@ -132,7 +140,8 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
     for key in ("num_envs", "iterations", "num_steps_per_env", "save_interval", "threads", "torch_threads"):
         if getattr(cfg, key) < 1:
             bad(key, "an integer >= 1", getattr(cfg, key))
-    for key in ("randomization_ramp_start", "randomization_ramp_iterations"):
+    for key in ("randomization_ramp_start", "randomization_ramp_iterations", "penalty_ramp_start",
+                "penalty_ramp_iterations"):
         if not (isinstance(getattr(cfg, key), int) and getattr(cfg, key) >= 0):
             bad(key, "an integer >= 0", getattr(cfg, key))
     if cfg.init_checkpoint and not Path(cfg.init_checkpoint).is_file():
@@ -184,6 +193,8 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
         bad("references.smooth_s", "a number in [0, 1] [s]", r.smooth_s)
     if r.bank_size < 1:
         bad("references.bank_size", ">= 1", r.bank_size)
+    if not (isinstance(r.demo_seed, int) and not isinstance(r.demo_seed, bool) and r.demo_seed >= 0):
+        bad("references.demo_seed", "an integer >= 0", r.demo_seed)
     if r.source == "prior" and not r.prior_checkpoint:
         bad("references.prior_checkpoint", "a prior checkpoint path for source 'prior'", r.prior_checkpoint)
     if r.source == "bank" and not (r.bank or r.prior_checkpoint):

@@ -49,6 +49,10 @@ class EvalResult:
     adaptation: dict = field(default_factory=dict)  #: a student's dsr.student.metrics summary
     #: the fraction of episodes that met each condition of the task's criterion (dsr.tasks.success) at their end
     conditions: dict = field(default_factory=dict)
+    #: how many distinct references (initial object pose and trajectory) the scored episodes ran: without
+    #: randomization an episode is a deterministic function of its reference, so this, not ``episodes``, is the
+    #: evaluation's sample size
+    distinct_references: int = 0
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -80,8 +84,11 @@ def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None
     """Runs every instance for ``trials`` episodes (extra episodes are discarded); returns per-episode arrays
     success (E,), ote (E,) m, ooe (E,) rad, conditions ({name: (E,) bool}, each condition of the task's criterion at
     the episode's end, where the env reports them), and the env steps taken. ``monitor(obs)``, if given, sees every
-    step's observation before the policy acts (e.g. dsr.student.metrics.AdaptationMonitor)."""
+    step's observation before the policy acts (e.g. dsr.student.metrics.AdaptationMonitor). ``references``: the
+    set of distinct references (_reference_key) of the scored episodes."""
     n = env.num_envs
+    keys = [_reference_key(env, i) for i in range(n)]
+    seen_refs = set()
     count = np.zeros(n, dtype=np.int64)
     pos_sum, rot_sum, steps = np.zeros(n), np.zeros(n), np.zeros(n)
     success, ote, ooe = [], [], []
@@ -115,10 +122,23 @@ def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None
                 conditions.setdefault(name, []).append(bool(held[i]))
             ote.append(pos_sum[i] / max(steps[i], 1))
             ooe.append(rot_sum[i] / max(steps[i], 1))
+            seen_refs.add(keys[i])
             count[i] += 1
+        for i in np.flatnonzero(done):  # the reset drew the next episode's reference
+            keys[i] = _reference_key(env, i)
         pos_sum[done], rot_sum[done], steps[done] = 0.0, 0.0, 0.0
     return {"success": np.array(success), "ote": np.array(ote), "ooe": np.array(ooe), "steps": taken * n,
-            "diverged": diverged, "conditions": {k: np.array(v) for k, v in conditions.items()}}
+            "diverged": diverged, "conditions": {k: np.array(v) for k, v in conditions.items()},
+            "references": seen_refs}
+
+
+def _reference_key(env, i: int) -> bytes:
+    """A hashable identity of instance i's current reference: its object and wrist paths over its own length
+    (the buffers are padded to the longest reference in the batch), rounded to 1 um."""
+    r = env.refs
+    length = int(r.length[i])
+    path = np.concatenate([x[i, :length].ravel() for x in (r.object_pos, r.wrist_pos, r.object_quat)])
+    return np.round(path, 6).tobytes()
 
 
 def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trials: int = 10, seeds=range(10),
@@ -148,7 +168,7 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
     seeds = list(seeds)
     res = {"success": [], "ote": [], "ooe": []}
     conditions: dict[str, list] = {}
-    per_seed, diverged, steps = [], 0, 0
+    per_seed, diverged, steps, scored_refs = [], 0, 0, set()
     t0 = time.perf_counter()
     bar = None
     if progress:
@@ -174,6 +194,7 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
         per_seed.append(float(out["success"].mean()))
         diverged += out["diverged"]
         steps += out["steps"]
+        scored_refs |= out["references"]
         if bar is not None:
             bar.update(1)
             bar.set_postfix(sr=f"{np.mean(per_seed):.3f}")
@@ -186,7 +207,8 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
                       checkpoint=str(checkpoint or ""), diverged=diverged, wall_s=time.perf_counter() - t0,
                       env_steps=steps, label=label or _default_label(cfg.action, stage, ablation),
                       stage=stage, ablation=ablation, adaptation=monitor.summary() if monitor is not None else {},
-                      conditions={k: float(np.concatenate(v).mean()) for k, v in conditions.items()})
+                      conditions={k: float(np.concatenate(v).mean()) for k, v in conditions.items()},
+                      distinct_references=len(scored_refs))
 
 
 def _eval_sim_overrides(base: dict, sim: dict | None) -> dict:
@@ -278,13 +300,13 @@ def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "
         lines.append(f"| {METHOD_NAMES.get(m, m)} | " + " | ".join(cells) + " |")
     any_r = results[0]
     lines += ["", f"{any_r.num_envs} environments x {any_r.trials} trials x {len(any_r.seeds)} seeds per cell "
-              f"({any_r.episodes} episodes); OTE/OOE averaged over each episode, then over episodes."]
+              f"({any_r.episodes} episodes{_distinct(results)}); OTE/OOE averaged over each episode, then over episodes."]
     lines += _conditions_tables(results, tasks, labels)
     md = "\n".join(lines) + "\n"
     atomic_write_text(out_md, md)
     if out_csv is not None:
-        cols = ["task", "method", "label", "sr", "ote_m", "ooe_deg", "episodes", "num_envs", "trials", "seeds",
-                "diverged", "env_steps", "wall_s", "checkpoint"]
+        cols = ["task", "method", "label", "sr", "ote_m", "ooe_deg", "episodes", "distinct_references", "num_envs",
+                "trials", "seeds", "diverged", "env_steps", "wall_s", "checkpoint"]
         rows = [",".join(cols)]
         for r in results:
             d = r.to_json()
@@ -292,6 +314,15 @@ def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "
             rows.append(",".join(f"{d[c]:.6g}" if isinstance(d[c], float) else str(d[c]) for c in cols))
         atomic_write_text(out_csv, "\n".join(rows) + "\n")
     return md
+
+
+def _distinct(results: list[EvalResult]) -> str:
+    """The footnote's sample size: without randomization an episode is a function of its reference."""
+    counts = sorted({r.distinct_references for r in results if r.distinct_references})
+    if not counts:
+        return ""
+    span = str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+    return f" on {span} distinct references"
 
 
 def _conditions_tables(results: list[EvalResult], tasks: list, labels: list) -> list[str]:

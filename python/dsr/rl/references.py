@@ -222,26 +222,24 @@ class PriorSampler:
 
 
 class DataSampler:
-    """Uniform draws from a task's demonstration trajectories: ``folder`` of ``.npz`` trajectory files whose
-    names start with the task (``dsr data demos``/``augment`` outputs), or None for the scripted
-    demonstrations generated in memory."""
+    """Uniform draws from a task's demonstration trajectories: ``folder`` of ``.npz`` trajectory files or shards
+    whose names start with the task (``dsr data demos``/``augment`` outputs; also ``folder/<task>/*.npz``), or None
+    for the scripted demonstrations generated in memory from ``demo_seed``."""
 
-    def __init__(self, task: str, policy_dt: float, folder: str | Path | None = None, seed: int = 0):
+    def __init__(self, task: str, policy_dt: float, folder: str | Path | None = None, demo_seed: int = 0):
         from dsr.data.features import to_features
         from dsr.data.poses import resample_trajectory
 
         if folder:
-            from dsr.data.io import load_trajectory
-
             root = Path(folder)
             files = sorted(root.glob(f"{task}_*.npz")) + sorted((root / task).glob("*.npz"))
             if not files:
                 raise FileNotFoundError(f"references.data: no {task}_*.npz or {task}/*.npz trajectories in {root}")
-            trajs = [load_trajectory(f) for f in files]
+            trajs = [t for f in files for t in _load_trajectories(f)]
         else:
             from dsr.data.demos import make_task_demos
 
-            trajs = make_task_demos(task, seed=seed)
+            trajs = make_task_demos(task, seed=demo_seed)
         self.features = [to_features(resample_trajectory(t, fps=1.0 / policy_dt)) for t in trajs]
 
     def __len__(self) -> int:
@@ -251,12 +249,21 @@ class DataSampler:
         return [self.features[i] for i in rng.integers(len(self), size=np.asarray(env_ids).size)]
 
 
+def _load_trajectories(path: Path) -> list:
+    """The trajectories of one ``.npz``: a single trajectory file or a shard (``dsr data augment``)."""
+    from dsr.data.io import load_shard, load_trajectory
+
+    with np.load(path, allow_pickle=False) as z:
+        shard = "dataset_json" in z.files
+    return load_shard(path)[0] if shard else [load_trajectory(path)]
+
+
 def make_reference_sampler(cfg, run_dir: Path | None = None, policy_dt: float = 0.05):
     """The sampler of an RlConfig's ``references`` section (``bank`` without a file generates one from the prior
     checkpoint into ``run_dir/bank_<task>.npz`` and reuses it when it exists)."""
     r = cfg.references
     if r.source == "data":
-        return DataSampler(cfg.task, policy_dt, r.data or None, seed=cfg.seed)
+        return DataSampler(cfg.task, policy_dt, r.data or None, demo_seed=r.demo_seed)
     refiner = ReferenceRefiner(policy_dt, smooth_s=r.smooth_s,
                                anchor_radius=task_object_radius(cfg.task) if r.anchor else None,
                                screen_task=cfg.task if r.screen else None)

@@ -15,6 +15,7 @@ with the saved config (a different config is refused, naming the keys that diffe
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import os
 import re
@@ -24,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from dsr.kernels.reward import RewardParams
 from dsr.rl.config import RlConfig, load_rl_config, make_sim_config, rl_config_to_dict, save_rl_config
 
 __all__ = ["ppo_train_cfg", "make_env", "uses_device_env", "TeacherRunner", "train", "latest_checkpoint",
@@ -121,6 +123,13 @@ def latest_checkpoint(run_dir) -> Path | None:
     return max(found)[1] if found else None
 
 
+def _ramp(iteration: int, start: int, iterations: int) -> float:
+    """A linear curriculum: 0 before ``start``, 1 from ``start + iterations`` on (1 throughout if iterations is 0)."""
+    if iterations <= 0:
+        return 1.0
+    return float(np.clip((iteration - start) / iterations, 0.0, 1.0))
+
+
 class TeacherRunner:
     """rsl-rl's OnPolicyRunner with atomic checkpoints, a progress CSV, a progress bar and quiet stdout."""
 
@@ -155,19 +164,25 @@ class TeacherRunner:
             with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints a block per iteration
                 log(**kw)
             self._record(kw)
-            self.set_randomization_strength(int(kw["it"]) + 1)  # for the next iteration's rollouts
+            self.set_curricula(int(kw["it"]) + 1)  # for the next iteration's rollouts
 
         self.runner.logger.log = log_and_record
 
     def randomization_strength(self, iteration: int) -> float:
         """The curriculum's strength (dsr.sim.randomization.DomainRandomizer.ranges) at an iteration."""
-        n = self.cfg.randomization_ramp_iterations
-        if n <= 0:
-            return 1.0
-        return float(np.clip((iteration - self.cfg.randomization_ramp_start) / n, 0.0, 1.0))
+        return _ramp(iteration, self.cfg.randomization_ramp_start, self.cfg.randomization_ramp_iterations)
 
-    def set_randomization_strength(self, iteration: int) -> None:
+    def penalty_weight(self, iteration: int) -> float:
+        """The collision-penalty curriculum's w_penalty at an iteration (Table 5's value once ramped)."""
+        return RewardParams().w_penalty * _ramp(iteration, self.cfg.penalty_ramp_start,
+                                                self.cfg.penalty_ramp_iterations)
+
+    def set_curricula(self, iteration: int) -> None:
+        """The randomization strength and the penalty weight of the rollouts of ``iteration``."""
         self.env.randomizer.strength = self.randomization_strength(iteration)
+        w = self.penalty_weight(iteration)
+        if w != self.env.reward_fn.params.w_penalty:
+            self.env.set_reward_params(dataclasses.replace(self.env.reward_fn.params, w_penalty=w))
 
     def init_from(self, checkpoint) -> None:
         """Actor and critic (normalizers and action std included) from a teacher checkpoint; optimizer fresh."""
@@ -286,7 +301,7 @@ def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True,
     start = runner.resume(last) if last is not None else 0
     if last is None and cfg.init_checkpoint:
         runner.init_from(cfg.init_checkpoint)
-    runner.set_randomization_strength(start)
+    runner.set_curricula(start)
     try:
         runner.learn(cfg.iterations - start)
     finally:

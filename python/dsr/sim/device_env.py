@@ -249,6 +249,11 @@ class DeviceDexEnv:
         """The host env's DomainRandomizer (its draws reach the device at each reset)."""
         return self.host.randomizer
 
+    def set_reward_params(self, params) -> None:
+        """The teacher reward's weights and scales from now on (a dsr.kernels.RewardParams; curricula)."""
+        self.host.set_reward_params(params)
+        self.reward_fn = TorchTeacherReward(self.host.reward_fn.params)
+
     def episode_length(self) -> torch.Tensor:
         """(N,) int64 policy steps of each instance's episode."""
         return self._ep_len

@@ -212,6 +212,10 @@ class DexEnv:
         self._pending_history_fill = np.union1d(getattr(self, "_pending_history_fill", np.zeros(0, np.int64)), ids)
 
     # -- public API ------------------------------------------------------------------------------------------
+    def set_reward_params(self, params) -> None:
+        """The teacher reward's weights and scales from now on (a dsr.kernels.RewardParams; curricula)."""
+        self.reward_fn = TeacherReward(params)
+
     def reset(self, env_ids=None, references=None) -> dict:
         """Resets env_ids (None: all) -- with new references (M, T, 93) / list if given -- and returns observe()."""
         ids = np.arange(self.num_envs) if env_ids is None else np.asarray(env_ids, dtype=np.int64).reshape(-1)
