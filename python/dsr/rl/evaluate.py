@@ -382,7 +382,7 @@ def write_table3(results: list[EvalResult], out_md, out_csv=None, title: str = "
                          + " | ".join(fmt(r.adaptation.get(k)) for k in keys) + " |")
     a = rs[0]
     lines += ["", f"{a.num_envs} environments x {a.trials} trials x {len(a.seeds)} seeds per cell "
-              f"({a.episodes} episodes); OTE/OOE averaged over each episode, then over episodes."]
+              f"({a.episodes} episodes{_distinct(results)}); OTE/OOE averaged over each episode, then over episodes."]
     md = "\n".join(lines) + "\n"
     atomic_write_text(out_md, md)
     if out_csv is not None:
