@@ -140,6 +140,11 @@ def test_the_demonstrations_are_data_not_the_run_seed_and_shards_load(tmp_path):
     for got, tr in zip(folder.features[:5], augmented):
         np.testing.assert_allclose(got, to_features(resample_trajectory(tr, fps=20.0)), atol=1e-9)
     np.testing.assert_allclose(folder.features[5], base[0], atol=1e-9)
+    (tmp_path / "bowl_zz.npz").write_bytes(b"not a zip")
+    from dsr.data.io import DataValidationError
+
+    with pytest.raises(DataValidationError, match="bowl_zz.npz.*readable .npz"):
+        DataSampler("bowl", 0.05, tmp_path)
 
 
 def test_bank_sampler_places_the_object_at_o0(tmp_path):

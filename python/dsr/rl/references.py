@@ -251,9 +251,9 @@ class DataSampler:
 
 def _load_trajectories(path: Path) -> list:
     """The trajectories of one ``.npz``: a single trajectory file or a shard (``dsr data augment``)."""
-    from dsr.data.io import load_shard, load_trajectory
+    from dsr.data.io import _open_npz, load_shard, load_trajectory
 
-    with np.load(path, allow_pickle=False) as z:
+    with _open_npz(path) as z:  # a corrupt file raises DataValidationError naming it
         shard = "dataset_json" in z.files
     return load_shard(path)[0] if shard else [load_trajectory(path)]
 
