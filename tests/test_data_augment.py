@@ -1,5 +1,8 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from dsr.data.augment import augment_demos, augment_one, first_interaction_frame
 from dsr.data.config import AugmentConfig, load_config
@@ -133,3 +136,43 @@ def test_config_rejects_unknown_keys(tmp_path):
     p.write_text("augment:\n  num_per_task: five\n")
     with pytest.raises(ValueError, match="num_per_task"):
         load_config(p)
+
+
+BOWL_REGION = ((0.50, 0.23), (0.18, 0.09))  # configs/tasks/bowl.yaml, target
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 10_000), margin=st.sampled_from([0.0, 0.02]))
+def test_goal_in_region_redraws_only_the_draws_that_leave_it(demos, seed, margin):
+    cfg = AugmentConfig(num_per_task=21, num_frames=40, goal_margin_m=margin)
+    free, free_params = augment_demos(demos["bowl"], replace(cfg, goal_in_region=False), seed=seed,
+                                      target_region=BOWL_REGION)
+    kept, params = augment_demos(demos["bowl"], cfg, seed=seed, target_region=BOWL_REGION)
+    (c, h) = (np.asarray(v) for v in BOWL_REGION)
+    inside = lambda tr: np.all(np.abs(tr.object_pos[-1, :2] - c) <= h - margin)
+    assert all(inside(tr) for tr in kept)
+    for a, b, p, fp in zip(free, kept, params, free_params):
+        assert p["demo"] == fp["demo"]
+        if inside(a):  # a draw that passes is the unfiltered run's draw
+            assert p["redraws"] == 0 and np.array_equal(a.object_pos, b.object_pos)
+        else:
+            assert p["redraws"] > 0 and p["theta"] != fp["theta"]
+    if margin > 0:
+        assert sum(p["redraws"] > 0 for p in params) > 0  # 21 draws with theta in +/-30 deg: some leave
+
+
+def test_goal_in_region_off_without_region(demos):
+    cfg = AugmentConfig(num_per_task=7, num_frames=30)
+    a, pa = augment_demos(demos["bowl"], cfg, seed=5)
+    b, pb = augment_demos(demos["bowl"], cfg, seed=5, target_region=((0.0, 0.0), (0.0, 0.0)))
+    assert all(np.array_equal(x.object_pos, y.object_pos) for x, y in zip(a, b))
+    assert all(p["redraws"] == 0 for p in pa + pb)
+
+
+def test_goal_in_region_errors(demos):
+    cfg = AugmentConfig(num_per_task=2, num_frames=30)
+    with pytest.raises(ValueError, match="target region"):  # far from every placement
+        augment_demos(demos["bowl"], cfg, seed=0, target_region=((-2.0, 0.0), (0.01, 0.01)))
+    for margin in (0.09, -0.01):
+        with pytest.raises(ValueError, match="goal_margin_m"):
+            augment_demos(demos["bowl"], replace(cfg, goal_margin_m=margin), seed=0, target_region=BOWL_REGION)

@@ -11,6 +11,11 @@ def test_cli_demos_augment_validate_plot(tmp_path, capsys):
     assert main(["data", "augment", "--out", str(out), "--task", "bowl", "--num-per-task", "12"]) == 0
     trajs, meta = load_shard(out / "augmented" / "bowl_000.npz")
     assert len(trajs) == 12 and meta["augmentation"]["d_range_m"] == 0.2 and len(meta["params"]) == 12
+    # the bowl's placements stay in its target region (configs/tasks/bowl.yaml), the redraws are recorded
+    final_xy = np.array([t.object_pos[-1, :2] for t in trajs])
+    assert np.all(np.abs(final_xy - [0.50, 0.23]) <= [0.18, 0.09])
+    redrawn = sum(p["redraws"] > 0 for p in meta["params"])
+    assert redrawn > 0 and f"{redrawn} of 12 draws redrawn" in capsys.readouterr().out
     assert main(["data", "validate", str(out)]) == 0
     bad = out / "demos" / "bowl" / "bad.npz"
     bad.write_bytes(b"PK\x03\x04junk")

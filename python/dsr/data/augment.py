@@ -11,7 +11,9 @@ For one demonstration (w_t, o_t, h_t):
    It is applied after step 3 (the wrist does not follow it: the object looks the same, only its frame turns).
 5. The reach is regenerated from the canonical start pose w_start to w'_1: positions lerped, rotations slerped,
    keypoints lerped from the canonical open hand to h_1, the object resting at o'_1.
-6. Everything is resampled to ``num_frames`` uniformly in time. The object is lerped/slerped; the wrist is
+6. Tasks with a target region (pick and place): G moves the placement with the pick, so with a large theta the
+   reference can end outside the region the task's success asks for. Such a draw is redrawn (``target_region``).
+7. Everything is resampled to ``num_frames`` uniformly in time. The object is lerped/slerped; the wrist is
    rebuilt from the lerped/slerped relation T_ow (so that the relation stays exact after resampling); the reach
    is evaluated directly at the new times; keypoints are lerped.
 
@@ -103,8 +105,15 @@ def augment_one(demo: Trajectory, theta: float, d_xy, phi: float, cfg: AugmentCo
     return out, params
 
 
-def augment_demos(demos: list[Trajectory], cfg: AugmentConfig, seed: int | None = None) -> tuple[list[Trajectory], list[dict]]:
-    """cfg.num_per_task augmented trajectories from ``demos`` (round robin), deterministic in the seed."""
+def augment_demos(demos: list[Trajectory], cfg: AugmentConfig, seed: int | None = None,
+                  target_region=None) -> tuple[list[Trajectory], list[dict]]:
+    """cfg.num_per_task augmented trajectories from ``demos`` (round robin), deterministic in the seed.
+
+    ``target_region``: (center (2,), half (2,)) in world x, y [m], or None. With it and ``cfg.goal_in_region``, a
+    draw whose final object position lies outside the region shrunk by ``cfg.goal_margin_m`` is redrawn from the
+    same distribution (after all first draws, so the draws that pass are those of an unfiltered run);
+    ``params[i]["redraws"]`` counts them.
+    """
     rng = np.random.default_rng(cfg.seed if seed is None else seed)
     n = cfg.num_per_task
     theta = np.deg2rad(rng.uniform(-cfg.theta_range_deg, cfg.theta_range_deg, n))
@@ -112,10 +121,40 @@ def augment_demos(demos: list[Trajectory], cfg: AugmentConfig, seed: int | None 
     phi = rng.uniform(-np.pi, np.pi, n) if cfg.symmetric_rotation else np.zeros(n)
     start = canonical_start_pose()
     h0 = canonical_open_hand()
+    inside = _region_test(target_region, cfg.goal_margin_m) if cfg.goal_in_region else None
     trajs, params = [], []
     for i in range(n):
-        tr, p = augment_one(demos[i % len(demos)], theta[i], d[i], phi[i], cfg, start, h0)
+        demo = demos[i % len(demos)]
+        tr, p = augment_one(demo, theta[i], d[i], phi[i], cfg, start, h0)
+        redraws = 0
+        while inside is not None and not inside(tr.object_pos[-1]):
+            redraws += 1
+            if redraws > _MAX_REDRAWS:
+                raise ValueError(f"augment_demos: {_MAX_REDRAWS} draws of demo {i % len(demos)} all end outside the "
+                                 f"target region {target_region} shrunk by goal_margin_m = {cfg.goal_margin_m} m; "
+                                 "expected a d_range_m/theta_range_deg that keeps the placement reachable")
+            th = np.deg2rad(rng.uniform(-cfg.theta_range_deg, cfg.theta_range_deg))
+            dxy = rng.uniform(-cfg.d_range_m, cfg.d_range_m, 2)
+            ph = rng.uniform(-np.pi, np.pi) if cfg.symmetric_rotation else 0.0
+            tr, p = augment_one(demo, th, dxy, ph, cfg, start, h0)
         p["demo"] = i % len(demos)
+        p["redraws"] = redraws
         trajs.append(tr)
         params.append(p)
     return trajs, params
+
+
+_MAX_REDRAWS = 1000
+
+
+def _region_test(target_region, margin: float):
+    """A test of a world position (3,): its x, y inside ``target_region`` shrunk by ``margin``; None without one."""
+    if target_region is None:
+        return None
+    center, half = (np.asarray(v, dtype=np.float64)[:2] for v in target_region)
+    if np.any(half <= 0):
+        return None
+    if margin < 0 or np.any(half - margin <= 0):
+        raise ValueError(f"augment.goal_margin_m = {margin} m: expected >= 0 and less than the target region's half sizes "
+                         f"{half.tolist()} m")
+    return lambda p: bool(np.all(np.abs(np.asarray(p)[:2] - center) <= half - margin))

@@ -31,6 +31,7 @@ def _augment(args) -> int:
     from dsr.data.features import compute_norm_stats, to_features
     from dsr.data.io import load_trajectory, save_shard
     from dsr.io_utils import atomic_write_json
+    from dsr.tasks.config import load_task_config
 
     cfg = load_config(args.config).augment
     if args.num_per_task is not None:
@@ -48,7 +49,13 @@ def _augment(args) -> int:
             print(f"error: no demonstrations in {Path(args.out) / 'demos' / task}; run `dsr data demos` first", file=sys.stderr)
             return 2
         demos = [load_trajectory(f) for f in files]
-        trajs, params = augment_demos(demos, cfg, seed=seed + 1000 * (TASK_NAMES.index(task) + 1))
+        target = load_task_config(task).target
+        trajs, params = augment_demos(demos, cfg, seed=seed + 1000 * (TASK_NAMES.index(task) + 1),
+                                      target_region=(target.region_center, target.region_half))
+        redrawn = sum(p["redraws"] > 0 for p in params)
+        if redrawn:
+            print(f"{task}: {redrawn} of {len(params)} draws redrawn to end inside the target region "
+                  f"(augment.goal_in_region; margin {cfg.goal_margin_m} m)")
         feats.append(np.stack([to_features(t) for t in trajs]))
         for s in range(0, len(trajs), cfg.shard_size):
             meta = {"task": task, "augmentation": cfg.to_dict(), "seed": seed, "demos": [str(f) for f in files],

@@ -25,6 +25,10 @@ class AugmentConfig:
     reach_frames: int | None = None  #: frames of the regenerated reach at the demo's rate; None: the dropped count
     shard_size: int = 100          #: trajectories per npz shard
     symmetric_rotation: bool = True  #: random rotation about the symmetry axis for symmetric objects
+    #: tasks with a target region (bowl, book): redraw a transform that carries the final object position out of
+    #: the region shrunk by goal_margin_m (G moves the placement with the pick, so a reference may end outside it)
+    goal_in_region: bool = True
+    goal_margin_m: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
