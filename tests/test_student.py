@@ -318,3 +318,58 @@ def test_cli_distills_and_evaluates_an_ablation_student(tmp_path, capsys):
     md = (tmp_path / "ev_table3.md").read_text()
     assert "| Teacher | w/o Dynamics |" in md and "| Student | w/o Dynamics |" in md
     assert "| bowl | w/o Dynamics | " in md  # the adaptation row (contact F1; no z error without phi_dyn)
+
+
+def test_mean_action_ensemble_and_member_checks():
+    from dsr.rl.models import MeanActionEnsemble, check_ensemble_members
+
+    obs = torch.arange(12.0).reshape(3, 4)
+    ens = MeanActionEnsemble([lambda o: o, lambda o: 3 * o])
+    assert torch.equal(ens(obs), 2 * obs)
+    with pytest.raises(ValueError, match="at least one"):
+        MeanActionEnsemble([])
+    ok = ("a", "bowl", "task_residual", "full", "teacher")
+    check_ensemble_members([ok, ("b",) + ok[1:]])
+    for bad, word in [(("b", "bowl", "task_residual", "no_contact", "teacher"), "ablation"),
+                      (("b", "hammer", "task_residual", "full", "teacher"), "task"),
+                      (("b", "bowl", "task_residual", "full", "student"), "teacher checkpoints only")]:
+        with pytest.raises(ValueError, match=word):
+            check_ensemble_members([ok, bad])
+
+
+def test_ensemble_of_one_teacher_twice_is_that_teacher_and_labels_the_mean(distilled, tmp_path):
+    """Identity: the mean of a policy with itself is the policy (same episodes, same metrics); two different
+    teachers label with the mean of their actions; a student or another ablation in the ensemble is refused."""
+    from dsr.cli import main
+    from dsr.rl.evaluate import evaluate
+    from dsr.rl.train import train
+    from dsr.student.distill import StudentRunner, distill, load_teacher
+
+    root, teacher, ck = distilled
+    kw = dict(num_envs=2, trials=1, seeds=[0], progress=False, sim={"max_episode_steps": 6})
+    one = evaluate(None, None, checkpoint=teacher, **kw)
+    two = evaluate(None, None, checkpoint=teacher, ensemble=[teacher], **kw)
+    assert (two.sr, two.ote_m, two.ooe_deg) == (one.sr, one.ote_m, one.ooe_deg)
+    assert two.label == "task_residual (mean of 2 teachers)" and " + " in two.checkpoint
+    with pytest.raises(ValueError, match="teacher checkpoints only"):
+        evaluate(None, None, checkpoint=teacher, ensemble=[ck], **kw)
+    with pytest.raises(ValueError, match="two or more"):
+        main(["rl", "eval", str(teacher), "--ensemble", "--no-progress"])
+
+    other = train(_tiny_rl(iterations=1, seed=7), tmp_path / "t2", progress=False)
+    cfg = load_student_config("tiny", num_envs=3, iterations=1, teacher=str(teacher),
+                              teacher_ensemble=[str(other.parent)])
+    out = distill(cfg, tmp_path / "s", progress=False)
+    saved = torch.load(out, weights_only=False)
+    assert saved["teacher_ensemble"] == [str(other)]  # the run folder resolved to its checkpoint
+    runner = StudentRunner(load_student_config(tmp_path / "s" / "config.yaml"), teacher, tmp_path / "s2",
+                           progress=False)
+    obs = runner.vec.get_observations()
+    with torch.inference_mode():
+        want = (runner.teacher(obs) + load_teacher(other)[0](obs)) / 2
+        assert torch.allclose(runner.labeler(obs), want) and not torch.allclose(runner.teacher(obs), want)
+    runner.env.close()
+    nd = train(_tiny_rl(num_envs=2, iterations=1), tmp_path / "t3", ablation="no_dynamics", progress=False)
+    bad = load_student_config("tiny", num_envs=3, iterations=1, teacher_ensemble=[str(nd)])
+    with pytest.raises(ValueError, match="ablation"):
+        distill(bad, tmp_path / "s3", teacher=teacher, progress=False)

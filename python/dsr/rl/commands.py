@@ -72,9 +72,13 @@ def _eval(args) -> int:
                                  f"{role[0]}; expected one run per stage and adaptation (evaluate the other without "
                                  "--table3 or in another call)")
             seen[role] = ckpt
-    for ckpt in checkpoints:
-        results.append(evaluate(None, None, checkpoint=ckpt, num_envs=args.num_envs, trials=args.trials,
-                                seeds=range(args.seeds), references=refs or None, progress=not args.no_progress, sim=sim))
+    if args.ensemble and len(checkpoints) < 2:
+        raise ValueError(f"--ensemble: expected two or more teacher runs, got {len(checkpoints)}")
+    groups = [checkpoints] if args.ensemble else [[c] for c in checkpoints]
+    for first, *rest in groups:
+        results.append(evaluate(None, None, checkpoint=first, ensemble=rest, num_envs=args.num_envs,
+                                trials=args.trials, seeds=range(args.seeds), references=refs or None,
+                                progress=not args.no_progress, sim=sim))
     for method in args.baseline or []:
         if not args.task:
             raise ValueError("--baseline needs --task")
@@ -103,7 +107,7 @@ def _distill(args) -> int:
     from dsr.student.config import load_student_config
     from dsr.student.distill import distill, load_teacher, resolve_teacher_checkpoint
 
-    teacher = resolve_teacher_checkpoint(args.teacher)
+    teacher = resolve_teacher_checkpoint(args.teacher[0])
     _, tcfg, tablation = load_teacher(teacher)
     if args.ablation is not None and args.ablation != tablation:
         raise ValueError(f"--ablation: the student of a {tablation!r} teacher is {tablation!r}, not "
@@ -117,7 +121,8 @@ def _distill(args) -> int:
             raise ValueError(f"--out: {out} already holds checkpoints; pass --resume to continue it or choose "
                              "another folder")
         cfg = load_student_config(args.profile, seed=args.seed, num_envs=args.num_envs, iterations=args.iterations,
-                                  threads=args.threads, device=args.device)
+                                  threads=args.threads, device=args.device,
+                                  teacher_ensemble=list(args.teacher[1:]) or None)
     t0 = time.perf_counter()
     ckpt = distill(cfg, out, teacher=teacher, progress=not args.no_progress)
     print(f"distilled {tcfg.task} ({tablation}, {cfg.profile}, seed {cfg.seed}) in {time.perf_counter() - t0:.1f} s: "
@@ -190,7 +195,9 @@ def register(sub) -> None:
     t.set_defaults(func=_train)
 
     d = rs.add_parser("distill", help="distill a teacher into the deployable student (DAgger, or --resume)")
-    d.add_argument("--teacher", required=True, help="teacher run folder (its last model_*.pt) or checkpoint")
+    d.add_argument("--teacher", required=True, nargs="+",
+                   help="teacher run folder (its last model_*.pt) or checkpoint; several: the student imitates "
+                        "their mean action (same task, action and ablation; the first initializes the actor)")
     d.add_argument("--profile", default="cpu", help="cpu, paper, tiny, or a YAML path (default cpu)")
     d.add_argument("--out", default=None, help="run folder (default runs/student/<task>_<ablation>_<profile>_s<seed>)")
     d.add_argument("--iterations", type=int, default=None)
@@ -206,6 +213,8 @@ def register(sub) -> None:
 
     e = rs.add_parser("eval", help="SR / OTE / OOE over N envs x trials x seeds; Table 2-style md and csv")
     e.add_argument("runs", nargs="*", help="teacher or student run folders (their last checkpoint) or checkpoints")
+    e.add_argument("--ensemble", action="store_true",
+                   help="evaluate the given teacher runs as one policy: the mean of their actions (one row)")
     e.add_argument("--task", choices=TASK_NAMES, default=None, help="task of the --baseline methods")
     e.add_argument("--baseline", action="append", choices=ACTION_REPRESENTATIONS,
                    help="evaluate a representation with zero actions (kinematic_retargeting: no policy)")

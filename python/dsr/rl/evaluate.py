@@ -143,8 +143,10 @@ def _reference_key(env, i: int) -> bytes:
 
 def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trials: int = 10, seeds=range(10),
              references: dict | None = None, profile: str = "cpu", progress: bool = True, label: str = "",
-             sim: dict | None = None) -> EvalResult:
+             sim: dict | None = None, ensemble=()) -> EvalResult:
     """Evaluates a checkpoint (its config gives the task, action representation and references) or, with
+    ``ensemble`` (further teacher checkpoints of the same task, action and ablation), the mean action of all of
+    them (dsr.rl.models.MeanActionEnsemble; the environment is the first one's), or, with
     ``checkpoint=None``, the action representation ``method`` with zero actions (``kinematic_retargeting``:
     the reference through IK). ``references`` overrides the config's references section (e.g. the bank the
     teacher was trained on, so that every method sees the same references)."""
@@ -154,6 +156,9 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
     from dsr.rl.train import ACTOR_GROUPS, make_env
 
     stage, ablation, monitor, groups = "", "", None, ACTOR_GROUPS + ("priv",)
+    ensemble = [Path(c) for c in ensemble]
+    if ensemble and checkpoint is None:
+        raise ValueError("evaluate: an ensemble needs a first checkpoint (checkpoint=...)")
     if checkpoint is not None:
         ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
         base = ck["dsr_config"]  # a student's is its environment: the teacher's
@@ -163,6 +168,16 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
 
             monitor, groups = AdaptationMonitor.from_checkpoint(ck), groups + ("student",)
         del ck
+        if ensemble:
+            from dsr.rl.models import check_ensemble_members
+
+            members = []
+            for c in [Path(checkpoint)] + ensemble:
+                ck = torch.load(c, map_location="cpu", weights_only=False)
+                task_c, stage_c, ablation_c = _role(ck)
+                members.append((str(c), task_c, ck["dsr_config"]["action"], ablation_c, stage_c))
+            del ck
+            check_ensemble_members(members)
     else:
         base = rl_config_to_dict(load_rl_config(profile, task=task, action=method, references=references))
     seeds = list(seeds)
@@ -185,6 +200,10 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
         env, vec = make_env(cfg, run_dir=Path(checkpoint).parent if checkpoint else None, groups=groups)
         torch.manual_seed(int(s))
         policy = load_policy(checkpoint, vec) if checkpoint is not None else None
+        if ensemble:
+            from dsr.rl.models import MeanActionEnsemble
+
+            policy = MeanActionEnsemble([policy] + [load_policy(c, vec) for c in ensemble])
         out = run_episodes(env, vec, policy, trials, monitor=monitor)
         env.close()
         for k in res:
@@ -204,8 +223,10 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
     return EvalResult(task=cfg.task, method=cfg.action, sr=float(sr.mean()), ote_m=float(np.concatenate(res["ote"]).mean()),
                       ooe_deg=float(np.rad2deg(np.concatenate(res["ooe"]).mean())), episodes=int(sr.size),
                       num_envs=num_envs, trials=trials, seeds=[int(s) for s in seeds], sr_per_seed=per_seed,
-                      checkpoint=str(checkpoint or ""), diverged=diverged, wall_s=time.perf_counter() - t0,
-                      env_steps=steps, label=label or _default_label(cfg.action, stage, ablation),
+                      checkpoint=" + ".join(str(c) for c in [checkpoint, *ensemble]) if checkpoint else "",
+                      diverged=diverged, wall_s=time.perf_counter() - t0, env_steps=steps,
+                      label=label or _default_label(cfg.action, stage, ablation)
+                      + (f" (mean of {1 + len(ensemble)} teachers)" if ensemble else ""),
                       stage=stage, ablation=ablation, adaptation=monitor.summary() if monitor is not None else {},
                       conditions={k: float(np.concatenate(v).mean()) for k, v in conditions.items()},
                       distinct_references=len(scored_refs))

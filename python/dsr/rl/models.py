@@ -14,7 +14,7 @@ from rsl_rl.models import MLPModel
 from rsl_rl.modules import MLP
 from tensordict import TensorDict
 
-__all__ = ["TeacherModel"]
+__all__ = ["TeacherModel", "MeanActionEnsemble", "check_ensemble_members"]
 
 
 class TeacherModel(MLPModel):
@@ -69,3 +69,33 @@ class TeacherModel(MLPModel):
 
     def as_onnx(self, verbose: bool = False):
         raise NotImplementedError("TeacherModel: the teacher is not exported; export the student (dsr.deploy)")
+
+
+class MeanActionEnsemble:
+    """The mean action of policies that read the same observations: teachers of one recipe trained from
+    different seeds fail on different references (docs/rl.md, "Session 7"), and their mean action removes part
+    of that spread. A policy is any callable obs -> (N, num_actions) tensor (a TeacherModel, or the inference
+    policy of rsl-rl's runner); each applies its own observation normalizer."""
+
+    def __init__(self, members):
+        self.members = list(members)
+        if not self.members:
+            raise ValueError("MeanActionEnsemble: expected at least one policy")
+
+    def __call__(self, obs) -> torch.Tensor:
+        return torch.stack([m(obs) for m in self.members]).mean(dim=0)
+
+
+def check_ensemble_members(members) -> None:
+    """ValueError unless every member, given as (name, task, action, ablation, stage), has the first one's task,
+    action representation and ablation (so the same observation layout and action meaning), and is a teacher."""
+    members = list(members)
+    first = members[0]
+    for m in members:
+        if m[4] != "teacher":
+            raise ValueError(f"ensemble: {m[0]} is a {m[4]}; expected teacher checkpoints only (a student's "
+                             "recurrent history is its own)")
+        if m[1:4] != first[1:4]:
+            raise ValueError(f"ensemble: {m[0]} is {m[1]}/{m[2]}/{m[3]} but {first[0]} is "
+                             f"{first[1]}/{first[2]}/{first[3]}; expected one task, action representation and "
+                             "ablation (task/action/ablation)")

@@ -223,6 +223,10 @@ def _coerce(where: str, default: Any, v: Any) -> Any:
         if not isinstance(v, dict):
             _fail(where, f"expected a mapping, got {v!r}")
         return dict(v)
+    if isinstance(default, list):  # lists of names (e.g. checkpoint paths)
+        if not isinstance(v, (list, tuple)) or not all(isinstance(x, str) for x in v):
+            _fail(where, f"expected a list of strings, got {v!r}")
+        return list(v)
     if isinstance(default, tuple) and default and all(isinstance(x, int) for x in default):
         # integer lists (layer widths) may have any non-zero length
         if not isinstance(v, (list, tuple)) or len(v) == 0 or \

@@ -56,6 +56,10 @@ class DistillConfig:
 class StudentConfig:
     profile: str = "cpu"
     teacher: str = ""  #: the teacher checkpoint (a model_<it>.pt of `dsr rl train`), resolved to a file
+    #: further teachers of the same task, action and ablation: the imitation label (and the DAgger mixture's
+    #: teacher action) is the mean of all teachers' mean actions; z_dyna and the actor's initialization come
+    #: from ``teacher`` (dsr.rl.models.MeanActionEnsemble)
+    teacher_ensemble: list = field(default_factory=list)
     num_envs: int = 128
     iterations: int = 200
     num_steps_per_env: int = 24

@@ -190,6 +190,7 @@ class StudentRunner:
         self.teacher_checkpoint = Path(teacher_checkpoint)
         self.teacher_ck = torch.load(self.teacher_checkpoint, map_location=cfg.device, weights_only=False)
         self.teacher, self.teacher_cfg, self.ablation = load_teacher(self.teacher_ck, cfg.device)
+        self.labeler = self._labeler(cfg)
         self.env_cfg = env_config(self.teacher_cfg, cfg, self.teacher_checkpoint.parent)
         self.env_cfg_dict = rl_config_to_dict(self.env_cfg)
         groups = tuple(self.teacher.obs_groups) + ("b", "f", "student")
@@ -205,6 +206,27 @@ class StudentRunner:
         self._wall_before = 0.0
         self._gen = torch.Generator(device="cpu").manual_seed(cfg.seed + 104729)
 
+    def _labeler(self, cfg: StudentConfig):
+        """The teacher, or the mean-action ensemble of it and ``cfg.teacher_ensemble``."""
+        from dsr.rl.models import MeanActionEnsemble, check_ensemble_members
+
+        if not cfg.teacher_ensemble:
+            return self.teacher
+        members = [(str(self.teacher_checkpoint), self.teacher_cfg.task, self.teacher_cfg.action, self.ablation,
+                    "teacher")]
+        models = [self.teacher]
+        for path in cfg.teacher_ensemble:
+            ck = torch.load(path, map_location=cfg.device, weights_only=False)
+            stage = "student" if ck.get("dsr_kind") == "student" else "teacher"
+            if stage == "student":
+                members.append((path, "", "", "", stage))
+            else:
+                model, tcfg, ablation = load_teacher(ck, cfg.device)
+                members.append((path, tcfg.task, tcfg.action, ablation, stage))
+                models.append(model)
+            check_ensemble_members(members)
+        return MeanActionEnsemble(models)
+
     # -- persistence -------------------------------------------------------------------------------------------
     def save(self, path: Path) -> None:
         from dsr.rl.config import rl_config_to_dict
@@ -217,6 +239,7 @@ class StudentRunner:
                  "teacher_dsr_config": rl_config_to_dict(self.teacher_cfg),
                  "teacher_actor_state_dict": self.teacher_ck["actor_state_dict"],
                  "teacher_checkpoint": str(self.teacher_checkpoint),
+                 "teacher_ensemble": list(self.cfg.teacher_ensemble),
                  "rng_state": self._gen.get_state()}
         tmp = f"{path}.tmp{os.getpid()}"
         torch.save(saved, tmp)
@@ -260,7 +283,7 @@ class StudentRunner:
         self.student.eval()
         for t in range(T):
             with torch.inference_mode():
-                u_teacher = self.teacher(obs)
+                u_teacher = self.labeler(obs)
                 out = self.student.forward_all(obs["student"])
                 rows = {"student": obs["student"], "teacher_action": u_teacher, "b": obs["b"], "f": obs["f"]}
                 if latent:
@@ -356,7 +379,8 @@ def distill(cfg: StudentConfig, run_dir, teacher=None, progress: bool = True) ->
     src = teacher if teacher is not None else cfg.teacher
     if not src:
         raise ValueError("teacher: give the teacher run folder or checkpoint (--teacher)")
-    cfg = dataclasses.replace(cfg, teacher=str(resolve_teacher_checkpoint(src)))
+    cfg = dataclasses.replace(cfg, teacher=str(resolve_teacher_checkpoint(src)),
+                              teacher_ensemble=[str(resolve_teacher_checkpoint(p)) for p in cfg.teacher_ensemble])
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     last = latest_checkpoint(run_dir)
