@@ -300,6 +300,12 @@ def test_cli_train_eval_plot(tmp_path, capsys):
         main(["rl", "eval", str(run), str(run / "model_0.pt"), "--table3", "--out", str(tmp_path / "t3"),
               "--no-progress"])
     assert not (tmp_path / "t3.json").exists()
+    with pytest.raises(ValueError, match="--threads: expected an integer >= 1"):
+        main(["rl", "eval", str(run), "--threads", "0", "--no-progress"])
+    before = torch.get_num_threads()
+    assert main(["rl", "eval", str(run), "--threads", "2", "--num-envs", "2", "--trials", "1", "--seeds", "1",
+                 "--no-progress"]) == 0 and torch.get_num_threads() == 2
+    torch.set_num_threads(before)
     assert main(["rl", "plot", str(run), "--out", str(tmp_path / "c.png")]) == 0
     assert (tmp_path / "c.png").stat().st_size > 1000
 

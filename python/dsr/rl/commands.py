@@ -53,6 +53,11 @@ def _eval(args) -> int:
     from dsr.rl.evaluate import checkpoint_role, distinct_labels, evaluate, write_tables
     from dsr.rl.train import latest_checkpoint
 
+    import torch
+
+    if args.threads < 1:
+        raise ValueError(f"--threads: expected an integer >= 1, got {args.threads}")
+    torch.set_num_threads(args.threads)
     results = []
     refs = _reference_overrides(args)
     sim = None if args.randomization == "config" else {"randomization": {"enabled": args.randomization == "on"}}
@@ -213,6 +218,9 @@ def register(sub) -> None:
 
     e = rs.add_parser("eval", help="SR / OTE / OOE over N envs x trials x seeds; Table 2-style md and csv")
     e.add_argument("runs", nargs="*", help="teacher or student run folders (their last checkpoint) or checkpoints")
+    e.add_argument("--threads", type=int, default=1,
+                   help="torch threads (default 1: the small networks and GRUs lose many times over to thread "
+                        "contention when other jobs share the cores)")
     e.add_argument("--ensemble", action="store_true",
                    help="evaluate the given teacher runs as one policy: the mean of their actions (one row)")
     e.add_argument("--task", choices=TASK_NAMES, default=None, help="task of the --baseline methods")
