@@ -133,6 +133,34 @@ def test_retrain_ships_stripped_checkpoints_with_their_commands(tiny_shipped):
     assert (tiny_shipped / "assets" / "manifest.json").read_text() == before
 
 
+def test_shipping_drops_the_paths_of_the_training_machine(tmp_path):
+    """A fine-tune's init_checkpoint and its references folder exist only where it was trained: the shipped
+    checkpoint loads without them and records them in dsr_shipped_from."""
+    from dsr.assets import strip_checkpoint
+    from dsr.rl.config import load_rl_config, rl_config_from_dict, rl_config_to_dict
+    from dsr.rl.train import train
+
+    data = tmp_path / "data"
+    assert main(["data", "demos", "--out", str(data), "--task", "bowl"]) == 0
+    first = train(load_rl_config("tiny", task="bowl", num_envs=2, iterations=1), tmp_path / "a", progress=False)
+    cfg = load_rl_config("tiny", task="bowl", num_envs=2, iterations=1, init_checkpoint=str(first),
+                         references={"source": "data", "data": str(data / "demos")})
+    tuned = train(cfg, tmp_path / "b", progress=False)
+    first.unlink()
+    src = torch.load(tuned, map_location="cpu", weights_only=False)
+    with pytest.raises(ValueError, match="init_checkpoint"):
+        rl_config_from_dict(src["dsr_config"])
+    ck = torch.load(strip_checkpoint(tuned, tmp_path / "shipped.pt", "teacher"), map_location="cpu",
+                    weights_only=False)
+    shipped = rl_config_from_dict(ck["dsr_config"])
+    assert shipped.init_checkpoint == "" and shipped.references.data == "" and shipped.references.source == "data"
+    assert ck["dsr_shipped_from"] == {"dsr_config.init_checkpoint": str(first),
+                                      "dsr_config.references.data": str(data / "demos")}
+    want = rl_config_to_dict(rl_config_from_dict({**src["dsr_config"], "init_checkpoint": "",
+                                                  "references": {**src["dsr_config"]["references"], "data": ""}}))
+    assert rl_config_to_dict(shipped) == want  # nothing else changed
+
+
 def test_demo_on_tiny_assets_writes_table_plots_config_and_video_or_reason(tiny_shipped, tmp_path, capsys):
     out = tmp_path / "demo"
     rc = main(["demo", "--assets", str(tiny_shipped / "assets"), "--out", str(out), "--tasks", "bowl", "hammer",

@@ -3,6 +3,7 @@ atomic checkpoints and resume, and the evaluation harness."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -43,6 +44,24 @@ def test_profiles_load_and_paper_profile_is_table_5_and_7(profile):
 def test_bad_config_names_the_key(override, key):
     with pytest.raises(RlConfigError, match=key.replace(".", r"\.")):
         load_rl_config("tiny", **override)
+
+
+@pytest.mark.parametrize("profile", sorted(f.stem for f in (Path(__file__).parents[1] / "configs" / "rl").glob("*.yaml")))
+def test_every_shipped_profile_loads_under_its_own_name(profile):
+    cfg = load_rl_config(profile, task="bowl", references={"source": "data"})  # bank profiles need a bank file
+    assert cfg.profile == profile and cfg.num_envs >= 1
+
+
+def test_the_held_out_recipe_profiles():
+    """Stage 1 trains on the demonstrations, stage 2 on a data folder, both at std 0.5 without randomization;
+    stage 2's entropy bonus is the default scaled by reward_scale (docs/rl.md, "Session 6")."""
+    s1, s2 = load_rl_config("cpu_nodr_demos", task="bowl"), load_rl_config("cpu_nodr_finetune", task="bowl")
+    default = load_rl_config("cpu_nodr", task="bowl", references={"source": "data"})
+    for c in (s1, s2):
+        assert c.references.source == "data" and c.network.init_noise_std == 0.5
+        assert c.sim["randomization"]["enabled"] is False
+    assert s2.ppo.entropy_coef == pytest.approx(default.ppo.entropy_coef * default.reward_scale)
+    assert s1.ppo.entropy_coef == default.ppo.entropy_coef and s1.iterations == 1000
 
 
 def test_unknown_profile_lists_the_known_ones():
@@ -295,6 +314,23 @@ def test_cli_train_eval_plot(tmp_path, capsys):
         main(["rl", "eval", str(run), "--data", str(tmp_path / "nope"), "--no-progress"])
     with pytest.raises(ValueError, match="--data: .* not --references bank"):
         main(["rl", "eval", str(run), "--data", str(tmp_path / "d"), "--references", "bank", "--no-progress"])
+    # --bank means the bank source: a run trained on other references is scored on the bank's (here one), not its own
+    from dsr.io_utils import atomic_save_npz
+    from dsr.rl.references import initial_o0
+
+    demo = DataSampler("bowl", 1 / 30.0).features[2]
+    bank = tmp_path / "bank.npz"
+    atomic_save_npz(bank, o0=initial_o0("bowl", np.random.default_rng(1), 1), features=demo[None],
+                    fps=np.float64(30.0))
+    for extra, name in (([], "own"), (["--bank", str(bank)], "bank")):
+        assert main(["rl", "eval", str(run), *extra, "--num-envs", "4", "--trials", "1", "--seeds", "1",
+                     "--out", str(tmp_path / name), "--no-progress"]) == 0
+    own, banked = (json.loads((tmp_path / f"{n}.json").read_text())[0] for n in ("own", "bank"))
+    assert int(banked["distinct_references"]) == 1 < int(own["distinct_references"])
+    with pytest.raises(ValueError, match="--bank: expected a bank .npz file"):
+        main(["rl", "eval", str(run), "--bank", str(tmp_path / "none.npz"), "--no-progress"])
+    with pytest.raises(ValueError, match="--bank: .* not --references data"):
+        main(["rl", "eval", str(run), "--bank", str(bank), "--references", "data", "--no-progress"])
     # one run twice for one Table 3 cell: refused before anything is evaluated or written
     with pytest.raises(ValueError, match="--table3: .* both the teacher 'full' of bowl"):
         main(["rl", "eval", str(run), str(run / "model_0.pt"), "--table3", "--out", str(tmp_path / "t3"),

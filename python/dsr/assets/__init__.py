@@ -197,6 +197,11 @@ def strip_checkpoint(src, dst, kind: str) -> Path:
         if not isinstance(ck, dict) or "dsr_config" not in ck:
             raise ValueError(f"{src}: not a dsr policy checkpoint (no 'dsr_config')")
         small = {k: v for k, v in ck.items() if not any(d in k for d in _POLICY_DROP)}
+        small["dsr_shipped_from"] = {}
+        for key in ("dsr_config", "teacher_dsr_config"):
+            if isinstance(small.get(key), dict):
+                small[key], local = _without_run_paths(small[key])
+                small["dsr_shipped_from"].update({f"{key}.{k}": v for k, v in local.items()})
     else:
         raise ValueError(f"kind: expected one of {list(KINDS)}, got {kind!r}")
     buf = io.BytesIO()
@@ -207,6 +212,21 @@ def strip_checkpoint(src, dst, kind: str) -> Path:
 
         Prior.load(out)  # the shipped file must load as it will be used
     return out
+
+
+def _without_run_paths(cfg: dict) -> tuple[dict, dict]:
+    """An RlConfig mapping without the paths that only exist on the training machine: ``init_checkpoint`` (the
+    start of a fine-tune; a config that names a missing one is refused) and ``references.data`` (the training
+    references; without it, source data means the scripted demonstrations). Returns (config, {key: old value})."""
+    cfg = {**cfg, "references": dict(cfg.get("references") or {})}
+    local = {}
+    if cfg.get("init_checkpoint"):
+        local["init_checkpoint"] = cfg["init_checkpoint"]
+        cfg["init_checkpoint"] = ""
+    if cfg["references"].get("data"):
+        local["references.data"] = cfg["references"]["data"]
+        cfg["references"]["data"] = ""
+    return cfg, local
 
 
 def write_manifest(root, entries: list) -> Path:

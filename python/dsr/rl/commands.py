@@ -10,9 +10,17 @@ from dsr.tasks.config import TASK_NAMES
 
 
 def _reference_overrides(args, *extra) -> dict:
-    """The references section from --references/--bank/--data (--data alone implies the data source)."""
+    """The references section from --references/--bank/--data (--bank alone implies the bank source, --data
+    alone the data source)."""
     refs = {k: v for k, v in (("source", args.references), ("bank", args.bank), ("data", args.data), *extra)
             if v is not None}
+    if args.bank is not None:  # like --data: a bank file means the bank source (it used to keep the config's)
+        if args.references not in (None, "bank") or args.data is not None:
+            raise ValueError(f"--bank: a bank file is the 'bank' reference source, not "
+                             f"{'--data' if args.data is not None else '--references ' + args.references}")
+        if not Path(args.bank).is_file() and not refs.get("prior_checkpoint"):
+            raise ValueError(f"--bank: expected a bank .npz file (dsr rl bank), got {args.bank!r}")
+        refs["source"] = "bank"
     if args.data is not None:
         if args.references not in (None, "data"):
             raise ValueError(f"--data: demonstration folders are the 'data' reference source, not --references "
