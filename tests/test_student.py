@@ -328,11 +328,15 @@ def test_mean_action_ensemble_and_member_checks():
     assert torch.equal(ens(obs), 2 * obs)
     with pytest.raises(ValueError, match="at least one"):
         MeanActionEnsemble([])
-    ok = ("a", "bowl", "task_residual", "full", "teacher")
-    check_ensemble_members([ok, ("b",) + ok[1:]])
-    for bad, word in [(("b", "bowl", "task_residual", "no_contact", "teacher"), "ablation"),
-                      (("b", "hammer", "task_residual", "full", "teacher"), "task"),
-                      (("b", "bowl", "task_residual", "full", "student"), "teacher checkpoints only")]:
+    def ck(task="bowl", ablation="full", kind=None):
+        return {"dsr_config": {"task": task, "action": "task_residual"}, "dsr_ablation": ablation,
+                **({"dsr_kind": kind} if kind else {})}
+
+    ok = ("a", ck())
+    check_ensemble_members([ok, ("b", ck())])
+    for bad, word in [(("b", ck(ablation="no_contact")), "ablation"),
+                      (("b", ck(task="hammer")), "task"),
+                      (("b", ck(kind="student")), "teacher checkpoints only")]:
         with pytest.raises(ValueError, match=word):
             check_ensemble_members([ok, bad])
 

@@ -171,13 +171,8 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
         if ensemble:
             from dsr.rl.models import check_ensemble_members
 
-            members = []
-            for c in [Path(checkpoint)] + ensemble:
-                ck = torch.load(c, map_location="cpu", weights_only=False)
-                task_c, stage_c, ablation_c = _role(ck)
-                members.append((str(c), task_c, ck["dsr_config"]["action"], ablation_c, stage_c))
-            del ck
-            check_ensemble_members(members)
+            check_ensemble_members([(str(c), torch.load(c, map_location="cpu", weights_only=False))
+                                    for c in [Path(checkpoint)] + ensemble])
     else:
         base = rl_config_to_dict(load_rl_config(profile, task=task, action=method, references=references))
     seeds = list(seeds)

@@ -87,11 +87,15 @@ class MeanActionEnsemble:
 
 
 def check_ensemble_members(members) -> None:
-    """ValueError unless every member, given as (name, task, action, ablation, stage), has the first one's task,
-    action representation and ablation (so the same observation layout and action meaning), and is a teacher."""
-    members = list(members)
-    first = members[0]
-    for m in members:
+    """ValueError unless every member, given as (name, checkpoint dict), is a teacher with the first one's task,
+    action representation and ablation (so the same observation layout and action meaning)."""
+    def role(ck):
+        stage = "student" if ck.get("dsr_kind") == "student" else "teacher"
+        return ck["dsr_config"]["task"], ck["dsr_config"]["action"], ck.get("dsr_ablation", "full"), stage
+
+    roles = [(name, *role(ck)) for name, ck in members]
+    first = roles[0]
+    for m in roles:
         if m[4] != "teacher":
             raise ValueError(f"ensemble: {m[0]} is a {m[4]}; expected teacher checkpoints only (a student's "
                              "recurrent history is its own)")

@@ -212,19 +212,10 @@ class StudentRunner:
 
         if not cfg.teacher_ensemble:
             return self.teacher
-        members = [(str(self.teacher_checkpoint), self.teacher_cfg.task, self.teacher_cfg.action, self.ablation,
-                    "teacher")]
-        models = [self.teacher]
-        for path in cfg.teacher_ensemble:
-            ck = torch.load(path, map_location=cfg.device, weights_only=False)
-            stage = "student" if ck.get("dsr_kind") == "student" else "teacher"
-            if stage == "student":
-                members.append((path, "", "", "", stage))
-            else:
-                model, tcfg, ablation = load_teacher(ck, cfg.device)
-                members.append((path, tcfg.task, tcfg.action, ablation, stage))
-                models.append(model)
-            check_ensemble_members(members)
+        members = [(str(self.teacher_checkpoint), self.teacher_ck)] + [
+            (path, torch.load(path, map_location=cfg.device, weights_only=False)) for path in cfg.teacher_ensemble]
+        check_ensemble_members(members)
+        models = [self.teacher] + [load_teacher(ck, cfg.device)[0] for _, ck in members[1:]]
         return MeanActionEnsemble(models)
 
     # -- persistence -------------------------------------------------------------------------------------------
