@@ -2,6 +2,7 @@
 atomic checkpoints and resume, and the evaluation harness."""
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -62,6 +63,10 @@ def test_the_held_out_recipe_profiles():
         assert c.sim["randomization"]["enabled"] is False
     assert s2.ppo.entropy_coef == pytest.approx(default.ppo.entropy_coef * default.reward_scale)
     assert s1.ppo.entropy_coef == default.ppo.entropy_coef and s1.iterations == 1000
+    shipped = load_rl_config("cpu_nodr_finetune_shipped", task="bowl")  # stage 2 from the shipped teacher
+    assert shipped.init_action_std == 0.65 and shipped.critic_warmup_iterations == 50
+    assert (dataclasses.replace(shipped, profile=s2.profile, init_action_std=0.0, critic_warmup_iterations=0)
+            == s2)
 
 
 def test_unknown_profile_lists_the_known_ones():
@@ -433,6 +438,39 @@ def test_fine_tuning_starts_from_the_checkpoint_and_the_randomization_ramp_follo
         _tiny(init_checkpoint=str(tmp_path / "missing.pt"))
     with pytest.raises(RlConfigError, match="randomization_ramp_iterations"):
         _tiny(randomization_ramp_iterations=-1)
+
+
+def test_a_shipped_teacher_fine_tunes_with_a_fresh_critic_a_new_std_and_a_frozen_actor_warm_up(tmp_path, monkeypatch):
+    from dsr.assets import strip_checkpoint
+    from dsr.rl.train import TeacherRunner
+
+    src = train(_tiny(iterations=1), tmp_path / "src", progress=False)
+    shipped = strip_checkpoint(src, tmp_path / "shipped.pt", "teacher")
+    assert "critic_state_dict" not in torch.load(shipped, weights_only=False)
+    seen = []
+    real = TeacherRunner.set_curricula
+
+    def spy(self, iteration):  # the actor that each iteration's rollouts and update start from
+        real(self, iteration)
+        alg = self.runner.alg
+        seen.append(({k: v.clone() for k, v in alg._raw_actor.state_dict().items() if "normalizer" not in k},
+                     {k: v.clone() for k, v in alg._raw_critic.state_dict().items() if "normalizer" not in k}))
+
+    monkeypatch.setattr(TeacherRunner, "set_curricula", spy)
+    cfg = _tiny(iterations=4, init_checkpoint=str(shipped), init_action_std=0.3, critic_warmup_iterations=2)
+    train(cfg, tmp_path / "ft", progress=False)
+    actors, critics = zip(*seen)  # set_curricula(0) before iteration 0, then (i + 1) after iteration i
+    assert torch.allclose(actors[0]["distribution.std_param"], torch.full_like(actors[0]["distribution.std_param"], 0.3))
+    assert all(torch.equal(actors[2][k], actors[0][k]) for k in actors[0])  # frozen through iterations 0-1
+    assert not all(torch.equal(critics[2][k], critics[0][k]) for k in critics[0])  # the critic learned
+    assert not all(torch.equal(actors[4][k], actors[2][k]) for k in actors[0])  # the actor thawed at 2
+    with pytest.raises(RlConfigError, match="init_action_std"):
+        _tiny(init_action_std=float("nan"))
+    with pytest.raises(RlConfigError, match="critic_warmup_iterations"):
+        _tiny(critic_warmup_iterations=-1)
+    with pytest.raises(ValueError, match="ablation"):
+        train(_tiny(iterations=1, init_checkpoint=str(shipped)), tmp_path / "nc", ablation="no_contact",
+              progress=False)
 
 
 def test_the_penalty_curriculum_reweights_the_reward_on_its_schedule(tmp_path, monkeypatch):

@@ -124,7 +124,15 @@ class RlConfig:
     penalty_ramp_iterations: int = 0
     #: a teacher checkpoint whose actor and critic (with their observation normalizers and action std) start a
     #: new run; the optimizer and the iteration count start fresh ("": random initialization). Ignored on resume.
+    #: A shipped (stripped) teacher has no critic: the critic then starts fresh, see critic_warmup_iterations.
     init_checkpoint: str = ""
+    #: with init_checkpoint (ignored without): the action std the fine-tune starts from (0: the checkpoint's own).
+    #: The shipped bowl
+    #: teacher ends at std ~1.1, and std 0.5-0.65 is what learned on held-out references (docs/rl.md, Session 5-6)
+    init_action_std: float = 0.0
+    #: with init_checkpoint (ignored without): the first iterations update only the critic (the actor, its std included, is frozen),
+    #: so that a fresh critic's advantages do not pull a trained actor off its behaviour; 0: no warm-up
+    critic_warmup_iterations: int = 0
 
 
 def _check(cfg: RlConfig, where: str) -> RlConfig:
@@ -141,11 +149,13 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
         if getattr(cfg, key) < 1:
             bad(key, "an integer >= 1", getattr(cfg, key))
     for key in ("randomization_ramp_start", "randomization_ramp_iterations", "penalty_ramp_start",
-                "penalty_ramp_iterations"):
+                "penalty_ramp_iterations", "critic_warmup_iterations"):
         if not (isinstance(getattr(cfg, key), int) and getattr(cfg, key) >= 0):
             bad(key, "an integer >= 0", getattr(cfg, key))
     if cfg.init_checkpoint and not Path(cfg.init_checkpoint).is_file():
         bad("init_checkpoint", "an existing teacher checkpoint (.pt) or ''", cfg.init_checkpoint)
+    if not (math.isfinite(cfg.init_action_std) and cfg.init_action_std >= 0):
+        bad("init_action_std", "a finite std >= 0 (0: the checkpoint's)", cfg.init_action_std)
     if not cfg.reward_scale > 0:
         bad("reward_scale", "> 0", cfg.reward_scale)
     if cfg.backend not in ("rollout", "warp"):

@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import io
+import math
 import os
 import re
 import time
@@ -178,21 +179,56 @@ class TeacherRunner:
                                                 self.cfg.penalty_ramp_iterations)
 
     def set_curricula(self, iteration: int) -> None:
-        """The randomization strength and the penalty weight of the rollouts of ``iteration``."""
+        """The randomization strength, the penalty weight and the critic warm-up of the rollouts of ``iteration``."""
+        if getattr(self, "_actor_frozen", False) and iteration >= self._warmup_end:
+            self._set_actor_frozen(False)
         self.env.randomizer.strength = self.randomization_strength(iteration)
         w = self.penalty_weight(iteration)
         if w != self.env.reward_fn.params.w_penalty:
             self.env.set_reward_params(dataclasses.replace(self.env.reward_fn.params, w_penalty=w))
 
     def init_from(self, checkpoint) -> None:
-        """Actor and critic (normalizers and action std included) from a teacher checkpoint; optimizer fresh."""
+        """Actor and critic (normalizers and action std included) from a teacher checkpoint; optimizer fresh.
+
+        A shipped teacher (``dsr.assets.strip_checkpoint``) carries no critic: only the actor is loaded and the
+        critic starts fresh. ``cfg.init_action_std`` > 0 then replaces the loaded action std.
+        """
         ck = torch.load(checkpoint, map_location=self.cfg.device, weights_only=False)
-        if "dsr_config" not in ck:
-            raise ValueError(f"init_checkpoint: {checkpoint} is not a dsr teacher checkpoint (no 'dsr_config')")
+        if "dsr_config" not in ck or "actor_state_dict" not in ck:
+            raise ValueError(f"init_checkpoint: {checkpoint} is not a dsr teacher checkpoint "
+                             "(no 'dsr_config' or 'actor_state_dict')")
+        if ck.get("dsr_ablation", "full") != self.ablation:
+            raise ValueError(f"init_checkpoint: {checkpoint} is a {ck.get('dsr_ablation')!r} teacher; "
+                             f"this run's ablation is {self.ablation!r}")
+        has_critic = "critic_state_dict" in ck
         try:
-            self.runner.alg.load(ck, {"actor": True, "critic": True}, strict=True)
+            self.runner.alg.load(ck, {"actor": True, "critic": has_critic}, strict=True)
         except RuntimeError as e:
             raise ValueError(f"init_checkpoint: {checkpoint} does not fit this run's networks: {e}") from None
+        if self.cfg.init_action_std > 0:
+            dist = self.runner.alg.get_policy().distribution
+            with torch.no_grad():
+                if hasattr(dist, "std_param"):
+                    dist.std_param.fill_(self.cfg.init_action_std)
+                else:
+                    dist.log_std_param.fill_(math.log(self.cfg.init_action_std))
+        self._warmup_end = self.cfg.critic_warmup_iterations
+        self._set_actor_frozen(self._warmup_end > 0)
+
+    def _set_actor_frozen(self, frozen: bool) -> None:
+        """Freezes (or thaws) the actor's parameters for the critic warm-up.
+
+        PPO's adaptive schedule raises the learning rate while the frozen actor's KL is 0, so the rate is set
+        back to the configured one when the actor thaws.
+        """
+        alg = self.runner.alg
+        for prm in alg.get_policy().parameters():
+            prm.requires_grad_(not frozen)
+        if not frozen and getattr(self, "_actor_frozen", False):
+            alg.learning_rate = self.cfg.ppo.learning_rate
+            for group in alg.optimizer.param_groups:
+                group["lr"] = self.cfg.ppo.learning_rate
+        self._actor_frozen = frozen
 
     def _record(self, kw: dict) -> None:
         from dsr.kernels.reward import TERM_NAMES
@@ -301,6 +337,9 @@ def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True,
     start = runner.resume(last) if last is not None else 0
     if last is None and cfg.init_checkpoint:
         runner.init_from(cfg.init_checkpoint)
+    elif cfg.init_checkpoint and start < cfg.critic_warmup_iterations:  # resumed inside the warm-up
+        runner._warmup_end = cfg.critic_warmup_iterations
+        runner._set_actor_frozen(True)
     runner.set_curricula(start)
     try:
         runner.learn(cfg.iterations - start)
