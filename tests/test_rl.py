@@ -473,6 +473,75 @@ def test_a_shipped_teacher_fine_tunes_with_a_fresh_critic_a_new_std_and_a_frozen
               progress=False)
 
 
+def test_a_full_teacher_starts_a_no_dynamics_run_that_acts_exactly_as_it_does(tmp_path, monkeypatch):
+    """Without randomization e is constant, so folding its first-layer response into the bias is exact."""
+    from dsr.rl.evaluate import load_policy
+    from dsr.rl.train import TeacherRunner
+
+    src = train(_tiny(iterations=2), tmp_path / "src", progress=False)
+    seen = {}
+    real = TeacherRunner.learn
+
+    def spy(self, iterations):
+        obs = self.vec_env.get_observations()
+        seen["folded"] = self.runner.alg.get_policy()(obs).detach()
+        seen["full"] = load_policy(src, self.vec_env)(obs).detach()
+        seen["critic"] = (self.runner.alg.critic(obs).detach(), load_critic(src, self)(obs).detach())
+        return real(self, iterations)
+
+    def load_critic(path, runner):  # the source's critic on this run's environment
+        import contextlib
+        import io
+
+        from rsl_rl.runners import OnPolicyRunner
+
+        from dsr.rl.train import ppo_train_cfg
+
+        ck = torch.load(path, weights_only=False)
+        with contextlib.redirect_stdout(io.StringIO()):
+            full = OnPolicyRunner(runner.vec_env, ppo_train_cfg(runner.cfg, "full"), log_dir=None, device="cpu")
+        full.alg.critic.load_state_dict(ck["critic_state_dict"])
+        return full.alg.critic
+
+    monkeypatch.setattr(TeacherRunner, "learn", spy)
+    train(_tiny(iterations=1, init_checkpoint=str(src)), tmp_path / "nd", ablation="no_dynamics", progress=False)
+    ck = torch.load(latest_checkpoint(tmp_path / "nd"), weights_only=False)
+    assert ck["dsr_ablation"] == "no_dynamics"
+    assert not any(k.startswith("intrinsic_encoder.") for k in ck["actor_state_dict"])
+    assert seen["folded"].shape == seen["full"].shape
+    assert torch.allclose(seen["folded"], seen["full"], atol=1e-5)
+    assert torch.allclose(*seen["critic"], atol=1e-4)
+    with pytest.raises(ValueError, match="ablation"):  # the other ablation has no exact fold
+        train(_tiny(iterations=1, init_checkpoint=str(src)), tmp_path / "nc", ablation="no_contact", progress=False)
+
+
+def test_fold_intrinsics_matches_the_full_network_and_checks_the_shape_of_e():
+    from rsl_rl.modules import MLP
+
+    from dsr.rl.models import fold_intrinsics
+
+    torch.manual_seed(0)
+    mlp, encoder = MLP(3 + 4 + 2, 5, [6], "elu"), MLP(4, 3, [8], "elu")
+    mean, std = torch.randn(1, 10), torch.rand(1, 10) + 0.5
+    state = {"obs_normalizer._mean": mean, "obs_normalizer._var": std ** 2, "obs_normalizer._std": std,
+             "obs_normalizer.count": torch.tensor(7)}
+    state.update({f"mlp.{k}": v for k, v in mlp.state_dict().items()})
+    state.update({f"intrinsic_encoder.{k}": v for k, v in encoder.state_dict().items()})
+    x = torch.randn(20, 10)
+    e = torch.randn(4)
+    x[:, 3:7] = e  # e is columns 3-6 of the observation
+    n = (x - mean) / (std + 1e-2)
+    full = mlp(torch.cat([n[:, :3], encoder(n[:, 3:7]), n[:, 7:]], dim=-1))
+    folded = fold_intrinsics(state, e, (3, 7), encoder)
+    small = MLP(6 + 3 - 3, 5, [6], "elu")
+    small.load_state_dict({k[4:]: v for k, v in folded.items() if k.startswith("mlp.")})
+    keep = [c for c in range(10) if not 3 <= c < 7]
+    nk = (x[:, keep] - folded["obs_normalizer._mean"]) / (folded["obs_normalizer._std"] + 1e-2)
+    assert torch.allclose(small(nk), full, atol=1e-5)
+    with pytest.raises(ValueError, match="shape"):
+        fold_intrinsics(state, torch.zeros(3), (3, 7), encoder)
+
+
 def test_the_penalty_curriculum_reweights_the_reward_on_its_schedule(tmp_path, monkeypatch):
     import dataclasses
 

@@ -14,7 +14,7 @@ from rsl_rl.models import MLPModel
 from rsl_rl.modules import MLP
 from tensordict import TensorDict
 
-__all__ = ["TeacherModel", "MeanActionEnsemble", "check_ensemble_members"]
+__all__ = ["TeacherModel", "MeanActionEnsemble", "check_ensemble_members", "fold_intrinsics"]
 
 
 class TeacherModel(MLPModel):
@@ -103,3 +103,40 @@ def check_ensemble_members(members) -> None:
             raise ValueError(f"ensemble: {m[0]} is {m[1]}/{m[2]}/{m[3]} but {first[0]} is "
                              f"{first[1]}/{first[2]}/{first[3]}; expected one task, action representation and "
                              "ablation (task/action/ablation)")
+
+
+def fold_intrinsics(state: dict, e: torch.Tensor, cols: tuple[int, int], encoder: torch.nn.Module | None = None,
+                    eps: float = 1e-2) -> dict:
+    """The state dict of the same network without the intrinsics input e, for one fixed value of e.
+
+    The w/o dynamics ablation drops e (and z_dyna = mu(e)) from the inputs. At a fixed e (no randomization: the
+    nominal object), the first layer's response to it is a constant, so folding that constant into the first
+    bias gives a network without e that computes exactly what the full one does: a Full teacher becomes an
+    exact starting point for a w/o dynamics fine-tune, with no other difference between the two.
+
+    Args:
+        state: an actor (TeacherModel) or critic (MLPModel) state dict with an ``obs_normalizer`` and ``mlp``.
+        e: (8,) the raw intrinsics (before normalization) to fold in.
+        cols: (lo, hi): e's columns in the network's observation vector.
+        encoder: mu for an actor (its first layer then reads z_dyna at column lo); None for a critic (the first
+            layer reads the normalized e itself).
+        eps: the normalizer's eps (rsl-rl EmpiricalNormalization: (x - mean) / (std + eps)).
+    """
+    lo, hi = cols
+    mean, std = state["obs_normalizer._mean"][0, lo:hi], state["obs_normalizer._std"][0, lo:hi]
+    e = torch.as_tensor(e, dtype=mean.dtype).reshape(-1)
+    if e.shape != mean.shape:
+        raise ValueError(f"fold_intrinsics: e has shape {tuple(e.shape)}, expected ({hi - lo},)")
+    with torch.no_grad():
+        x = (e - mean) / (std + eps)
+        feature = encoder(x[None])[0] if encoder is not None else x
+    w, b = state["mlp.0.weight"], state["mlp.0.bias"]
+    width = feature.shape[0]
+    keep = [c for c in range(w.shape[1]) if not lo <= c < lo + width]
+    out = {k: v for k, v in state.items() if not k.startswith("intrinsic_encoder.")}
+    out["mlp.0.weight"] = w[:, keep].clone()
+    out["mlp.0.bias"] = b + w[:, lo:lo + width] @ feature
+    obs_keep = [c for c in range(state["obs_normalizer._mean"].shape[1]) if not lo <= c < hi]
+    for k in ("obs_normalizer._mean", "obs_normalizer._var", "obs_normalizer._std"):
+        out[k] = state[k][:, obs_keep].clone()
+    return out

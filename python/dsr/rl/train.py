@@ -197,9 +197,12 @@ class TeacherRunner:
         if "dsr_config" not in ck or "actor_state_dict" not in ck:
             raise ValueError(f"init_checkpoint: {checkpoint} is not a dsr teacher checkpoint "
                              "(no 'dsr_config' or 'actor_state_dict')")
-        if ck.get("dsr_ablation", "full") != self.ablation:
-            raise ValueError(f"init_checkpoint: {checkpoint} is a {ck.get('dsr_ablation')!r} teacher; "
-                             f"this run's ablation is {self.ablation!r}")
+        source = ck.get("dsr_ablation", "full")
+        if source == "full" and self.ablation == "no_dynamics":
+            ck = self._fold_intrinsics(ck)
+        elif source != self.ablation:
+            raise ValueError(f"init_checkpoint: {checkpoint} is a {source!r} teacher; this run's ablation is "
+                             f"{self.ablation!r} (a 'full' teacher can start a 'no_dynamics' run)")
         has_critic = "critic_state_dict" in ck
         try:
             self.runner.alg.load(ck, {"actor": True, "critic": has_critic}, strict=True)
@@ -214,6 +217,32 @@ class TeacherRunner:
                     dist.log_std_param.fill_(math.log(self.cfg.init_action_std))
         self._warmup_end = self.cfg.critic_warmup_iterations
         self._set_actor_frozen(self._warmup_end > 0)
+
+    def _fold_intrinsics(self, ck: dict) -> dict:
+        """A Full teacher's networks without e, at the environment's current (mean) e: with randomization off
+        they act exactly as the Full teacher (dsr.rl.models.fold_intrinsics)."""
+        from rsl_rl.modules import MLP
+
+        from dsr.rl.models import fold_intrinsics
+
+        obs = self.vec_env.get_observations()
+        e = obs["e"].float().mean(dim=0).cpu()
+
+        def cols(groups):
+            widths = [obs[g].shape[-1] for g in groups]
+            lo = sum(widths[:groups.index("e")])
+            return lo, lo + obs["e"].shape[-1]
+
+        cfg = self.cfg.network
+        actor = ck["actor_state_dict"]
+        encoder = MLP(obs["e"].shape[-1], cfg.latent_dim, list(cfg.encoder_hidden_dims), cfg.activation)
+        encoder.load_state_dict({k[len("intrinsic_encoder."):]: v for k, v in actor.items()
+                                 if k.startswith("intrinsic_encoder.")})
+        out = dict(ck)
+        out["actor_state_dict"] = fold_intrinsics(actor, e, cols(ACTOR_GROUPS), encoder)
+        if "critic_state_dict" in ck:
+            out["critic_state_dict"] = fold_intrinsics(ck["critic_state_dict"], e, cols(CRITIC_GROUPS))
+        return out
 
     def _set_actor_frozen(self, frozen: bool) -> None:
         """Freezes (or thaws) the actor's parameters for the critic warm-up.
