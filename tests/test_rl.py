@@ -473,14 +473,19 @@ def test_a_shipped_teacher_fine_tunes_with_a_fresh_critic_a_new_std_and_a_frozen
               progress=False)
 
 
-def test_a_full_teacher_starts_a_no_dynamics_run_that_acts_exactly_as_it_does(tmp_path, monkeypatch):
+@pytest.fixture(scope="module")
+def tiny_full_teacher(tmp_path_factory):
+    """A 2-iteration Full teacher without randomization (the source of the fold and blind tests)."""
+    return train(_tiny(iterations=2), tmp_path_factory.mktemp("full") / "src", progress=False)
+
+
+def test_a_full_teacher_starts_a_no_dynamics_run_that_acts_exactly_as_it_does(tiny_full_teacher, tmp_path,
+                                                                             monkeypatch):
     """Without randomization e is constant, so folding its first-layer response into the bias is exact."""
     from dsr.rl.evaluate import load_policy
     from dsr.rl.train import TeacherRunner
 
-    src = train(_tiny(iterations=2), tmp_path / "src", progress=False)
-    seen = {}
-    real = TeacherRunner.learn
+    src, seen, real = tiny_full_teacher, {}, TeacherRunner.learn
 
     def spy(self, iterations):
         obs = self.vec_env.get_observations()
@@ -540,6 +545,41 @@ def test_fold_intrinsics_matches_the_full_network_and_checks_the_shape_of_e():
     assert torch.allclose(small(nk), full, atol=1e-5)
     with pytest.raises(ValueError, match="shape"):
         fold_intrinsics(state, torch.zeros(3), (3, 7), encoder)
+
+
+def test_a_blinded_full_teacher_ignores_e_and_acts_as_its_source_at_the_initial_e(tiny_full_teacher, tmp_path,
+                                                                                 monkeypatch):
+    from dsr.rl.evaluate import load_policy
+    from dsr.rl.train import TeacherRunner
+
+    src, seen, real = tiny_full_teacher, {}, TeacherRunner.learn
+
+    def spy(self, iterations):
+        obs = self.vec_env.get_observations()
+        policy = self.runner.alg.get_policy()
+        seen["blind"], seen["source"] = policy(obs).detach(), load_policy(src, self.vec_env)(obs).detach()
+        moved = obs.clone()
+        moved["e"] = obs["e"] + torch.randn_like(obs["e"])
+        seen["moved"] = policy(moved).detach()
+        seen["critic"] = (self.runner.alg.critic(obs).detach(), self.runner.alg.critic(moved).detach())
+        seen["e_std"] = self.runner.alg._raw_actor.obs_normalizer._std[0, :8].clone()
+        return real(self, iterations)
+
+    monkeypatch.setattr(TeacherRunner, "learn", spy)
+    train(_tiny(iterations=1, init_checkpoint=str(src), init_blind_intrinsics=True), tmp_path / "blind",
+          progress=False)
+    assert torch.allclose(seen["blind"], seen["source"], atol=1e-5)
+    assert torch.allclose(seen["moved"], seen["blind"], atol=1e-6)
+    assert torch.allclose(*seen["critic"], atol=1e-6)
+    assert torch.all(seen["e_std"] == 1.0)  # randomization off: no range, unit scale
+    train(_tiny(iterations=1, init_checkpoint=str(src), init_blind_intrinsics=True,
+                sim={"randomization": {"enabled": True}}), tmp_path / "blind_dr", progress=False)
+    lo, hi = load_rl_config("tiny").sim.get("randomization", {}).get("object_mass", (0.1, 1.0))
+    assert seen["e_std"][0].item() == pytest.approx((hi - lo) / np.sqrt(12.0), rel=1e-6)  # Table 9's mass range
+    assert torch.allclose(seen["moved"], seen["blind"], atol=1e-6)
+    with pytest.raises(ValueError, match="init_blind_intrinsics"):
+        train(_tiny(iterations=1, init_checkpoint=str(src), init_blind_intrinsics=True), tmp_path / "nd",
+              ablation="no_dynamics", progress=False)
 
 
 def test_the_penalty_curriculum_reweights_the_reward_on_its_schedule(tmp_path, monkeypatch):

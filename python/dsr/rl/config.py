@@ -133,6 +133,11 @@ class RlConfig:
     #: with init_checkpoint (ignored without): the first iterations update only the critic (the actor, its std included, is frozen),
     #: so that a fresh critic's advantages do not pull a trained actor off its behaviour; 0: no warm-up
     critic_warmup_iterations: int = 0
+    #: with init_checkpoint (ignored without), for a Full run: make the actor's encoder and the critic blind to
+    #: e (dsr.rl.models.blind_intrinsics) at the run's initial e, and start e's normalizer at the randomization
+    #: ranges' std. For a randomized fine-tune of a teacher trained without randomization, so that it starts as
+    #: its w/o dynamics counterpart does (docs/student.md, "Session 8")
+    init_blind_intrinsics: bool = False
 
 
 def _check(cfg: RlConfig, where: str) -> RlConfig:

@@ -14,7 +14,8 @@ from rsl_rl.models import MLPModel
 from rsl_rl.modules import MLP
 from tensordict import TensorDict
 
-__all__ = ["TeacherModel", "MeanActionEnsemble", "check_ensemble_members", "fold_intrinsics"]
+__all__ = ["TeacherModel", "MeanActionEnsemble", "check_ensemble_members", "fold_intrinsics",
+           "blind_intrinsics"]
 
 
 class TeacherModel(MLPModel):
@@ -139,4 +140,47 @@ def fold_intrinsics(state: dict, e: torch.Tensor, cols: tuple[int, int], encoder
     obs_keep = [c for c in range(state["obs_normalizer._mean"].shape[1]) if not lo <= c < hi]
     for k in ("obs_normalizer._mean", "obs_normalizer._var", "obs_normalizer._std"):
         out[k] = state[k][:, obs_keep].clone()
+    return out
+
+
+def blind_intrinsics(state: dict, e: torch.Tensor, cols: tuple[int, int], encoder_prefix: str | None = None,
+                     e_std: torch.Tensor | None = None, eps: float = 1e-2) -> dict:
+    """The state dict of the same network made blind to e: it computes, for every e, what it computed at ``e``.
+
+    A teacher trained without randomization never saw e vary, so its response to other values is arbitrary
+    (and its normalizer's std of e is ~0, so a randomized e reaches it ~100x amplified). Zeroing the first
+    weights that read e and folding their response at ``e`` into the bias removes that response: the Full
+    teacher then starts a randomized fine-tune acting exactly as the w/o dynamics teacher folded from it
+    (fold_intrinsics), and any gain of Full over w/o dynamics is what it learns from e.
+
+    Args:
+        state: an actor (TeacherModel) or critic (MLPModel) state dict.
+        e: (8,) raw intrinsics to keep the response of (the nominal object).
+        cols: (lo, hi): e's columns in the observation vector.
+        encoder_prefix: "intrinsic_encoder." for an actor (mu's first layer reads e); None for a critic (the
+            MLP's first layer reads e at columns lo:hi).
+        e_std: (8,) the std the normalizer starts from for e (e.g. that of the randomization ranges), its mean
+            set to ``e``; the network's output does not depend on them, only its later learning does.
+    """
+    lo, hi = cols
+    mean, std = state["obs_normalizer._mean"][0, lo:hi], state["obs_normalizer._std"][0, lo:hi]
+    e = torch.as_tensor(e, dtype=mean.dtype).reshape(-1)
+    if e.shape != mean.shape:
+        raise ValueError(f"blind_intrinsics: e has shape {tuple(e.shape)}, expected ({hi - lo},)")
+    x = (e - mean) / (std + eps)
+    out = dict(state)
+    if encoder_prefix is not None:
+        w, b = state[f"{encoder_prefix}0.weight"], state[f"{encoder_prefix}0.bias"]
+        out[f"{encoder_prefix}0.bias"] = b + w @ x
+        out[f"{encoder_prefix}0.weight"] = torch.zeros_like(w)
+    else:
+        w, b = state["mlp.0.weight"], state["mlp.0.bias"]
+        out["mlp.0.bias"] = b + w[:, lo:hi] @ x
+        out["mlp.0.weight"] = w.clone()
+        out["mlp.0.weight"][:, lo:hi] = 0.0
+    if e_std is not None:
+        e_std = torch.as_tensor(e_std, dtype=mean.dtype).reshape(-1)
+        for key, value in (("_mean", e), ("_std", e_std), ("_var", e_std ** 2)):
+            out[f"obs_normalizer.{key}"] = state[f"obs_normalizer.{key}"].clone()
+            out[f"obs_normalizer.{key}"][0, lo:hi] = value
     return out

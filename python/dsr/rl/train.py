@@ -28,6 +28,7 @@ import torch
 
 from dsr.kernels.reward import RewardParams
 from dsr.rl.config import RlConfig, load_rl_config, make_sim_config, rl_config_to_dict, save_rl_config
+from dsr.sim.randomization import INTRINSIC_NAMES
 
 __all__ = ["ppo_train_cfg", "make_env", "uses_device_env", "TeacherRunner", "train", "latest_checkpoint",
            "ACTOR_GROUPS", "CRITIC_GROUPS", "PROGRESS_COLUMNS", "ablation_groups"]
@@ -118,6 +119,16 @@ def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", re
 _CKPT = re.compile(r"model_(\d+)\.pt$")
 
 
+def _intrinsic_param(name: str) -> str:
+    """The randomization parameter of an e component (object_com_offset_x -> object_com_offset)."""
+    return name[:-2] if name.startswith("object_com_offset_") else name
+
+
+def _com_axis(name: str):
+    """The index into its parameter's value of an e component (the COM offset is a 3-vector)."""
+    return "xyz".index(name[-1]) if name.startswith("object_com_offset_") else 0
+
+
 def latest_checkpoint(run_dir) -> Path | None:
     """The run folder's checkpoint with the highest iteration, or None."""
     found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := _CKPT.search(p.name))]
@@ -203,6 +214,11 @@ class TeacherRunner:
         elif source != self.ablation:
             raise ValueError(f"init_checkpoint: {checkpoint} is a {source!r} teacher; this run's ablation is "
                              f"{self.ablation!r} (a 'full' teacher can start a 'no_dynamics' run)")
+        if self.cfg.init_blind_intrinsics:
+            if self.ablation != "full":
+                raise ValueError(f"init_blind_intrinsics: a run of ablation {self.ablation!r} has no e to blind; "
+                                 "expected a 'full' run")
+            ck = self._blind_intrinsics(ck)
         has_critic = "critic_state_dict" in ck
         try:
             self.runner.alg.load(ck, {"actor": True, "critic": has_critic}, strict=True)
@@ -218,6 +234,40 @@ class TeacherRunner:
         self._warmup_end = self.cfg.critic_warmup_iterations
         self._set_actor_frozen(self._warmup_end > 0)
 
+    def _intrinsics_layout(self):
+        """(e: (8,) the nominal object's e, the one a teacher trained without randomization saw, and
+        cols(groups) -> e's (lo, hi) in that group order)."""
+        obs = self.vec_env.get_observations()
+        nominal = self.env.randomizer.nominal
+        e = torch.as_tensor(np.array([np.ravel(nominal[_intrinsic_param(n)])[_com_axis(n)]
+                                      for n in INTRINSIC_NAMES]), dtype=torch.float32)
+
+        def cols(groups):
+            widths = [obs[g].shape[-1] for g in groups]
+            lo = sum(widths[:groups.index("e")])
+            return lo, lo + obs["e"].shape[-1]
+
+        return e, cols
+
+    def _blind_intrinsics(self, ck: dict) -> dict:
+        """ck with its actor's encoder and its critic blind to e (dsr.rl.models.blind_intrinsics)."""
+        from dsr.rl.models import blind_intrinsics
+
+        e, cols = self._intrinsics_layout()
+        rand = self.env.randomizer.cfg  # the configured (full) Table 9 ranges, whatever the curriculum's start
+        widths = []
+        for name in INTRINSIC_NAMES:
+            lo, hi = getattr(rand, _intrinsic_param(name)) if rand.enabled else (0.0, 0.0)
+            widths.append((float(hi) - float(lo)) / np.sqrt(12.0))  # a uniform range's std
+        e_std = torch.as_tensor(widths, dtype=torch.float32)
+        e_std = torch.where(e_std > 0, e_std, torch.ones_like(e_std))  # an unrandomized component: unit scale
+        out = dict(ck)
+        out["actor_state_dict"] = blind_intrinsics(ck["actor_state_dict"], e, cols(ACTOR_GROUPS),
+                                                   "intrinsic_encoder.", e_std)
+        if "critic_state_dict" in ck:
+            out["critic_state_dict"] = blind_intrinsics(ck["critic_state_dict"], e, cols(CRITIC_GROUPS), None, e_std)
+        return out
+
     def _fold_intrinsics(self, ck: dict) -> dict:
         """A Full teacher's networks without e, at the environment's current (mean) e: with randomization off
         they act exactly as the Full teacher (dsr.rl.models.fold_intrinsics)."""
@@ -225,17 +275,11 @@ class TeacherRunner:
 
         from dsr.rl.models import fold_intrinsics
 
-        obs = self.vec_env.get_observations()
-        e = obs["e"].float().mean(dim=0).cpu()
-
-        def cols(groups):
-            widths = [obs[g].shape[-1] for g in groups]
-            lo = sum(widths[:groups.index("e")])
-            return lo, lo + obs["e"].shape[-1]
+        e, cols = self._intrinsics_layout()
 
         cfg = self.cfg.network
         actor = ck["actor_state_dict"]
-        encoder = MLP(obs["e"].shape[-1], cfg.latent_dim, list(cfg.encoder_hidden_dims), cfg.activation)
+        encoder = MLP(e.shape[-1], cfg.latent_dim, list(cfg.encoder_hidden_dims), cfg.activation)
         encoder.load_state_dict({k[len("intrinsic_encoder."):]: v for k, v in actor.items()
                                  if k.startswith("intrinsic_encoder.")})
         out = dict(ck)
