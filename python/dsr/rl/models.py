@@ -106,6 +106,16 @@ def check_ensemble_members(members) -> None:
                              "ablation (task/action/ablation)")
 
 
+def _normalized_intrinsics(state: dict, e, cols: tuple[int, int], eps: float, who: str):
+    """(e as a (hi - lo,) tensor, e through the state's observation normalizer); ValueError on a wrong shape."""
+    lo, hi = cols
+    mean, std = state["obs_normalizer._mean"][0, lo:hi], state["obs_normalizer._std"][0, lo:hi]
+    e = torch.as_tensor(e, dtype=mean.dtype).reshape(-1)
+    if e.shape != mean.shape:
+        raise ValueError(f"{who}: e has shape {tuple(e.shape)}, expected ({hi - lo},)")
+    return e, (e - mean) / (std + eps)
+
+
 def fold_intrinsics(state: dict, e: torch.Tensor, cols: tuple[int, int], encoder: torch.nn.Module | None = None,
                     eps: float = 1e-2) -> dict:
     """The state dict of the same network without the intrinsics input e, for one fixed value of e.
@@ -124,12 +134,8 @@ def fold_intrinsics(state: dict, e: torch.Tensor, cols: tuple[int, int], encoder
         eps: the normalizer's eps (rsl-rl EmpiricalNormalization: (x - mean) / (std + eps)).
     """
     lo, hi = cols
-    mean, std = state["obs_normalizer._mean"][0, lo:hi], state["obs_normalizer._std"][0, lo:hi]
-    e = torch.as_tensor(e, dtype=mean.dtype).reshape(-1)
-    if e.shape != mean.shape:
-        raise ValueError(f"fold_intrinsics: e has shape {tuple(e.shape)}, expected ({hi - lo},)")
+    e, x = _normalized_intrinsics(state, e, cols, eps, "fold_intrinsics")
     with torch.no_grad():
-        x = (e - mean) / (std + eps)
         feature = encoder(x[None])[0] if encoder is not None else x
     w, b = state["mlp.0.weight"], state["mlp.0.bias"]
     width = feature.shape[0]
@@ -163,11 +169,7 @@ def blind_intrinsics(state: dict, e: torch.Tensor, cols: tuple[int, int], encode
             set to ``e``; the network's output does not depend on them, only its later learning does.
     """
     lo, hi = cols
-    mean, std = state["obs_normalizer._mean"][0, lo:hi], state["obs_normalizer._std"][0, lo:hi]
-    e = torch.as_tensor(e, dtype=mean.dtype).reshape(-1)
-    if e.shape != mean.shape:
-        raise ValueError(f"blind_intrinsics: e has shape {tuple(e.shape)}, expected ({hi - lo},)")
-    x = (e - mean) / (std + eps)
+    e, x = _normalized_intrinsics(state, e, cols, eps, "blind_intrinsics")
     out = dict(state)
     if encoder_prefix is not None:
         w, b = state[f"{encoder_prefix}0.weight"], state[f"{encoder_prefix}0.bias"]
@@ -179,7 +181,7 @@ def blind_intrinsics(state: dict, e: torch.Tensor, cols: tuple[int, int], encode
         out["mlp.0.weight"] = w.clone()
         out["mlp.0.weight"][:, lo:hi] = 0.0
     if e_std is not None:
-        e_std = torch.as_tensor(e_std, dtype=mean.dtype).reshape(-1)
+        e_std = torch.as_tensor(e_std, dtype=e.dtype).reshape(-1)
         for key, value in (("_mean", e), ("_std", e_std), ("_var", e_std ** 2)):
             out[f"obs_normalizer.{key}"] = state[f"obs_normalizer.{key}"].clone()
             out[f"obs_normalizer.{key}"][0, lo:hi] = value

@@ -28,7 +28,7 @@ import torch
 
 from dsr.kernels.reward import RewardParams
 from dsr.rl.config import RlConfig, load_rl_config, make_sim_config, rl_config_to_dict, save_rl_config
-from dsr.sim.randomization import INTRINSIC_NAMES
+from dsr.sim.randomization import intrinsics_of
 
 __all__ = ["ppo_train_cfg", "make_env", "uses_device_env", "TeacherRunner", "train", "latest_checkpoint",
            "ACTOR_GROUPS", "CRITIC_GROUPS", "PROGRESS_COLUMNS", "ablation_groups"]
@@ -119,16 +119,6 @@ def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", re
 _CKPT = re.compile(r"model_(\d+)\.pt$")
 
 
-def _intrinsic_param(name: str) -> str:
-    """The randomization parameter of an e component (object_com_offset_x -> object_com_offset)."""
-    return name[:-2] if name.startswith("object_com_offset_") else name
-
-
-def _com_axis(name: str):
-    """The index into its parameter's value of an e component (the COM offset is a 3-vector)."""
-    return "xyz".index(name[-1]) if name.startswith("object_com_offset_") else 0
-
-
 def latest_checkpoint(run_dir) -> Path | None:
     """The run folder's checkpoint with the highest iteration, or None."""
     found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := _CKPT.search(p.name))]
@@ -170,6 +160,7 @@ class TeacherRunner:
         self._wall_before = 0.0
         self._bar = None
         self._progress = progress
+        self._actor_frozen = False  # the critic warm-up (set_curricula)
         log = self.runner.logger.log
 
         def log_and_record(**kw):
@@ -191,8 +182,9 @@ class TeacherRunner:
 
     def set_curricula(self, iteration: int) -> None:
         """The randomization strength, the penalty weight and the critic warm-up of the rollouts of ``iteration``."""
-        if getattr(self, "_actor_frozen", False) and iteration >= self._warmup_end:
-            self._set_actor_frozen(False)
+        warming_up = bool(self.cfg.init_checkpoint) and iteration < self.cfg.critic_warmup_iterations
+        if warming_up != self._actor_frozen:
+            self._set_actor_frozen(warming_up)
         self.env.randomizer.strength = self.randomization_strength(iteration)
         w = self.penalty_weight(iteration)
         if w != self.env.reward_fn.params.w_penalty:
@@ -231,16 +223,12 @@ class TeacherRunner:
                     dist.std_param.fill_(self.cfg.init_action_std)
                 else:
                     dist.log_std_param.fill_(math.log(self.cfg.init_action_std))
-        self._warmup_end = self.cfg.critic_warmup_iterations
-        self._set_actor_frozen(self._warmup_end > 0)
 
     def _intrinsics_layout(self):
         """(e: (8,) the nominal object's e, the one a teacher trained without randomization saw, and
         cols(groups) -> e's (lo, hi) in that group order)."""
         obs = self.vec_env.get_observations()
-        nominal = self.env.randomizer.nominal
-        e = torch.as_tensor(np.array([np.ravel(nominal[_intrinsic_param(n)])[_com_axis(n)]
-                                      for n in INTRINSIC_NAMES]), dtype=torch.float32)
+        e = torch.as_tensor(intrinsics_of(self.env.randomizer.nominal), dtype=torch.float32)
 
         def cols(groups):
             widths = [obs[g].shape[-1] for g in groups]
@@ -254,12 +242,12 @@ class TeacherRunner:
         from dsr.rl.models import blind_intrinsics
 
         e, cols = self._intrinsics_layout()
-        rand = self.env.randomizer.cfg  # the configured (full) Table 9 ranges, whatever the curriculum's start
-        widths = []
-        for name in INTRINSIC_NAMES:
-            lo, hi = getattr(rand, _intrinsic_param(name)) if rand.enabled else (0.0, 0.0)
-            widths.append((float(hi) - float(lo)) / np.sqrt(12.0))  # a uniform range's std
-        e_std = torch.as_tensor(widths, dtype=torch.float32)
+        r = self.env.randomizer
+        # a uniform range's std, over the configured (full) Table 9 ranges, whatever the curriculum's start
+        std = {name: np.full(np.shape(value), (float(getattr(r.cfg, name)[1]) - float(getattr(r.cfg, name)[0]))
+                             / np.sqrt(12.0) if r.cfg.enabled else 0.0) for name, value in r.nominal.items()
+               if name.startswith("object_")}
+        e_std = torch.as_tensor(intrinsics_of(std), dtype=torch.float32)
         e_std = torch.where(e_std > 0, e_std, torch.ones_like(e_std))  # an unrandomized component: unit scale
         out = dict(ck)
         out["actor_state_dict"] = blind_intrinsics(ck["actor_state_dict"], e, cols(ACTOR_GROUPS),
@@ -269,14 +257,13 @@ class TeacherRunner:
         return out
 
     def _fold_intrinsics(self, ck: dict) -> dict:
-        """A Full teacher's networks without e, at the environment's current (mean) e: with randomization off
-        they act exactly as the Full teacher (dsr.rl.models.fold_intrinsics)."""
+        """A Full teacher's networks without e, at the nominal e: with randomization off they act exactly as the
+        Full teacher (dsr.rl.models.fold_intrinsics)."""
         from rsl_rl.modules import MLP
 
         from dsr.rl.models import fold_intrinsics
 
         e, cols = self._intrinsics_layout()
-
         cfg = self.cfg.network
         actor = ck["actor_state_dict"]
         encoder = MLP(e.shape[-1], cfg.latent_dim, list(cfg.encoder_hidden_dims), cfg.activation)
@@ -297,7 +284,7 @@ class TeacherRunner:
         alg = self.runner.alg
         for prm in alg.get_policy().parameters():
             prm.requires_grad_(not frozen)
-        if not frozen and getattr(self, "_actor_frozen", False):
+        if not frozen and self._actor_frozen:
             alg.learning_rate = self.cfg.ppo.learning_rate
             for group in alg.optimizer.param_groups:
                 group["lr"] = self.cfg.ppo.learning_rate
@@ -410,9 +397,6 @@ def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True,
     start = runner.resume(last) if last is not None else 0
     if last is None and cfg.init_checkpoint:
         runner.init_from(cfg.init_checkpoint)
-    elif cfg.init_checkpoint and start < cfg.critic_warmup_iterations:  # resumed inside the warm-up
-        runner._warmup_end = cfg.critic_warmup_iterations
-        runner._set_actor_frozen(True)
     runner.set_curricula(start)
     try:
         runner.learn(cfg.iterations - start)

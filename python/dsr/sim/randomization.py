@@ -45,7 +45,8 @@ def restitution_solref(e, timeconst=NOMINAL_TIMECONST) -> np.ndarray:
     b = 2.0 * restitution_damping_ratio(e) * np.sqrt(k)
     return np.stack(np.broadcast_arrays(-k, -b), axis=-1)
 
-__all__ = ["DomainRandomizer", "restitution_solref", "restitution_damping_ratio", "PARAM_NAMES", "INTRINSIC_NAMES", "ROBOT_PARAM_NAMES"]
+__all__ = ["DomainRandomizer", "restitution_solref", "restitution_damping_ratio", "PARAM_NAMES", "INTRINSIC_NAMES", "ROBOT_PARAM_NAMES",
+           "intrinsics_of"]
 
 #: Sampled parameters, in the order of RandomizationConfig (object_com_offset is 3 values).
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(RandomizationConfig) if isinstance(f.default, tuple))
@@ -57,6 +58,16 @@ ROBOT_PARAM_NAMES = ("robot_mass_scale", "robot_static_friction", "robot_dynamic
                      "joint_stiffness_scale", "joint_damping_scale", "joint_limit_scale", "joint_friction_scale",
                      "armature_scale", "desk_static_friction", "desk_dynamic_friction", "desk_restitution",
                      "gravity_z_offset")
+
+
+def intrinsics_of(params: dict) -> np.ndarray:
+    """(..., 8) object intrinsics e in INTRINSIC_NAMES order from parameter values (name -> (...,) array, or
+    (..., 3) for object_com_offset), e.g. ``DomainRandomizer.params`` (N instances) or ``.nominal`` (one)."""
+    parts = [np.asarray(params[name], dtype=np.float64) for name in
+             ("object_mass", "object_static_friction", "object_dynamic_friction", "object_restitution")]
+    parts = [v[..., None] for v in parts] + [np.asarray(params["object_com_offset"], dtype=np.float64),
+                                             np.asarray(params["object_scale"], dtype=np.float64)[..., None]]
+    return np.concatenate(parts, axis=-1)
 
 
 class DomainRandomizer:
@@ -83,9 +94,7 @@ class DomainRandomizer:
 
     def _refresh(self) -> None:
         p = self.params
-        self._intrinsics = np.concatenate([p["object_mass"][:, None], p["object_static_friction"][:, None],
-                                           p["object_dynamic_friction"][:, None], p["object_restitution"][:, None],
-                                           p["object_com_offset"], p["object_scale"][:, None]], axis=1)
+        self._intrinsics = intrinsics_of(p)
         self._robot = np.stack([p[k] for k in ROBOT_PARAM_NAMES], axis=1)
 
     def _nominal_params(self) -> dict:
