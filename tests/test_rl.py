@@ -616,3 +616,54 @@ def test_the_penalty_curriculum_reweights_the_reward_on_its_schedule(tmp_path, m
     assert len(rows) == 5  # the logged reward_per_step uses each iteration's weights (TeacherRunner._record)
     with pytest.raises(RlConfigError, match="penalty_ramp_iterations"):
         _tiny(penalty_ramp_iterations=-2)
+
+
+def test_randomize_only_samples_its_terms_and_pins_the_rest_to_the_nominal_model(tiny_full_teacher):
+    from dsr.rl.config import rl_config_from_dict
+    from dsr.rl.sensitivity import nominal_parameters, randomize_only
+    from dsr.rl.train import make_env
+    from dsr.sim.randomization import PARAM_NAMES
+
+    nominal = nominal_parameters(tiny_full_teacher)
+    assert nominal["object_scale"] == 1.0 and nominal["object_mass"] > 0
+    base = torch.load(tiny_full_teacher, map_location="cpu", weights_only=False)["dsr_config"]
+    for terms in ((), ("object_mass", "robot_static_friction")):
+        d = {**base, "num_envs": 6, "sim": {**base["sim"], "randomization": randomize_only(terms, nominal)}}
+        env, _ = make_env(rl_config_from_dict(d, "test"))
+        p = env.randomizer.params
+        for name in PARAM_NAMES:
+            varies = np.ptp(np.asarray(p[name]).reshape(6, -1), axis=0).max() > 0
+            assert varies == (name in terms), name
+            if name not in terms:
+                np.testing.assert_allclose(p[name], np.broadcast_to(env.randomizer.nominal[name], p[name].shape))
+        if not terms:  # every range pinned: the instance models are the nominal model
+            m = env.backend.instance_model(3)
+            np.testing.assert_array_equal(m.body_mass, env.model.body_mass)
+            np.testing.assert_array_equal(m.geom_friction, env.model.geom_friction)
+        env.close()
+    with pytest.raises(ValueError, match="unknown Table 9 terms.*object_weight"):
+        randomize_only(("object_weight",), nominal)
+
+
+def test_cli_sensitivity_writes_a_row_per_group(tiny_full_teacher, tmp_path, monkeypatch):
+    from dsr.cli import main
+
+    out = tmp_path / "sens"
+    assert main(["rl", "sensitivity", str(tiny_full_teacher), "--groups", "object_mass,gravity", "--num-envs", "2",
+                 "--trials", "1", "--out", str(out), "--no-progress"]) == 0
+    rows = json.loads(out.with_suffix(".json").read_text())
+    assert [r["label"] for r in rows] == ["nominal", "object_mass", "gravity", "all"]
+    assert all(r["episodes"] == 2 for r in rows)
+    md = out.with_suffix(".md").read_text()
+    assert "| object_mass |" in md and out.with_suffix(".png").stat().st_size > 0
+    assert out.with_suffix(".csv").read_text().splitlines()[0] == "label,sr,ote_m,ooe_deg,episodes"
+    # the same override in dsr rl eval reaches the instance models' contact sides
+    from dsr.rl import evaluate as ev
+
+    seen, real = {}, ev._eval_sim_overrides
+    monkeypatch.setattr(ev, "_eval_sim_overrides", lambda base, sim: seen.setdefault("sim", real(base, sim)))
+    assert main(["rl", "eval", str(tiny_full_teacher), "--randomization", "on", "--contact-combine", "average",
+                 "--num-envs", "2", "--trials", "1", "--seeds", "1", "--no-progress"]) == 0
+    assert seen["sim"]["randomization"] == {**seen["sim"]["randomization"], "enabled": True, "contact_combine": "average"}
+    with pytest.raises(ValueError, match="--groups: unknown term groups.*masss"):
+        main(["rl", "sensitivity", str(tiny_full_teacher), "--groups", "masss", "--no-progress"])

@@ -501,3 +501,57 @@ def test_randomization_strength_shrinks_every_range_toward_the_nominal_model():
             assert np.all(v >= rb[name][0] - 1e-12) and np.all(v <= rb[name][1] + 1e-12)
 
     nested()
+
+
+def _three_sided_contact_model():
+    """A desk plane, an object box resting on it, and a robot box pressing on both (three contact pairs)."""
+    xml = """<mujoco><worldbody><geom name="desk" type="plane" size="1 1 .1"/>
+      <body pos="0 0 0.099"><freejoint/><geom name="object" type="box" size=".1 .1 .1"/></body>
+      <body pos="0.199 0 0.099"><freejoint/><geom name="robot" type="box" size=".1 .1 .1"/></body>
+      </worldbody></mujoco>"""
+    return mujoco.MjModel.from_xml_string(xml)
+
+
+def test_averaged_contact_sides_give_each_pair_the_mean_of_its_sides_under_mujocos_rules():
+    """MuJoCo itself (mj_forward) combines the side values: the hand-object and object-desk contacts get the
+    means of their two sides, for friction and for restitution (direct solref)."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from dsr.sim.randomization import averaged_friction_sides, averaged_solref_sides, restitution_solref
+
+    model = _three_sided_contact_model()
+    data = mujoco.MjData(model)
+    desk, obj, robot = (mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("desk", "object", "robot"))
+    mu, e = st.floats(0.01, 1.0), st.floats(0.0, 1.0)  # MuJoCo clamps a friction to at least mjMINMU = 1e-5
+
+    @settings(max_examples=30, deadline=None)
+    @given(mu, mu, mu, e, e, e)
+    def check(mu_r, mu_o, mu_d, e_r, e_o, e_d):
+        for geoms, mu, ref in zip((robot, obj, desk), averaged_friction_sides(mu_r, mu_o, mu_d),
+                                  averaged_solref_sides(e_r, e_o, e_d)):
+            model.geom_friction[geoms, 0], model.geom_solref[geoms] = mu, ref
+        mujoco.mj_forward(model, data)
+        pairs = {frozenset((int(c.geom1), int(c.geom2))): c for c in data.contact[:data.ncon]}
+        for a, b, mu, e in ((robot, obj, (mu_r + mu_o) / 2, (e_r + e_o) / 2), (obj, desk, (mu_o + mu_d) / 2, (e_o + e_d) / 2)):
+            c = pairs[frozenset((a, b))]
+            np.testing.assert_allclose(c.friction[0], mu, rtol=1e-12)
+            np.testing.assert_allclose(c.solref, restitution_solref(e), rtol=1e-12)
+
+    check()
+
+
+def test_average_contact_combine_writes_the_pair_means_of_the_sampled_sides():
+    env = make_env(3, task="bowl", randomization={"contact_combine": "average"})
+    p, lay = env.randomizer.params, env.layout
+    robot = np.flatnonzero(np.isin(env.model.geom_bodyid, lay.robot_body_ids))
+    for i in range(3):
+        m = env.backend.instance_model(i)
+        side = lambda geoms: m.geom_friction[geoms, 0]  # noqa: E731
+        hand_object = np.maximum(side(robot)[:, None], side(lay.object_geom_ids)[None, :])  # MuJoCo's rule
+        object_desk = np.maximum(side(lay.object_geom_ids)[:, None], side(lay.desk_geom_ids)[None, :])
+        np.testing.assert_allclose(hand_object, 0.5 * (p["robot_static_friction"][i] + p["object_static_friction"][i]))
+        np.testing.assert_allclose(object_desk, 0.5 * (p["object_static_friction"][i] + p["desk_static_friction"][i]))
+    env.close()
+    with pytest.raises(ValueError, match=r"randomization\.contact_combine"):
+        make_env(1, randomization={"contact_combine": "physx"})

@@ -5,7 +5,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from dsr.sim.config import ACTION_REPRESENTATIONS
+from dsr.sim.config import ACTION_REPRESENTATIONS, CONTACT_COMBINE_RULES
+from dsr.rl.sensitivity import TERM_GROUPS
 from dsr.tasks.config import TASK_NAMES
 
 
@@ -68,7 +69,10 @@ def _eval(args) -> int:
     torch.set_num_threads(args.threads)
     results = []
     refs = _reference_overrides(args)
-    sim = None if args.randomization == "config" else {"randomization": {"enabled": args.randomization == "on"}}
+    rnd = {} if args.randomization == "config" else {"enabled": args.randomization == "on"}
+    if args.contact_combine:
+        rnd["contact_combine"] = args.contact_combine
+    sim = {"randomization": rnd} if rnd else None
     checkpoints = []
     for target in args.runs:
         p = Path(target)
@@ -140,6 +144,37 @@ def _distill(args) -> int:
     ckpt = distill(cfg, out, teacher=teacher, progress=not args.no_progress)
     print(f"distilled {tcfg.task} ({tablation}, {cfg.profile}, seed {cfg.seed}) in {time.perf_counter() - t0:.1f} s: "
           f"{ckpt}")
+    return 0
+
+
+def _sensitivity(args) -> int:
+    from dsr.io_utils import atomic_write_json
+    from dsr.rl.sensitivity import term_sensitivity, write_sensitivity
+    from dsr.rl.train import latest_checkpoint
+
+    import torch
+
+    if args.threads < 1:
+        raise ValueError(f"--threads: expected an integer >= 1, got {args.threads}")
+    torch.set_num_threads(args.threads)
+    p = Path(args.run)
+    ckpt = latest_checkpoint(p) if p.is_dir() else p
+    if ckpt is None or not ckpt.is_file():
+        raise FileNotFoundError(f"sensitivity: {args.run}: no checkpoint (a run folder with model_*.pt, or a .pt file)")
+    groups = None
+    if args.groups:
+        groups = [g.strip() for g in args.groups.split(",") if g.strip()]
+        unknown = [g for g in groups if g not in TERM_GROUPS]
+        if unknown:
+            raise ValueError(f"--groups: unknown term groups {unknown}; known: {list(TERM_GROUPS)}")
+    sim = {"randomization": {"contact_combine": args.contact_combine}} if args.contact_combine else None
+    results = term_sensitivity(ckpt, references=_reference_overrides(args) or None, groups=groups,
+                               num_envs=args.num_envs, trials=args.trials, seeds=range(args.seeds), sim=sim,
+                               progress=not args.no_progress)
+    out = Path(args.out or ckpt.parent / "sensitivity")
+    atomic_write_json(out.with_suffix(".json"), [r.to_json() for r in results])
+    print(write_sensitivity(results, out, title=f"{ckpt}: SR with one group of Table 9 terms randomized"))
+    print(f"wrote {out.with_suffix('.md')}, .csv, .json and .png")
     return 0
 
 
@@ -245,11 +280,32 @@ def register(sub) -> None:
                         "set; implies --references data)")
     e.add_argument("--randomization", choices=("config", "on", "off"), default="config",
                    help="domain randomization of the evaluation: as each run's config (default), or on/off for all")
+    e.add_argument("--contact-combine", choices=CONTACT_COMBINE_RULES, default=None,
+                   help="how a randomized contact's friction and restitution come from its two sides (default: "
+                        "each run's; see dsr.sim.randomization)")
     e.add_argument("--out", default=None, help="writes OUT.json, OUT.md and OUT.csv")
     e.add_argument("--table3", action="store_true",
                    help="also OUT_table3.md/.csv: teacher/student x Full/w/o Contact/w/o Dynamics, adaptation metrics")
     e.add_argument("--no-progress", action="store_true")
     e.set_defaults(func=_eval)
+
+    sn = rs.add_parser("sensitivity", help="SR with one group of Table 9 randomization terms at a time (the rest "
+                                           "nominal): which term breaks a policy")
+    sn.add_argument("run", help="a teacher or student run folder (its last checkpoint) or checkpoint")
+    sn.add_argument("--groups", default=None,
+                    help="comma-separated term groups (default all): " + ", ".join(TERM_GROUPS))
+    sn.add_argument("--contact-combine", choices=CONTACT_COMBINE_RULES, default=None,
+                    help="how a contact's friction and restitution come from its two sides (default: the run's)")
+    sn.add_argument("--num-envs", type=int, default=100)
+    sn.add_argument("--trials", type=int, default=2)
+    sn.add_argument("--seeds", type=int, default=1, help="seeds 0..K-1 (default 1)")
+    sn.add_argument("--references", choices=("bank", "prior", "data"), default=None)
+    sn.add_argument("--bank", default=None)
+    sn.add_argument("--data", default=None, metavar="FOLDER", help="evaluate on this folder's demonstrations")
+    sn.add_argument("--threads", type=int, default=1)
+    sn.add_argument("--out", default=None, help="writes OUT.md, .csv, .json and .png (default RUN/sensitivity)")
+    sn.add_argument("--no-progress", action="store_true")
+    sn.set_defaults(func=_sensitivity)
 
     tb = rs.add_parser("table", help="merge eval .json results into one Table 2-style md/csv")
     tb.add_argument("results", nargs="+")

@@ -14,7 +14,7 @@ from typing import Any
 
 __all__ = [
     "ACTION_REPRESENTATIONS", "KNOWN_TASKS", "Range", "PhysicsConfig", "ActionConfig", "ObservationConfig",
-    "RandomizationConfig", "SimConfig", "load_sim_config", "sim_config_from_dict", "sim_config_to_dict",
+    "RandomizationConfig", "PARAM_NAMES", "CONTACT_COMBINE_RULES", "SimConfig", "load_sim_config", "sim_config_from_dict", "sim_config_to_dict",
     "save_sim_config",
 ]
 
@@ -87,6 +87,11 @@ class RandomizationConfig:
 
     enabled: bool = True
     restitution_via_damping: bool = True  #: map restitution onto the contacts' damping (see randomization.py)
+    #: how a contact's friction and restitution come from its two sides (see randomization.py): "mujoco" writes
+    #: each side's own values and lets MuJoCo combine them (friction: the larger; restitution: the smaller), so
+    #: the object's friction range [0.2, 0.6] never acts while a robot or desk side is above it; "average" gives
+    #: the hand-object and object-desk contacts the mean of their sides, PhysX's default combine rule
+    contact_combine: str = "mujoco"
     robot_mass_scale: tuple = _r(0.5, 1.5)
     robot_static_friction: tuple = _r(0.2, 1.0)
     robot_dynamic_friction: tuple = _r(0.2, 1.0)
@@ -107,6 +112,12 @@ class RandomizationConfig:
     desk_restitution: tuple = _r(0.0, 0.4)
     gravity_z_offset: tuple = _r(0.0, 0.5)  #: m/s^2, added to gravity's z component
 
+
+#: The sampled Table 9 parameters, in the order of RandomizationConfig (object_com_offset is 3 values).
+PARAM_NAMES = tuple(f.name for f in dataclasses.fields(RandomizationConfig) if isinstance(f.default, tuple))
+
+#: RandomizationConfig.contact_combine values.
+CONTACT_COMBINE_RULES = ("mujoco", "average")
 
 #: Hard bounds a configured range must stay inside (physically meaningful values).
 _RANGE_BOUNDS = {
@@ -191,6 +202,8 @@ def validate(cfg: SimConfig, where: str = "sim") -> None:
 
     contact_settings_from_dict(cfg.contact, f"{where}.contact")
     r, w = cfg.randomization, f"{where}.randomization"
+    if r.contact_combine not in CONTACT_COMBINE_RULES:
+        _fail(f"{w}.contact_combine", f"expected one of {list(CONTACT_COMBINE_RULES)}, got {r.contact_combine!r}")
     for name, (lo_b, hi_b) in _RANGE_BOUNDS.items():
         v = getattr(r, name)
         if len(v) != 2 or not all(math.isfinite(x) for x in v):

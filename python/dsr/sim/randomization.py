@@ -16,15 +16,22 @@ Mapping onto MuJoCo (whose contact model has one Coulomb coefficient and no rest
 - COM offset -> ``body_ipos`` of the object; uniform scale -> size, position and bounding radius of the object's
   primitive geoms (mesh geoms keep their size);
 - gravity perturbation -> added to ``opt.gravity[2]``.
+
+Combining a contact's two sides (``contact_combine``): MuJoCo gives a contact the larger sliding friction of its
+two geoms and, for direct solrefs, their elementwise minimum (the more damped side, the smaller restitution).
+With ``"mujoco"`` each class's geoms carry their own sampled values, so Table 9's object friction [0.2, 0.6] acts
+only where the robot or desk side is below it, and an object restitution only where the other side rebounds
+more. ``"average"`` gives the hand-object and object-desk contacts the mean of their two sides (PhysX's default
+combine rule, which Table 9's ranges were written for) by writing side values that MuJoCo's own rules turn into
+those means (averaged_friction_sides, averaged_solref_sides); robot-desk contacts get the larger friction and
+restitution of the two pairs.
 """
 from __future__ import annotations
-
-import dataclasses
 
 import mujoco
 import numpy as np
 
-from dsr.sim.config import RandomizationConfig
+from dsr.sim.config import PARAM_NAMES, RandomizationConfig
 from dsr.sim.layout import SceneLayout
 
 #: Nominal contact time constant [s] when a geom's solref is already in direct (negative) form.
@@ -45,11 +52,28 @@ def restitution_solref(e, timeconst=NOMINAL_TIMECONST) -> np.ndarray:
     b = 2.0 * restitution_damping_ratio(e) * np.sqrt(k)
     return np.stack(np.broadcast_arrays(-k, -b), axis=-1)
 
-__all__ = ["DomainRandomizer", "restitution_solref", "restitution_damping_ratio", "PARAM_NAMES", "INTRINSIC_NAMES", "ROBOT_PARAM_NAMES",
+def averaged_friction_sides(robot, obj, desk) -> tuple:
+    """Per-geom sliding frictions (robot, object, desk sides; broadcast arrays) for which MuJoCo's rule (a
+    contact takes the larger friction of its two geoms) gives the hand-object contact (robot + obj) / 2 and the
+    object-desk contact (obj + desk) / 2: max(a, min(a, b)) = a and max(min(a, b), b) = b."""
+    hand_object, object_desk = 0.5 * (np.asarray(robot) + obj), 0.5 * (np.asarray(obj) + desk)
+    return hand_object, np.minimum(hand_object, object_desk), object_desk
+
+
+def averaged_solref_sides(e_robot, e_obj, e_desk, timeconst=NOMINAL_TIMECONST) -> tuple:
+    """Per-geom direct solrefs (robot, object, desk sides; (..., 2) each) for which MuJoCo's rule (a contact
+    of two direct solrefs takes their elementwise minimum) gives the hand-object contact restitution
+    (e_robot + e_obj) / 2 and the object-desk contact (e_obj + e_desk) / 2: min(a, max(a, b)) = a and
+    min(max(a, b), b) = b, elementwise."""
+    hand_object = restitution_solref(0.5 * (np.asarray(e_robot) + e_obj), timeconst)
+    object_desk = restitution_solref(0.5 * (np.asarray(e_obj) + e_desk), timeconst)
+    return hand_object, np.maximum(hand_object, object_desk), object_desk
+
+
+__all__ = ["DomainRandomizer", "restitution_solref", "restitution_damping_ratio", "averaged_friction_sides",
+           "averaged_solref_sides", "PARAM_NAMES", "INTRINSIC_NAMES", "ROBOT_PARAM_NAMES",
            "intrinsics_of"]
 
-#: Sampled parameters, in the order of RandomizationConfig (object_com_offset is 3 values).
-PARAM_NAMES = tuple(f.name for f in dataclasses.fields(RandomizationConfig) if isinstance(f.default, tuple))
 #: The object intrinsics e (8): mass, static/dynamic friction, restitution, COM offset (3), scale.
 INTRINSIC_NAMES = ("object_mass", "object_static_friction", "object_dynamic_friction", "object_restitution",
                    "object_com_offset_x", "object_com_offset_y", "object_com_offset_z", "object_scale")
@@ -153,13 +177,22 @@ class DomainRandomizer:
         rb, ob = self.robot_bodies, lay.object_body_id
         m.body_mass[rb] = nom.body_mass[rb] * p["robot_mass_scale"]
         m.body_inertia[rb] = nom.body_inertia[rb] * p["robot_mass_scale"]
-        for geoms, pre in ((self.robot_geoms, "robot"), (self.object_geoms, "object"), (self.desk_geoms, "desk")):
+        sides = ("robot", "object", "desk")
+        friction = [p[f"{pre}_static_friction"] for pre in sides]
+        solref = [None] * 3
+        if self.cfg.contact_combine == "average":
+            friction = averaged_friction_sides(*friction)
+            tc = nom.geom_solref[self.object_geoms[:1], 0]
+            solref = averaged_solref_sides(*(p[f"{pre}_restitution"] for pre in sides),
+                                           float(tc[0]) if tc.size and tc[0] > 0.0 else NOMINAL_TIMECONST)
+        for geoms, pre, mu, ref in zip((self.robot_geoms, self.object_geoms, self.desk_geoms), sides, friction, solref):
             if len(geoms):
-                m.geom_friction[geoms, 0] = p[f"{pre}_static_friction"]
+                m.geom_friction[geoms, 0] = mu
                 if self.cfg.restitution_via_damping:
-                    tc = nom.geom_solref[geoms, 0]
-                    m.geom_solref[geoms] = restitution_solref(p[f"{pre}_restitution"],
-                                                              np.where(tc > 0.0, tc, NOMINAL_TIMECONST))
+                    if ref is None:
+                        tc = nom.geom_solref[geoms, 0]
+                        ref = restitution_solref(p[f"{pre}_restitution"], np.where(tc > 0.0, tc, NOMINAL_TIMECONST))
+                    m.geom_solref[geoms] = ref
         act = lay.actuator_ids
         m.actuator_gainprm[act, 0] = nom.actuator_gainprm[act, 0] * p["joint_stiffness_scale"]
         m.actuator_biasprm[act, 1] = nom.actuator_biasprm[act, 1] * p["joint_stiffness_scale"]
