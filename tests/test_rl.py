@@ -667,3 +667,25 @@ def test_cli_sensitivity_writes_a_row_per_group(tiny_full_teacher, tmp_path, mon
     assert seen["sim"]["randomization"] == {**seen["sim"]["randomization"], "enabled": True, "contact_combine": "average"}
     with pytest.raises(ValueError, match="--groups: unknown term groups.*masss"):
         main(["rl", "sensitivity", str(tiny_full_teacher), "--groups", "masss", "--no-progress"])
+
+
+def test_term_sensitivity_pins_every_term_outside_its_row_and_can_sample_table9s_ranges(tiny_full_teacher,
+                                                                                      monkeypatch):
+    from dsr.rl import evaluate as ev
+    from dsr.rl.sensitivity import term_sensitivity
+    from dsr.sim.config import PARAM_NAMES
+
+    seen = []
+    monkeypatch.setattr(ev, "evaluate", lambda *a, label="", sim=None, **k: seen.append((label, sim["randomization"])))
+    for table9, extra, expect in ((False, {}, None), (True, {}, [0.1, 1.0]), (True, {"object_mass": [0.3, 0.35]}, [0.3, 0.35])):
+        seen.clear()
+        term_sensitivity(tiny_full_teacher, groups=["object_mass"], progress=False, table9_ranges=table9,
+                         sim={"randomization": {"contact_combine": "average", **extra}})
+        rows = dict(seen)
+        assert list(rows) == ["nominal", "object_mass", "all"]
+        assert all(r["enabled"] and r["contact_combine"] == "average" for r in rows.values())
+        # the row's own terms: the run's ranges (left to the run's config), Table 9's, or the caller's explicit ones
+        assert rows["object_mass"].get("object_mass") == expect
+        for p in set(PARAM_NAMES) - {"object_mass"}:  # every other term pinned: a zero-width range
+            assert rows["object_mass"][p][0] == rows["object_mass"][p][1]
+        assert rows["nominal"]["object_mass"][0] == rows["nominal"]["object_mass"][1]

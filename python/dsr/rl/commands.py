@@ -170,7 +170,7 @@ def _sensitivity(args) -> int:
     sim = {"randomization": {"contact_combine": args.contact_combine}} if args.contact_combine else None
     results = term_sensitivity(ckpt, references=_reference_overrides(args) or None, groups=groups,
                                num_envs=args.num_envs, trials=args.trials, seeds=range(args.seeds), sim=sim,
-                               progress=not args.no_progress)
+                               progress=not args.no_progress, table9_ranges=args.table9_ranges)
     out = Path(args.out or ckpt.parent / "sensitivity")
     atomic_write_json(out.with_suffix(".json"), [r.to_json() for r in results])
     print(write_sensitivity(results, out, title=f"{ckpt}: SR with one group of Table 9 terms randomized"))
@@ -296,6 +296,8 @@ def register(sub) -> None:
                     help="comma-separated term groups (default all): " + ", ".join(TERM_GROUPS))
     sn.add_argument("--contact-combine", choices=CONTACT_COMBINE_RULES, default=None,
                     help="how a contact's friction and restitution come from its two sides (default: the run's)")
+    sn.add_argument("--table9-ranges", action="store_true",
+                    help="sample Table 9's ranges, not the run's own (e.g. a run trained on a narrower randomization)")
     sn.add_argument("--num-envs", type=int, default=100)
     sn.add_argument("--trials", type=int, default=2)
     sn.add_argument("--seeds", type=int, default=1, help="seeds 0..K-1 (default 1)")

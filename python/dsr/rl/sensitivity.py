@@ -62,10 +62,12 @@ def randomize_only(terms, nominal: dict) -> dict:
 
 
 def term_sensitivity(checkpoint, references: dict | None = None, groups=None, num_envs: int = 100,
-                     trials: int = 2, seeds=range(1), sim: dict | None = None, progress: bool = True) -> list:
+                     trials: int = 2, seeds=range(1), sim: dict | None = None, progress: bool = True,
+                     table9_ranges: bool = False) -> list:
     """EvalResults labelled ``nominal``, each group of ``groups`` (names of TERM_GROUPS; default all of them),
     and ``all``. ``sim`` is merged into every row's sim section first (e.g. ``{"randomization":
-    {"contact_combine": "average"}}``); the run's own ranges are the ones sampled."""
+    {"contact_combine": "average"}}``). The run's own ranges are the ones sampled, or with ``table9_ranges``
+    those of Table 9 (RandomizationConfig's defaults; e.g. for a run trained on a narrower randomization)."""
     from dsr.rl.evaluate import evaluate
 
     groups = list(TERM_GROUPS) if groups is None else list(groups)
@@ -74,6 +76,11 @@ def term_sensitivity(checkpoint, references: dict | None = None, groups=None, nu
         raise ValueError(f"term_sensitivity: unknown term groups {unknown}; known: {list(TERM_GROUPS)}")
     nominal = nominal_parameters(checkpoint)
     extra = dict((sim or {}).get("randomization", {}))
+    if table9_ranges:
+        from dsr.sim.config import RandomizationConfig
+
+        table9 = RandomizationConfig()
+        extra = {**{p: list(getattr(table9, p)) for p in PARAM_NAMES}, **extra}
     rows = [("nominal", ())] + [(g, TERM_GROUPS[g]) for g in groups] + [("all", PARAM_NAMES)]
     bar = None
     if progress:
@@ -82,7 +89,7 @@ def term_sensitivity(checkpoint, references: dict | None = None, groups=None, nu
         bar = tqdm(total=len(rows), desc=f"sensitivity {Path(checkpoint).parent.name}", unit="row")
     out = []
     for label, terms in rows:
-        rnd = {**randomize_only(terms, nominal), **extra}
+        rnd = {**extra, **randomize_only(terms, nominal)}
         out.append(evaluate("", "", checkpoint=checkpoint, num_envs=num_envs, trials=trials, seeds=seeds,
                             references=references, progress=False, label=label,
                             sim={**(sim or {}), "randomization": rnd}))
