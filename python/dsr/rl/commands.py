@@ -5,8 +5,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from dsr.sim.config import ACTION_REPRESENTATIONS, CONTACT_COMBINE_RULES
 from dsr.rl.sensitivity import TERM_GROUPS
+from dsr.sim.config import ACTION_REPRESENTATIONS, CONTACT_COMBINE_RULES
 from dsr.tasks.config import TASK_NAMES
 
 
@@ -30,6 +30,17 @@ def _reference_overrides(args, *extra) -> dict:
             raise ValueError(f"--data: expected a folder of .npz trajectories or shards, got {args.data!r}")
         refs["source"] = "data"
     return refs
+
+
+def _run_checkpoint(target, command: str) -> Path:
+    """A run folder's last checkpoint, or the .pt file itself."""
+    from dsr.rl.train import latest_checkpoint
+
+    p = Path(target)
+    ckpt = latest_checkpoint(p) if p.is_dir() else p
+    if ckpt is None or not ckpt.is_file():
+        raise FileNotFoundError(f"{command}: {target}: no checkpoint (a run folder with model_*.pt, or a .pt file)")
+    return ckpt
 
 
 def _train(args) -> int:
@@ -60,7 +71,6 @@ def _train(args) -> int:
 def _eval(args) -> int:
     from dsr.io_utils import atomic_write_json
     from dsr.rl.evaluate import checkpoint_role, distinct_labels, evaluate, write_tables
-    from dsr.rl.train import latest_checkpoint
 
     import torch
 
@@ -73,13 +83,7 @@ def _eval(args) -> int:
     if args.contact_combine:
         rnd["contact_combine"] = args.contact_combine
     sim = {"randomization": rnd} if rnd else None
-    checkpoints = []
-    for target in args.runs:
-        p = Path(target)
-        ckpt = latest_checkpoint(p) if p.is_dir() else p
-        if ckpt is None or not ckpt.is_file():
-            raise FileNotFoundError(f"eval: {target}: no checkpoint (a run folder with model_*.pt, or a .pt file)")
-        checkpoints.append(ckpt)
+    checkpoints = [_run_checkpoint(target, "eval") for target in args.runs]
     if args.table3:  # checked before the (long) evaluation: a Table 3 cell holds one run
         seen = {}
         for ckpt in checkpoints:
@@ -150,17 +154,13 @@ def _distill(args) -> int:
 def _sensitivity(args) -> int:
     from dsr.io_utils import atomic_write_json
     from dsr.rl.sensitivity import term_sensitivity, write_sensitivity
-    from dsr.rl.train import latest_checkpoint
 
     import torch
 
     if args.threads < 1:
         raise ValueError(f"--threads: expected an integer >= 1, got {args.threads}")
     torch.set_num_threads(args.threads)
-    p = Path(args.run)
-    ckpt = latest_checkpoint(p) if p.is_dir() else p
-    if ckpt is None or not ckpt.is_file():
-        raise FileNotFoundError(f"sensitivity: {args.run}: no checkpoint (a run folder with model_*.pt, or a .pt file)")
+    ckpt = _run_checkpoint(args.run, "sensitivity")
     groups = None
     if args.groups:
         groups = [g.strip() for g in args.groups.split(",") if g.strip()]
