@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dsr.data.hand import hand_keypoints
+from dsr.data.hand import FINGERTIP_KEYPOINTS, hand_keypoints
 from dsr.data.poses import compose, interp_poses, invert, minimum_jerk, rot_z
 from dsr.data.schema import Trajectory, TrajectoryMeta
 
@@ -68,47 +68,108 @@ TASK_NAMES = tuple(TASKS)
 
 
 
+#: How far the planned fingertip contacts sit inside the object's surface [m]: a firm grip compresses the finger
+#: pads, and the robot's position-controlled fingers only press when their targets lie inside the object.
+GRASP_SQUEEZE = 0.015
+#: How far the pre-shape's fingertips stand off the surface [m] while the open hand arrives around the object.
+GRASP_CLEARANCE = 0.015
+#: Fingertip radius of the robot hand [m] (the planned tip centres stand this far off the surface, less the squeeze).
+TIP_RADIUS = 0.012
+
+
+def cylinder_pinch_tips(axis_x: float, axis_z: float, radius: float, finger_deg: float, thumb_deg: float,
+                        thumb_y: float, finger_spread: float = 0.045, squeeze: float = GRASP_SQUEEZE) -> np.ndarray:
+    """(4, 3) fingertip centres (thumb, index, middle, ring; wrist frame [m]) of an opposed pinch around a cylinder
+    whose axis runs along the wrist's y at (x, z) = (axis_x, axis_z).
+
+    Angles are about the axis, from the wrist's +z (the fingers' direction) toward +x (the palm normal): the
+    fingers at ``finger_deg``, the thumb at ``thumb_deg`` (near 180: opposite them, on the wrist's side of the
+    cylinder). Index, middle and ring sit at y = +spread, 0, -spread, the thumb at ``thumb_y``. The tip centres
+    stand radius + TIP_RADIUS - squeeze from the axis; on a thin handle a squeeze past that puts a target beyond
+    the axis, which only makes the position-controlled finger press harder.
+    """
+    rr = radius + TIP_RADIUS - squeeze
+
+    def on(deg: float, y: float) -> np.ndarray:
+        t = np.deg2rad(deg)
+        return np.array([axis_x + rr * np.sin(t), y, axis_z + rr * np.cos(t)])
+
+    return np.stack([on(thumb_deg, thumb_y), on(finger_deg, finger_spread), on(finger_deg, 0.0),
+                     on(finger_deg, -finger_spread)])
+
+
+#: The bottle's grasp from above, the can lying along the wrist's y (world y), palm on top of it: index, middle
+#: and ring curl over to the far side of the can below its equator, and the thumb opposes them on the near side,
+#: so that the pinch across the diameter lifts it (docs/tasks.md). Keys of ``cylinder_pinch_tips``.
+BOTTLE_GRASP = dict(axis_x=0.0111 + 0.0375 + 0.002, axis_z=0.11, radius=0.0375, finger_deg=20.0, thumb_deg=155.0,
+                    thumb_y=0.02)
+
+
+#: The hammer's grasp from above: the palm over the handle, index, middle and ring over the handle's far side, the
+#: thumb opposing them on the near side (a pinch across the 2.6 cm handle). ``grip_x``: the grasp's place along
+#: the handle (object x; the head starts at +0.12, the centre of mass is at +0.0945). Chosen by kinematic
+#: retargeting on the scripted demonstrations (docs/tasks.md): nearer the head the index finger meets it, and a
+#: shallower squeeze does not hold the hammer through the strikes. The planned pose is not fully reachable: the
+#: arm's last links and the fingers meet the table about 2 cm above it, so the fingertips pinch the handle's
+#: upper edges.
+HAMMER_GRASP = dict(grip_x=0.04, axis_x=0.035, axis_z=0.12, radius=0.013, finger_deg=20.0, thumb_deg=170.0,
+                    thumb_y=0.02, finger_spread=0.04, squeeze=0.03)
+
+
+def _planned_tips(grasp: dict) -> np.ndarray:
+    """(2, 4, 3) the pre-shape (GRASP_CLEARANCE off the surface) and the contacts of a pinch grasp dict (the
+    ``cylinder_pinch_tips`` keys; others are ignored)."""
+    keys = ("axis_x", "axis_z", "radius", "finger_deg", "thumb_deg", "thumb_y", "finger_spread", "squeeze")
+    pinch = {k: v for k, v in grasp.items() if k in keys}
+    return np.stack([cylinder_pinch_tips(**{**pinch, "squeeze": -GRASP_CLEARANCE}), cylinder_pinch_tips(**pinch)])
+
+
 def _script(task: str, rng: np.random.Generator):
     """The task in the canonical frame: object rest pose, grasp wrist pose, object keyframes while grasped.
 
     Returns (o_rest (p, R), w_grasp (p, R), closure at grasp (5,), grasped_keys: list of (duration, p, R) object
-    poses after the grasp, the last one resting on the table), approach offset (3,) world).
+    poses after the grasp, the last one resting on the table), approach offset (3,) world), planned fingertips
+    ((2, 4, 3) wrist frame, thumb/index/middle/ring: the pre-shape around the object, then the contacts; or None:
+    the parametric hand's closure alone).
     """
     j = lambda s: rng.uniform(-s, s)  # noqa: E731  (via-point jitter)
     x0, y0 = OBJECT_XY
     I = np.eye(3)
     if task == "bottle":
-        R0 = _axis_rot([0, 1, 0], np.pi / 2)  # lying on its side, axis along +x
+        R0 = _axis_rot([1, 0, 0], np.pi / 2)  # lying on its side, axis along world y (dsr.tasks.objects)
         o = (np.array([x0, y0, 0.0375]), R0)
-        w = (np.array([x0, y0 - 0.062, 0.093]), _frame([0, 1, -0.35], [0, 0.25, -1]))
+        g = BOTTLE_GRASP
+        # palm down on the can's top, fingers forward (+x) over its far side; the can axis along the wrist's y
+        R_w = _frame([1, 0, 0], [0, 0, -1])
+        w = (o[0] - R_w @ np.array([g["axis_x"], 0.0, g["axis_z"]]), R_w)
         closure = np.array([0.55, 0.6, 0.62, 0.64, 0.66])
         lift = np.array([x0 - 0.04 + j(0.01), y0 + j(0.01), 0.21 + j(0.015)])
         place = np.array([x0 - 0.02 + j(0.01), y0 - 0.03 + j(0.01), 0.115])
+        # upright by a quarter turn about world x, thumb down (the wrist pronates, the palm ends facing -y: turning
+        # the other way runs the Panda's last joint into its limit)
         keys = [(0.9, lift, R0), (1.1, lift + [0, 0, 0.02], I), (0.8, place + [0, 0, 0.03], I), (0.5, place, I)]
-        return o, w, closure, keys, np.array([0, 0, 0.10])
+        return o, w, closure, keys, np.array([0, 0, 0.10]), _planned_tips(g)
     if task == "hammer":
-        o = (np.array([x0, y0, 0.018]), I)  # handle along +x, head at +x, head axis along y
-        w = (np.array([x0 - 0.09, y0 - 0.05, 0.062]), _frame([0, 1, -0.4], [0, 0.3, -1]))
+        R0 = rot_z(np.pi / 2)[0]  # the handle along world y, the head at +y, its striking face down (dsr.tasks.objects)
+        o = (np.array([x0, y0, 0.018]), R0)
+        g = HAMMER_GRASP
+        grip_obj = np.array([g["grip_x"], 0.0, -0.005])  # the handle's axis at the grasp, object frame
+        grip = o[0] + R0 @ grip_obj
+        # palm down on the handle, fingers forward (+x) over its far side, the thumb toward the head
+        R_w = _frame([1, 0, 0], [0, 0, -1])
+        w = (grip - R_w @ np.array([g["axis_x"], 0.0, g["axis_z"]]), R_w)
         closure = np.array([0.6, 0.72, 0.75, 0.77, 0.78])
-        grip = w[0] - o[0]
-        keys = [(0.8, o[0] + [-0.02, 0.0, 0.16 + j(0.01)], I)]
-        roll = _axis_rot([1, 0, 0], -np.pi / 2)
-        pivot = np.array([x0 - 0.11, y0 + 0.02, 0.0])
 
-        def about_grip(angle, z):  # object pose for a hammer rolled upright, pitched by angle about the grip
-            R = _axis_rot([0, 1, 0], angle) @ roll
-            g = pivot + [0, 0, z]
-            return g - R @ (roll @ np.array([-0.09, 0, 0]) * 0 + np.array([-0.09, 0, 0])), R
+        def about_grip(angle, z, dx=0.0):  # the hammer pitched by angle about the grip's x axis, grip at height z
+            R = _axis_rot([1, 0, 0], angle) @ R0
+            return np.array([grip[0] + dx, grip[1], z]) - R @ grip_obj, R
 
-        p, R = about_grip(0.0, 0.20)
-        keys.append((0.7, p, R))
-        for k in range(3):
-            up = about_grip(np.deg2rad(-45 + j(5)), 0.21 + j(0.01))
-            down = about_grip(np.deg2rad(18 + j(3)), 0.125 + j(0.005))
-            keys += [(0.45 + j(0.05), *up), (0.22 + j(0.02), *down)]
-        keys += [(0.7, *about_grip(0.0, 0.18)), (0.8, o[0] + [0, 0, 0.05], I), (0.5, o[0], I)]
-        del grip
-        return o, w, closure, keys, np.array([0, 0, 0.10])
+        keys = [(0.8, *about_grip(0.0, 0.17 + j(0.01), -0.02))]
+        for _ in range(3):  # raise the head, then strike down
+            keys += [(0.45 + j(0.05), *about_grip(np.deg2rad(45 + j(5)), 0.20 + j(0.01), -0.02)),
+                     (0.22 + j(0.02), *about_grip(np.deg2rad(-18 + j(3)), 0.13 + j(0.005), -0.02))]
+        keys += [(0.7, *about_grip(0.0, 0.17, -0.02)), (0.8, o[0] + [0, 0, 0.05], R0), (0.5, o[0], R0)]
+        return o, w, closure, keys, np.array([0, 0, 0.10]), _planned_tips(g)
     if task == "watering_can":
         o = (np.array([x0, y0, 0.08]), I)
         w = (np.array([x0 - 0.005, y0 - 0.052, 0.235]), _frame([0, 1, -0.45], [0, 0.3, -1]))
@@ -119,7 +180,7 @@ def _script(task: str, rng: np.random.Generator):
         pour = lift + handle - tilt @ handle
         keys = [(1.0, lift, I), (0.9, pour, tilt), (1.0, pour + [0, 0, j(0.005)], tilt), (0.9, lift, I),
                 (0.8, o[0] + [0, 0, 0.03], I), (0.5, o[0] + [j(0.01), j(0.01), 0], I)]
-        return o, w, closure, keys, np.array([0, 0, 0.10])
+        return o, w, closure, keys, np.array([0, 0, 0.10]), None
     if task == "book":
         o = (np.array([x0, y0, 0.015]), I)
         w = (np.array([x0 - 0.175, y0 + 0.01, 0.06]), _frame([1, 0, -0.55], [0.35, 0, -1]))
@@ -127,7 +188,7 @@ def _script(task: str, rng: np.random.Generator):
         yaw = rot_z(np.deg2rad(25 + j(5)))[0]
         place = o[0] + [-0.05 + j(0.01), 0.26 + j(0.01), 0]
         keys = [(0.9, o[0] + [-0.03, 0.05, 0.15 + j(0.01)], I), (1.1, place + [0, 0, 0.08], yaw), (0.6, place, yaw)]
-        return o, w, closure, keys, np.array([-0.05, 0, 0.10])
+        return o, w, closure, keys, np.array([-0.05, 0, 0.10]), None
     if task == "bowl":
         o = (np.array([x0, y0, 0.03]), I)
         # fingertips hooked just inside the rim (r 8 cm, top z 6 cm), the thumb against the outer wall
@@ -135,7 +196,7 @@ def _script(task: str, rng: np.random.Generator):
         closure = np.array([0.62, 0.55, 0.57, 0.6, 0.62])
         place = o[0] + [-0.04 + j(0.01), 0.25 + j(0.01), 0]
         keys = [(0.9, o[0] + [-0.03, 0.04, 0.14 + j(0.01)], I), (1.1, place + [0, 0, 0.06], I), (0.6, place, I)]
-        return o, w, closure, keys, np.array([-0.04, 0, 0.10])
+        return o, w, closure, keys, np.array([-0.04, 0, 0.10]), None
     raise ValueError(f"task: expected one of {TASK_NAMES}, got {task!r}")
 
 
@@ -143,7 +204,7 @@ def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float
     """One synthetic demonstration of ``task`` with initial object yaw ``yaw`` [rad], deterministic in ``seed``."""
     rng = np.random.default_rng(seed)
     spec = TASKS[task]
-    (op, oR), (wp, wR), closure, keys, approach = _script(task, rng)
+    (op, oR), (wp, wR), closure, keys, approach, grasp_tips = _script(task, rng)
     # the planar transform placing the canonical script: yaw about the object's vertical axis, then offset
     Rg = rot_z(yaw)[0]
     pivot = np.array([*OBJECT_XY, 0.0])
@@ -165,10 +226,17 @@ def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float
         kp, kR = compose(p, R, T_ow_p, T_ow_R)
         kf.append((dur * tscale, kp, kR, closure, True))
     rel_p, rel_R = kf[-1][1], kf[-1][2]
-    kf.append((0.35 * tscale, rel_p, rel_R, 0.2 * closure, False))  # release in place
-    # retreat away from the palm (-x) and back along the fingers (-z), then up: never through the object
     back = rel_p + rel_R @ np.array([-0.07, 0.0, -0.05]) + [0, 0, 0.06]
-    kf.append((0.8 * tscale, back, rel_R, open_c, False))
+    if grasp_tips is None:
+        kf.append((0.35 * tscale, rel_p, rel_R, 0.2 * closure, False))  # release in place
+        # retreat away from the palm (-x) and back along the fingers (-z), then up: never through the object
+        kf.append((0.8 * tscale, back, rel_R, open_c, False))
+    else:
+        # release in place to the pre-shape (half closure), which clears the object; leave away from the palm
+        # first, so that fingers wrapped around the object's far side do not drag it back, then as above
+        kf.append((0.35 * tscale, rel_p, rel_R, 0.5 * closure, False))
+        kf.append((0.4 * tscale, rel_p + rel_R @ np.array([-0.07, 0.0, 0.0]), rel_R, 0.4 * closure, False))
+        kf.append((0.5 * tscale, back, rel_R, open_c, False))
 
     times = np.round(np.cumsum([k[0] for k in kf]) * fps) / fps  # keyframes on frames: exact rest poses
     T = int(np.floor(times[-1] * fps)) + 1
@@ -196,7 +264,18 @@ def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float
     after = np.arange(T) > g_idx[-1]
     o_p[after], o_R[after] = carried_p[g_idx[-1]], carried_R[g_idx[-1]]
 
-    kp = hand_keypoints(clo) + rng.normal(0.0, 0.0005, (T, 25, 3))
+    kp = hand_keypoints(clo)
+    if grasp_tips is not None:
+        # planned fingertips: as a finger closes (its closure over the grasp's, 0..1) its tip moves from the
+        # parametric hand's to the pre-shape (by half closure, when the wrist arrives at the grasp pose) and then
+        # onto its contact, so that no finger comes down on the object on the way in
+        fingers = np.array([0, 1, 2, 3])  # thumb, index, middle, ring: the closure columns of the four tips
+        frac = np.clip(clo[:, fingers] / closure[fingers], 0.0, 1.0)[..., None]
+        to_pre, to_contact = np.clip(2.0 * frac, 0.0, 1.0), np.clip(2.0 * frac - 1.0, 0.0, 1.0)
+        pre, contact = grasp_tips
+        tips = (1.0 - to_pre) * kp[:, FINGERTIP_KEYPOINTS] + to_pre * pre
+        kp[:, FINGERTIP_KEYPOINTS] = (1.0 - to_contact) * tips + to_contact * contact
+    kp = kp + rng.normal(0.0, 0.0005, (T, 25, 3))
     meta = TrajectoryMeta(task_text=spec.text, object_name=spec.object_name, fps=fps,
                           symmetry_axis=None if spec.symmetry_axis is None else np.array(spec.symmetry_axis, float),
                           source="scripted-demonstrator", synthetic=True,

@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["HandModel", "DEFAULT_HAND", "hand_keypoints", "canonical_open_hand"]
+__all__ = ["HandModel", "DEFAULT_HAND", "FINGERTIP_KEYPOINTS", "hand_keypoints", "canonical_open_hand"]
+
+#: Keypoint indices of the thumb, index, middle and ring fingertips: the four the robot hand tracks.
+FINGERTIP_KEYPOINTS = np.array([4, 9, 14, 19])
 
 
 class HandModel:

@@ -10,11 +10,11 @@ import numpy as np
 
 from dsr import kernels
 from dsr.data.features import FEATURE_SLICES
+from dsr.data.hand import FINGERTIP_KEYPOINTS
 from dsr.data.schema import FEATURE_DIM
 
 __all__ = ["ReferenceBank", "FINGERTIP_KEYPOINTS"]
 
-FINGERTIP_KEYPOINTS = np.array([4, 9, 14, 19])
 
 
 class ReferenceBank:

@@ -4,9 +4,11 @@ Each object is a list of geoms on one free body; the body frame is the object fr
 reference's object poses are poses of this frame). ``rest_pose`` gives the pose it lies in on the table (z = 0)
 before the task's yaw is applied. Shapes:
 
-- bottle (Pringles can): a cylinder r 3.75 cm, 23 cm tall, axis = object z; it starts lying on its side.
+- bottle (Pringles can): a cylinder r 3.75 cm, 23 cm tall, axis = object z; it starts lying on its side, the
+  axis along world y (across the robot's reach, so that the hand grasps it from above with the fingers forward).
 - hammer: a 30 x 2.6 x 2.6 cm handle along x and a 3 x 11 x 3.6 cm head at x = +13.5 cm; the handle is
-  lowered 5 mm so that handle and head both rest on the table.
+  lowered 5 mm so that handle and head both rest on the table. It rests with the handle along world y (the head
+  at +y), across the robot's reach.
 - watering_can: a cylinder body r 7 cm, 16 cm tall, a top handle (12 x 2 x 2.4 cm box on two posts) and a spout
   (a capsule from the body's side at +x, rising to (0.20, 0, 0.09)).
 - book: a 24 x 17 x 3 cm box.
@@ -56,12 +58,13 @@ def object_shape(task: str, scale: float = 1.0) -> ObjectShape:
     I = np.array([1.0, 0.0, 0.0, 0.0])
     if task == "bottle":
         r, h = 0.0375 * s, 0.115 * s
-        side = np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])  # RotY(90 deg): axis along world x
+        side = np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])  # RotX(90 deg): axis along world y
         return ObjectShape((_cyl(r, h),), (1.0,), np.array([0.0, 0.0, r]), side)
     if task == "hammer":
         handle = _box(np.array([0.15, 0.013, 0.013]) * s, np.array([0.0, 0.0, -0.005]) * s)
         head = _box(np.array([0.015, 0.055, 0.018]) * s, np.array([0.135, 0.0, 0.0]) * s)
-        return ObjectShape((handle, head), (0.3, 0.7), np.array([0.0, 0.0, 0.018 * s]), I,
+        across = np.array([np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])  # RotZ(90 deg): handle along world y
+        return ObjectShape((handle, head), (0.3, 0.7), np.array([0.0, 0.0, 0.018 * s]), across,
                            head_point=np.array([0.135, 0.0, -0.018]) * s)
     if task == "watering_can":
         body = _cyl(0.07 * s, 0.08 * s)
