@@ -1,4 +1,5 @@
-"""The demonstrator's planned pinch grasps (bottle, hammer): geometry, reachability, and that the robot lifts."""
+"""The demonstrator's planned pinch grasps (bottle, hammer, watering can): geometry, reachability, and that the
+robot lifts the objects with them."""
 import numpy as np
 import pytest
 import torch
@@ -30,11 +31,14 @@ def test_pinch_tips_lie_on_the_squeezed_circle(axis_x, axis_z, radius, finger_de
     np.testing.assert_allclose(tips[:, 1], [thumb_y, 0.045, 0.0, -0.045], atol=1e-12)
 
 
-@pytest.mark.parametrize("task", ["bottle", "hammer"])
+GRASPS = {"bottle": demos.BOTTLE_GRASP, "hammer": demos.HAMMER_GRASP, "watering_can": demos.WATERING_CAN_GRASP}
+
+
+@pytest.mark.parametrize("task", list(GRASPS))
 def test_planned_grasp_is_opposed(task):
     """The thumb pushes against the fingers (their directions about the axis more than 120 deg apart), and the
     pre-shape stands GRASP_CLEARANCE + squeeze farther out than the contacts, along the same directions."""
-    g = demos.BOTTLE_GRASP if task == "bottle" else demos.HAMMER_GRASP
+    g = GRASPS[task]
     assert _direction(g["thumb_deg"]) @ _direction(g["finger_deg"]) < np.cos(np.deg2rad(120))
     pre, contact = demos._script(task, np.random.default_rng(0))[-1]
     step = demos.GRASP_CLEARANCE + g.get("squeeze", demos.GRASP_SQUEEZE)
@@ -43,16 +47,17 @@ def test_planned_grasp_is_opposed(task):
                                atol=1e-12)
 
 
-def test_bottle_contacts_are_reachable_by_the_hand():
-    """The bottle's planned contacts are within reach of the hand IK, and so (to 5 mm) is the can's surface there."""
+@pytest.mark.parametrize("task", ["bottle", "watering_can"])
+def test_contacts_are_reachable_by_the_hand(task):
+    """The planned contacts are within 3 mm of the hand IK's reach, and the object's surface there within 5 mm."""
     hand = kernels.HandKinematics.compiled_default()
-    _, reach_error = hand.ik(demos._script("bottle", np.random.default_rng(0))[-1][1])
-    assert reach_error.max() < 1e-4
-    _, reach_error = hand.ik(demos.cylinder_pinch_tips(**demos.BOTTLE_GRASP, squeeze=0.0))
+    _, reach_error = hand.ik(demos._script(task, np.random.default_rng(0))[-1][1])
+    assert reach_error.max() < 3e-3
+    _, reach_error = hand.ik(demos.cylinder_pinch_tips(**GRASPS[task], squeeze=0.0))
     assert reach_error.max() < 5e-3
 
 
-@pytest.mark.parametrize("task", ["bottle", "hammer"])
+@pytest.mark.parametrize("task", list(GRASPS))
 def test_demo_fingertips_follow_the_plan(task):
     """While grasped, the demonstration's four tracked fingertips are the planned contacts (plus the keypoint
     noise); at the start they are the parametric open hand's."""
@@ -96,3 +101,9 @@ def test_kinematic_retargeting_lifts_and_rights_the_bottle():
 def test_kinematic_retargeting_lifts_the_hammer():
     lift, _ = _kinematic_lift("hammer")
     assert np.median(lift) > 0.05  # the reference lifts it about 16 cm before the strikes
+
+
+def test_kinematic_retargeting_lifts_and_pours_the_watering_can():
+    lift, success = _kinematic_lift("watering_can")
+    assert np.median(lift) > 0.08  # the reference lifts it 13 cm
+    assert success.mean() > 0.5

@@ -116,6 +116,10 @@ HAMMER_GRASP = dict(grip_x=0.04, axis_x=0.035, axis_z=0.12, radius=0.013, finger
                     thumb_y=0.02, finger_spread=0.04, squeeze=0.03)
 
 
+WATERING_CAN_GRASP = dict(axis_x=0.035, axis_z=0.11, radius=0.011, finger_deg=45.0, thumb_deg=170.0, thumb_y=0.0,
+                          finger_spread=0.028)
+
+
 def _planned_tips(grasp: dict) -> np.ndarray:
     """(2, 4, 3) the pre-shape (GRASP_CLEARANCE off the surface) and the contacts of a pinch grasp dict (the
     ``cylinder_pinch_tips`` keys; others are ignored)."""
@@ -171,16 +175,20 @@ def _script(task: str, rng: np.random.Generator):
         keys += [(0.7, *about_grip(0.0, 0.17, -0.02)), (0.8, o[0] + [0, 0, 0.05], R0), (0.5, o[0], R0)]
         return o, w, closure, keys, np.array([0, 0, 0.10]), _planned_tips(g)
     if task == "watering_can":
-        o = (np.array([x0, y0, 0.08]), I)
-        w = (np.array([x0 - 0.005, y0 - 0.052, 0.235]), _frame([0, 1, -0.45], [0, 0.3, -1]))
+        R0 = rot_z(np.pi / 2)[0]  # the handle along world y, the spout toward +y (dsr.tasks.objects)
+        o = (np.array([x0, y0, 0.08]), R0)
         closure = np.array([0.6, 0.7, 0.72, 0.74, 0.75])
         lift = o[0] + [-0.03 + j(0.01), j(0.01), 0.13 + j(0.01)]
         handle = np.array([0, 0, 0.12])
-        tilt = _axis_rot([0, 1, 0], np.deg2rad(38 + j(4)))
+        tilt = _axis_rot([1, 0, 0], -np.deg2rad(38 + j(4)))  # the spout (+y) down: about world x, thumb down
         pour = lift + handle - tilt @ handle
-        keys = [(1.0, lift, I), (0.9, pour, tilt), (1.0, pour + [0, 0, j(0.005)], tilt), (0.9, lift, I),
-                (0.8, o[0] + [0, 0, 0.03], I), (0.5, o[0] + [j(0.01), j(0.01), 0], I)]
-        return o, w, closure, keys, np.array([0, 0, 0.10]), None
+        keys = [(1.0, lift, R0), (0.9, pour, tilt @ R0), (1.0, pour + [0, 0, j(0.005)], tilt @ R0), (0.9, lift, R0),
+                (0.8, o[0] + [0, 0, 0.03], R0), (0.5, o[0] + [j(0.01), j(0.01), 0], R0)]
+        g = WATERING_CAN_GRASP
+        # palm down on the top handle, fingers forward over its far side and under it, the thumb on the near side
+        R_w = _frame([1, 0, 0], [0, 0, -1])
+        w = (o[0] + handle - R_w @ np.array([g["axis_x"], 0.0, g["axis_z"]]), R_w)
+        return o, w, closure, keys, np.array([0, 0, 0.10]), _planned_tips(g)
     if task == "book":
         o = (np.array([x0, y0, 0.015]), I)
         w = (np.array([x0 - 0.175, y0 + 0.01, 0.06]), _frame([1, 0, -0.55], [0.35, 0, -1]))

@@ -71,8 +71,9 @@ def object_shape(task: str, scale: float = 1.0) -> ObjectShape:
         handle = _box(np.array([0.06, 0.01, 0.012]) * s, np.array([0.0, 0.0, 0.12]) * s)
         posts = [_capsule(np.array([x, 0, 0.08]) * s, np.array([x, 0, 0.108]) * s, 0.008 * s) for x in (-0.05, 0.05)]
         spout = _capsule(np.array([0.06, 0.0, -0.03]) * s, np.array([0.20, 0.0, 0.09]) * s, 0.012 * s)
+        across = np.array([np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])  # RotZ(90 deg): the spout toward +y
         return ObjectShape((body, handle, *posts, spout), (0.75, 0.07, 0.03, 0.03, 0.12),
-                           np.array([0.0, 0.0, 0.08 * s]), I, spout_point=np.array([0.20, 0.0, 0.09]) * s)
+                           np.array([0.0, 0.0, 0.08 * s]), across, spout_point=np.array([0.20, 0.0, 0.09]) * s)
     if task == "book":
         return ObjectShape((_box(np.array([0.12, 0.085, 0.015]) * s),), (1.0,), np.array([0.0, 0.0, 0.015 * s]), I)
     if task == "bowl":
