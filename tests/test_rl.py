@@ -216,6 +216,27 @@ def test_training_smoke_checkpoints_atomically_and_resumes(tmp_path):
         train(_tiny(iterations=4, seed=5), run, progress=False)
 
 
+def test_zero_init_actor_output_starts_at_the_reference_and_still_learns(tmp_path):
+    """network.zero_init_actor_output: the fresh actor's mean action is exactly 0 (for a residual action,
+    kinematic retargeting), and the first PPO update moves it off 0."""
+    from dsr.rl.train import TeacherRunner, make_env
+
+    cfg = _tiny(iterations=1, network={"zero_init_actor_output": True})
+    env, vec = make_env(cfg)
+    runner = TeacherRunner(env, vec, cfg, tmp_path / "probe", progress=False)
+    runner.zero_actor_output()
+    with torch.inference_mode():
+        mean = runner.runner.alg.get_policy()(vec.get_observations())
+    assert mean.shape == (4, vec.num_actions) and torch.count_nonzero(mean) == 0
+    env.close()
+    ckpt = train(cfg, tmp_path / "run", progress=False)
+    last_bias = [v for k, v in torch.load(ckpt, weights_only=False)["actor_state_dict"].items()
+                 if k.startswith("mlp.") and k.endswith(".bias")][-1]
+    assert torch.count_nonzero(last_bias) > 0
+    with pytest.raises(RlConfigError, match="zero_init_actor_output"):
+        _tiny(network={"zero_init_actor_output": "yes"})
+
+
 def test_training_on_the_device_env_matches_the_host_env(tmp_path):
     """device_env "on" (DeviceDexEnv on the rollout backend, torch kernels) trains as DexEnv does: the same seed
     gives the same first iteration's episodes, returns and reward terms (the envs agree to 1e-9, docs/warp_backend.md;

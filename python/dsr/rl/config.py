@@ -33,6 +33,9 @@ class NetworkConfig:
     latent_dim: int = 16
     activation: str = "elu"
     init_noise_std: float = 1.0
+    #: start a fresh run with the actor's output layer at zero, so that the initial mean action is zero: for a
+    #: residual action that is kinematic retargeting of the reference (residual policy learning's usual start)
+    zero_init_actor_output: bool = False
 
 
 @dataclass
@@ -184,6 +187,8 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
         bad("network.activation", "an rsl-rl activation name (elu, relu, tanh, ...)", n.activation)
     if not n.init_noise_std > 0:
         bad("network.init_noise_std", "> 0", n.init_noise_std)
+    if not isinstance(n.zero_init_actor_output, bool):
+        bad("network.zero_init_actor_output", "true or false", n.zero_init_actor_output)
     p = cfg.ppo
     for key in ("clip_param", "learning_rate", "desired_kl", "max_grad_norm", "value_loss_coef"):
         if not getattr(p, key) > 0:

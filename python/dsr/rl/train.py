@@ -224,6 +224,13 @@ class TeacherRunner:
                 else:
                     dist.log_std_param.fill_(math.log(self.cfg.init_action_std))
 
+    def zero_actor_output(self) -> None:
+        """Zeroes the weights and bias of the actor MLP's last layer: the mean action is 0 until it learns."""
+        last = [m for m in self.runner.alg.get_policy().mlp.modules() if isinstance(m, torch.nn.Linear)][-1]
+        with torch.no_grad():
+            last.weight.zero_()
+            last.bias.zero_()
+
     def _intrinsics_layout(self):
         """(e: (8,) the nominal object's e, the one a teacher trained without randomization saw, and
         cols(groups) -> e's (lo, hi) in that group order)."""
@@ -397,6 +404,8 @@ def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True,
     start = runner.resume(last) if last is not None else 0
     if last is None and cfg.init_checkpoint:
         runner.init_from(cfg.init_checkpoint)
+    elif last is None and cfg.network.zero_init_actor_output:
+        runner.zero_actor_output()
     runner.set_curricula(start)
     try:
         runner.learn(cfg.iterations - start)
