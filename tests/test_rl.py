@@ -237,6 +237,20 @@ def test_zero_init_actor_output_starts_at_the_reference_and_still_learns(tmp_pat
         _tiny(network={"zero_init_actor_output": "yes"})
 
 
+def test_critic_warmup_keeps_a_zero_initialized_actor_at_the_reference(tmp_path):
+    """critic_warmup_iterations with network.zero_init_actor_output: during the warm-up only the critic learns,
+    so the actor's mean action stays exactly 0 (kinematic retargeting) and its std stays at the initial one."""
+    cfg = _tiny(iterations=2, critic_warmup_iterations=2, network={"zero_init_actor_output": True})
+    ck = torch.load(train(cfg, tmp_path / "run", progress=False), weights_only=False)
+    actor = ck["actor_state_dict"]
+    last = sorted(k for k in actor if k.startswith("mlp.") and k.endswith(".weight"))
+    last_layer = max(last, key=lambda k: int(k.split(".")[1]))
+    assert torch.count_nonzero(actor[last_layer]) == 0
+    assert torch.count_nonzero(actor[last_layer.replace("weight", "bias")]) == 0
+    stds = {k: v.exp() if "log" in k else v for k, v in actor.items() if k.startswith("distribution.")}
+    assert stds and all(torch.allclose(v, torch.tensor(cfg.network.init_noise_std)) for v in stds.values())
+
+
 def test_training_on_the_device_env_matches_the_host_env(tmp_path):
     """device_env "on" (DeviceDexEnv on the rollout backend, torch kernels) trains as DexEnv does: the same seed
     gives the same first iteration's episodes, returns and reward terms (the envs agree to 1e-9, docs/warp_backend.md;

@@ -133,9 +133,10 @@ class RlConfig:
     #: own). The shipped bowl teacher ends at std ~1.1; 0.5-0.65 is what learned on held-out references
     #: (docs/rl.md, Sessions 5-6)
     init_action_std: float = 0.0
-    #: with init_checkpoint (ignored without): the first iterations update only the critic (the actor, its std
-    #: included, is frozen, also on a resume inside them), so that a fresh critic's advantages do not pull a
-    #: trained actor off its behaviour; 0: no warm-up
+    #: with init_checkpoint or network.zero_init_actor_output (ignored otherwise: a random actor has no
+    #: behaviour to keep): the first iterations update only the critic (the actor, its std included, is frozen,
+    #: also on a resume inside them), so that a fresh critic's advantages do not pull the starting actor (a
+    #: trained one, or kinematic retargeting) off its behaviour; 0: no warm-up
     critic_warmup_iterations: int = 0
     #: with init_checkpoint (ignored without), for a Full run: make the actor's encoder and the critic blind to
     #: e (dsr.rl.models.blind_intrinsics) at the run's initial e, and start e's normalizer at the randomization

@@ -182,7 +182,8 @@ class TeacherRunner:
 
     def set_curricula(self, iteration: int) -> None:
         """The randomization strength, the penalty weight and the critic warm-up of the rollouts of ``iteration``."""
-        warming_up = bool(self.cfg.init_checkpoint) and iteration < self.cfg.critic_warmup_iterations
+        starts_from_behaviour = bool(self.cfg.init_checkpoint) or self.cfg.network.zero_init_actor_output
+        warming_up = starts_from_behaviour and iteration < self.cfg.critic_warmup_iterations
         if warming_up != self._actor_frozen:
             self._set_actor_frozen(warming_up)
         self.env.randomizer.strength = self.randomization_strength(iteration)
