@@ -724,3 +724,50 @@ def test_term_sensitivity_pins_every_term_outside_its_row_and_can_sample_table9s
         for p in set(PARAM_NAMES) - {"object_mass"}:  # every other term pinned: a zero-width range
             assert rows["object_mass"][p][0] == rows["object_mass"][p][1]
         assert rows["nominal"]["object_mass"][0] == rows["nominal"]["object_mass"][1]
+
+
+def test_select_checkpoint_picks_the_best_validation_score(tmp_path, monkeypatch):
+    """select_checkpoint: the highest SR wins, then the lower OTE, then the earlier iteration; every checkpoint
+    is scored on the given references, in iteration order."""
+    import dsr.rl.evaluate as ev
+
+    run = tmp_path / "run"
+    run.mkdir()
+    for i in (0, 50, 100, 150):
+        (run / f"model_{i}.pt").write_bytes(b"")
+    score = {0: (0.5, 0.02), 50: (0.8, 0.03), 100: (0.8, 0.01), 150: (0.8, 0.01)}
+    seen = []
+
+    def fake_evaluate(task, method, checkpoint=None, references=None, **kw):
+        i = int(Path(checkpoint).stem.split("_")[1])
+        seen.append((i, references))
+        sr, ote = score[i]
+        return ev.EvalResult(task="bowl", method="task_residual", sr=sr, ote_m=ote, ooe_deg=1.0, episodes=10,
+                             num_envs=10, trials=1, seeds=[0], sr_per_seed=[sr], checkpoint=str(checkpoint))
+
+    monkeypatch.setattr(ev, "evaluate", fake_evaluate)
+    refs = {"source": "data", "data": "VAL"}
+    best, scores = ev.select_checkpoint(run, refs, progress=False)
+    assert best == run / "model_100.pt"
+    assert [i for i, _ in seen] == [0, 50, 100, 150] and all(r == refs for _, r in seen)
+    assert [s.sr for s in scores] == [0.5, 0.8, 0.8, 0.8]
+    with pytest.raises(FileNotFoundError, match="no model_"):
+        ev.select_checkpoint(tmp_path, refs)
+
+
+def test_cli_select_scores_every_checkpoint_and_writes_selection(tmp_path):
+    from dsr.cli import main
+
+    run = tmp_path / "r"
+    train(_tiny(iterations=2, save_interval=1), run, progress=False)
+    assert main(["data", "demos", "--out", str(tmp_path / "d"), "--task", "bowl"]) == 0
+    val = str(tmp_path / "d" / "demos")
+    assert main(["rl", "select", str(run), "--data", val, "--num-envs", "2", "--no-progress"]) == 0
+    sel = json.loads((run / "selection.json").read_text())
+    assert [Path(s["checkpoint"]).name for s in sel["scores"]] == ["model_0.pt", "model_1.pt"]
+    assert Path(sel["best"]).name in ("model_0.pt", "model_1.pt") and sel["references"]["data"] == val
+    assert max(s["sr"] for s in sel["scores"]) == next(s["sr"] for s in sel["scores"] if s["checkpoint"] == sel["best"])
+    with pytest.raises(ValueError, match="give the validation references"):
+        main(["rl", "select", str(run), "--no-progress"])
+    with pytest.raises(ValueError, match="expected a teacher run folder"):
+        main(["rl", "select", str(tmp_path / "nope"), "--data", val, "--no-progress"])

@@ -1,4 +1,4 @@
-"""``dsr rl train|distill|eval|table|plot|play|bank``: the teacher, the student, the evaluation harness and its
+"""``dsr rl train|distill|eval|select|table|plot|play|bank``: the teacher, the student, the evaluation harness and its
 tables."""
 from __future__ import annotations
 
@@ -120,6 +120,35 @@ def _eval(args) -> int:
             from dsr.rl.evaluate import write_table3
 
             print(write_table3(results, out.with_name(out.name + "_table3.md"), out.with_name(out.name + "_table3.csv")))
+    return 0
+
+
+def _select(args) -> int:
+    from dsr.io_utils import atomic_write_json
+    from dsr.rl.evaluate import select_checkpoint
+
+    import torch
+
+    if args.threads < 1:
+        raise ValueError(f"--threads: expected an integer >= 1, got {args.threads}")
+    if not Path(args.run).is_dir():
+        raise ValueError(f"select: expected a teacher run folder (with model_*.pt), got {args.run!r}")
+    torch.set_num_threads(args.threads)
+    refs = _reference_overrides(args)
+    if not refs:
+        raise ValueError("select: give the validation references (--data FOLDER or --bank FILE); the run's own "
+                         "training references would pick the checkpoint that fits them best")
+    sim = None if args.randomization == "config" else {"randomization": {"enabled": args.randomization == "on"}}
+    best, scores = select_checkpoint(args.run, refs, num_envs=args.num_envs, trials=args.trials,
+                                     seeds=range(args.seeds), sim=sim, progress=not args.no_progress)
+    for r in scores:
+        print(f"{Path(r.checkpoint).name:>16}  SR {100 * r.sr:5.1f}%  OTE {r.ote_m:.3f} m  OOE {r.ooe_deg:5.1f} deg"
+              + ("  <- best" if Path(r.checkpoint) == best else ""))
+    out = Path(args.run) / "selection.json"
+    atomic_write_json(out, {"best": str(best), "references": refs, "num_envs": args.num_envs,
+                            "trials": args.trials, "seeds": args.seeds, "randomization": args.randomization,
+                            "scores": [r.to_json() for r in scores]})
+    print(f"best checkpoint: {best} (scores in {out})")
     return 0
 
 
@@ -288,6 +317,21 @@ def register(sub) -> None:
                    help="also OUT_table3.md/.csv: teacher/student x Full/w/o Contact/w/o Dynamics, adaptation metrics")
     e.add_argument("--no-progress", action="store_true")
     e.set_defaults(func=_eval)
+
+    se = rs.add_parser("select", help="score every checkpoint of a run on validation references; the best by SR "
+                                      "(RUN/selection.json)")
+    se.add_argument("run", help="teacher run folder")
+    se.add_argument("--data", default=None, metavar="FOLDER",
+                    help="validation demonstrations (a dsr data augment set used neither for training nor testing)")
+    se.add_argument("--bank", default=None, help="or a validation bank of prior references")
+    se.add_argument("--references", choices=("bank", "prior", "data"), default=None)
+    se.add_argument("--num-envs", type=int, default=100)
+    se.add_argument("--trials", type=int, default=1)
+    se.add_argument("--seeds", type=int, default=1, help="seeds 0..K-1 (default 1)")
+    se.add_argument("--randomization", choices=("config", "on", "off"), default="config")
+    se.add_argument("--threads", type=int, default=1)
+    se.add_argument("--no-progress", action="store_true")
+    se.set_defaults(func=_select)
 
     sn = rs.add_parser("sensitivity", help="SR with one group of Table 9 randomization terms at a time (the rest "
                                            "nominal): which term breaks a policy")

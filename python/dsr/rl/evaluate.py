@@ -227,6 +227,23 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
                       distinct_references=len(scored_refs))
 
 
+def select_checkpoint(run_dir, references: dict, num_envs: int = 100, trials: int = 1, seeds=range(1),
+                      sim: dict | None = None, progress: bool = True) -> tuple[Path, list[EvalResult]]:
+    """Scores every checkpoint of a run on validation references and returns (the best, the scores in
+    iteration order). Best: the highest SR, then the lower OTE, then the earlier iteration. The references
+    must be a set the run neither trained nor is tested on; picking on a test set would report that set's
+    best case (docs/rl.md, "Session 11")."""
+    from dsr.rl.train import run_checkpoints
+
+    found = run_checkpoints(run_dir)
+    if not found:
+        raise FileNotFoundError(f"select: {run_dir}: no model_*.pt checkpoints")
+    scores = [evaluate(None, None, checkpoint=p, num_envs=num_envs, trials=trials, seeds=seeds,
+                       references=references, progress=progress, sim=sim, label=p.stem) for _, p in found]
+    best = min(range(len(found)), key=lambda i: (-scores[i].sr, scores[i].ote_m, found[i][0]))
+    return found[best][1], scores
+
+
 def _eval_sim_overrides(base: dict, sim: dict | None) -> dict:
     """The sim section of an evaluation: the run's, with ``sim`` merged in per section, and the tracking-failure
     termination (``physics.object_deviation_limit``, a training device) always off, so that every method is

@@ -119,10 +119,15 @@ def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", re
 _CKPT = re.compile(r"model_(\d+)\.pt$")
 
 
+def run_checkpoints(run_dir) -> list[tuple[int, Path]]:
+    """The run folder's checkpoints as (iteration, path), in iteration order."""
+    return sorted((int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := _CKPT.search(p.name)))
+
+
 def latest_checkpoint(run_dir) -> Path | None:
     """The run folder's checkpoint with the highest iteration, or None."""
-    found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt") if (m := _CKPT.search(p.name))]
-    return max(found)[1] if found else None
+    found = run_checkpoints(run_dir)
+    return found[-1][1] if found else None
 
 
 def _ramp(iteration: int, start: int, iterations: int) -> float:
