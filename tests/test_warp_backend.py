@@ -65,7 +65,11 @@ def push_reference(index, T: int, shift=(0.0, 0.0)) -> np.ndarray:
     # it (the hand must touch the object itself: robot self-contacts are excluded pairs)
     x[:, 0:3] = np.array([0.42 + shift[0], shift[1], 0.0]) + np.linspace([0.0, 0.0, 0.25], [0.0, 0.0, 0.05], T)
     x[:, 9:12] = np.asarray(index.object_rest_pos) + np.array([0.55 + shift[0], shift[1], 0.0])
-    x[:, 12:18] = kernels.matrix_to_rot6d(kernels.quat_to_matrix(np.asarray(index.object_rest_quat)[None]))
+    # lying along the push (RotY(90): axis along world x), not at the bottle's rest pose across the reach
+    # (RotX(90)): pushed across its axis the bottle rolls, and the backends' small contact differences grow
+    # into different rolls (a 0.25 reward gap by step 34); pushed along it, it slides
+    along_push = np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])
+    x[:, 12:18] = kernels.matrix_to_rot6d(kernels.quat_to_matrix(along_push[None]))
     return x
 
 
