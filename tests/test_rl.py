@@ -378,6 +378,8 @@ def test_cli_train_eval_plot(tmp_path, capsys):
     assert not (tmp_path / "t3.json").exists()
     with pytest.raises(ValueError, match="--threads: expected an integer >= 1"):
         main(["rl", "eval", str(run), "--threads", "0", "--no-progress"])
+    with pytest.raises(ValueError, match="--seeds: expected an integer >= 1, got 0"):
+        main(["rl", "eval", str(run), "--seeds", "0", "--no-progress"])
     before = torch.get_num_threads()
     assert main(["rl", "eval", str(run), "--threads", "2", "--num-envs", "2", "--trials", "1", "--seeds", "1",
                  "--no-progress"]) == 0 and torch.get_num_threads() == 2
@@ -771,3 +773,5 @@ def test_cli_select_scores_every_checkpoint_and_writes_selection(tmp_path):
         main(["rl", "select", str(run), "--no-progress"])
     with pytest.raises(ValueError, match="expected a teacher run folder"):
         main(["rl", "select", str(tmp_path / "nope"), "--data", val, "--no-progress"])
+    with pytest.raises(ValueError, match="--trials: expected an integer >= 1, got 0"):
+        main(["rl", "select", str(run), "--data", val, "--trials", "0", "--no-progress"])

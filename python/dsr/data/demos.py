@@ -116,6 +116,8 @@ HAMMER_GRASP = dict(grip_x=0.04, axis_x=0.035, axis_z=0.12, radius=0.013, finger
                     thumb_y=0.02, finger_spread=0.04, squeeze=0.03)
 
 
+#: The watering can's grasp from above on its top handle (a 2.2 cm bar along the wrist's y): index, middle and
+#: ring curl over the handle's far side and under it, the thumb opposes them on the near side (docs/data.md).
 WATERING_CAN_GRASP = dict(axis_x=0.035, axis_z=0.11, radius=0.011, finger_deg=45.0, thumb_deg=170.0, thumb_y=0.0,
                           finger_spread=0.028)
 

@@ -43,6 +43,22 @@ def _run_checkpoint(target, command: str) -> Path:
     return ckpt
 
 
+def _check_evaluation_counts(args) -> None:
+    """--threads, --num-envs, --trials and --seeds of an evaluating command: integers >= 1."""
+    for flag in ("threads", "num_envs", "trials", "seeds"):
+        value = getattr(args, flag)
+        if value < 1:
+            raise ValueError(f"--{flag.replace('_', '-')}: expected an integer >= 1, got {value}")
+
+
+def _evaluation_sim(args) -> dict | None:
+    """The sim override of --randomization (config: each run's own; on/off for all) and --contact-combine."""
+    rnd = {} if args.randomization == "config" else {"enabled": args.randomization == "on"}
+    if getattr(args, "contact_combine", None):
+        rnd["contact_combine"] = args.contact_combine
+    return {"randomization": rnd} if rnd else None
+
+
 def _train(args) -> int:
     from dsr.rl.config import load_rl_config
     from dsr.rl.train import latest_checkpoint, train
@@ -74,15 +90,11 @@ def _eval(args) -> int:
 
     import torch
 
-    if args.threads < 1:
-        raise ValueError(f"--threads: expected an integer >= 1, got {args.threads}")
+    _check_evaluation_counts(args)
     torch.set_num_threads(args.threads)
     results = []
     refs = _reference_overrides(args)
-    rnd = {} if args.randomization == "config" else {"enabled": args.randomization == "on"}
-    if args.contact_combine:
-        rnd["contact_combine"] = args.contact_combine
-    sim = {"randomization": rnd} if rnd else None
+    sim = _evaluation_sim(args)
     checkpoints = [_run_checkpoint(target, "eval") for target in args.runs]
     if args.table3:  # checked before the (long) evaluation: a Table 3 cell holds one run
         seen = {}
@@ -129,8 +141,7 @@ def _select(args) -> int:
 
     import torch
 
-    if args.threads < 1:
-        raise ValueError(f"--threads: expected an integer >= 1, got {args.threads}")
+    _check_evaluation_counts(args)
     if not Path(args.run).is_dir():
         raise ValueError(f"select: expected a teacher run folder (with model_*.pt), got {args.run!r}")
     torch.set_num_threads(args.threads)
@@ -138,7 +149,7 @@ def _select(args) -> int:
     if not refs:
         raise ValueError("select: give the validation references (--data FOLDER or --bank FILE); the run's own "
                          "training references would pick the checkpoint that fits them best")
-    sim = None if args.randomization == "config" else {"randomization": {"enabled": args.randomization == "on"}}
+    sim = _evaluation_sim(args)
     best, scores = select_checkpoint(args.run, refs, num_envs=args.num_envs, trials=args.trials,
                                      seeds=range(args.seeds), sim=sim, progress=not args.no_progress)
     for r in scores:
