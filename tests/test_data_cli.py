@@ -33,3 +33,23 @@ def test_demos_deterministic(tmp_path):
     a = np.load(tmp_path / "a" / "demos" / "hammer" / "demo_03.npz")["wrist_pos"]
     b = np.load(tmp_path / "b" / "demos" / "hammer" / "demo_03.npz")["wrist_pos"]
     assert np.array_equal(a, b)
+
+
+def test_augment_again_with_fewer_removes_the_earlier_runs_shards(tmp_path, capsys):
+    from dsr.prior.dataset import load_augmented
+
+    out = tmp_path / "run"
+    assert main(["data", "demos", "--out", str(out), "--task", "bowl"]) == 0
+    assert main(["data", "augment", "--out", str(out), "--task", "bowl", "--num-per-task", "9",
+                 "--config", str(_shards_of(tmp_path, 4))]) == 0
+    assert len(list((out / "augmented").glob("bowl_*.npz"))) == 3
+    assert main(["data", "augment", "--out", str(out), "--task", "bowl", "--num-per-task", "4",
+                 "--config", str(_shards_of(tmp_path, 4))]) == 0
+    assert [p.name for p in sorted((out / "augmented").glob("bowl_*.npz"))] == ["bowl_000.npz"]
+    assert len(load_augmented(out)) == 4
+
+
+def _shards_of(tmp_path, size):
+    p = tmp_path / f"shards_{size}.yaml"
+    p.write_text(f"augment: {{shard_size: {size}}}\n")
+    return p

@@ -27,9 +27,13 @@ def batch(cfg, B=3, seed=0):
     return x, u, torch.randn(B, m.o0_dim, generator=g)
 
 
-@pytest.mark.parametrize("patch", [1, 5])
-def test_shapes_all_methods(patch):
-    cfg = tiny_cfg(frame_patch=patch)
+@pytest.mark.parametrize("arch", [{"frame_patch": 1}, {"frame_patch": 5},
+                                  {"frame_patch": 5, "decoder": "bspline", "control_points": 11},
+                                  {"decoder": "bspline", "control_points": 11, "backbone": "mlp", "mlp_width": 32,
+                                   "mlp_blocks": 1, "standardize_latent": True}],
+                         ids=["frames_p1", "frames_p5", "bspline_transformer", "bspline_mlp"])
+def test_shapes_all_methods(arch):
+    cfg = tiny_cfg(**arch)
     x, u, o0 = batch(cfg)
     m = build_model("mmfp", cfg).eval()
     z = m.ae.encode(x)
@@ -47,6 +51,37 @@ def test_shapes_all_methods(patch):
     d = build_model("ditfull", cfg).eval()
     assert d(x, torch.rand(3), u, o0).shape == x.shape
     assert d.sample(u, o0, steps=2).shape == x.shape
+
+
+@pytest.mark.parametrize("backbone", ["transformer", "mlp"])
+def test_bspline_decoders_output_lies_in_the_spline_space_for_any_latent(backbone):
+    """Decoded trajectories are basis @ control points whatever z: projecting them onto the basis changes nothing,
+    so their jerk is that of a cubic spline (bounded by the control points' third differences)."""
+    from dsr.prior.nn import bspline_basis
+
+    cfg = tiny_cfg(decoder="bspline", control_points=11, backbone=backbone, mlp_width=32, mlp_blocks=1)
+    m = build_model("mmfp", cfg).eval()
+    x = m.ae.decode(5.0 * torch.randn(4, 16, generator=torch.Generator().manual_seed(0))).double()
+    B = bspline_basis(220, 11).double()
+    proj = B @ torch.linalg.lstsq(B, x.transpose(0, 1).reshape(220, -1)).solution
+    torch.testing.assert_close(proj.reshape(220, 4, -1).transpose(0, 1), x, atol=1e-4, rtol=0)
+
+
+def test_latent_standardization_maps_the_codes_to_unit_scale_and_back():
+    cfg = tiny_cfg(decoder="bspline", control_points=11, backbone="mlp", mlp_width=32, mlp_blocks=1,
+                   standardize_latent=True)
+    m = build_model("mmfp", cfg).eval()
+    z = 0.1 * torch.randn(200, 16, generator=torch.Generator().manual_seed(1)) + 3.0
+    m.set_latent_stats(z)
+    torch.testing.assert_close(((z - m.z_mean) / m.z_std).std(0), torch.ones(16), atol=1e-5, rtol=0)
+    _, u, o0 = batch(cfg, B=64)
+    zs = m.sample_latent(u, o0, generator=torch.Generator().manual_seed(0), steps=2)
+    # an untrained flow (velocity 0: adaLN-Zero) returns its noise, mapped back into the codes' coordinates
+    assert abs(float(zs.mean()) - 3.0) < 0.05 and abs(float(zs.std()) - 0.1) < 0.02
+    off = build_model("mmfp", tiny_cfg(decoder="bspline", control_points=11, backbone="mlp", mlp_width=32,
+                                       mlp_blocks=1))
+    off.set_latent_stats(z)
+    assert float(off.z_mean.abs().max()) == 0.0 and float((off.z_std - 1).abs().max()) == 0.0
 
 
 def test_adaln_zero_blocks_are_identity_at_init():
@@ -191,6 +226,13 @@ def test_config_profiles_and_validation(tmp_path):
         config_from_dict({"model": {"frame_patch": 7}})
     with pytest.raises(ValueError, match="solver"):
         config_from_dict({"sample": {"solver": "rk4"}})
+    with pytest.raises(ValueError, match="model.decoder: expected 'frames' or 'bspline'"):
+        config_from_dict({"model": {"decoder": "spline"}})
+    with pytest.raises(ValueError, match="backbone 'mlp' needs model.decoder 'bspline'"):
+        config_from_dict({"model": {"backbone": "mlp"}})
+    with pytest.raises(ValueError, match="control_points"):
+        config_from_dict({"model": {"decoder": "bspline", "control_points": 3}})
+    assert paper.model.decoder == "frames" and paper.model.backbone == "transformer"  # App. B as written
     with pytest.raises(FileNotFoundError, match="profiles"):
         load_config("nonexistent_profile")
 

@@ -1,27 +1,41 @@
-# Reduced budget that trains all three methods on all five tasks (1500 trajectories) in under 30 minutes on a
-# 2-core CPU. Changes against `paper` (everything else is App. B as written):
-#   d_model 256 -> 96 (4 heads of 24), frame_patch 1 -> 5 (5 consecutive frames per sequence token: 44 tokens
-#   instead of 220; the latent flow's 16 tokens are unchanged), epochs 1000 -> 30, batch 256 -> 64 (more steps
-#   per epoch), lr 3e-4 -> 1e-3 (the short schedule), checkpoints every 5 epochs.
+# The profile that trains all three priors on all five tasks (1500 trajectories) in under 30 minutes on a 2-core
+# CPU. Against `paper` (App. B as written):
+#   - the AE / VAE encoder and decoder are residual MLPs (512 wide, 2 blocks each) over the trajectory's 44 cubic
+#     B-spline control points, and the decoder's output is that spline: smooth by construction (docs/prior.md,
+#     "Design of the cpu profile", gives the measurements behind each choice);
+#   - the latent flow runs on z* standardized per coordinate;
+#   - d_h 128 for the latent flow and DiT-Full, DiT-Full on 10-frame tokens (22 instead of 220);
+#   - 200 epochs of batch 64 (4,600 steps) for every method and stage, lr 1e-3, a cosine schedule for the AE;
+#   - no dropout (the data's 1,425 training trajectories are fitted, not memorized: see the memorization section
+#     of `dsr prior fidelity`).
 profile: cpu
 model:
-  d_model: 96
+  d_model: 128
   num_heads: 4
   num_layers: 3
   mlp_ratio: 4.0
-  dropout: 0.1
+  dropout: 0.0
   latent_dim: 16
-  frame_patch: 5
+  frame_patch: 10
+  decoder: bspline
+  control_points: 44
+  backbone: mlp
+  mlp_width: 512
+  mlp_blocks: 2
+  standardize_latent: true
 train:
-  epochs: 30
+  epochs: 200
   batch_size: 64
   lr: 1.0e-3
   weight_decay: 1.0e-4
   grad_clip: 1.0
-  checkpoint_every: 5
+  ae_lr_schedule: cosine
+  ae_warmup_epochs: 5
+  ae_min_lr_ratio: 0.02
+  checkpoint_every: 20
 tcvae:
-  # tuned on validation by `dsr prior tune-tcvae` (alphas 0, 0.01, 0.05, 0.2, 1; 6-epoch sweep; docs/prior.md):
-  # 0 scored best, within 1 % of 0.01-0.2 (one seed), 1.0 clearly worse.
+  # chosen by `dsr prior tune-tcvae` on validation for the earlier Transformer architecture of this profile, not
+  # re-tuned for the residual MLP (docs/prior.md)
   alpha: 0.0
 sample:
   steps: 50

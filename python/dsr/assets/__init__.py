@@ -45,7 +45,7 @@ _PACKAGE_DIR = Path(__file__).resolve().parent
 _POLICY_DROP = ("optimizer", "critic", "rnd", "infos", "train_state", "rng")
 #: the keys a shipped prior keeps (dsr.prior.checkpoint.load_checkpoint + Prior.__init__)
 _PRIOR_KEEP = ("format", "version", "method", "config", "normalizer", "texts", "model", "task_fps", "task_names",
-               "complete")
+               "complete", "demo_fingerprint", "o0_range")
 
 
 class AssetError(FileNotFoundError):

@@ -57,10 +57,17 @@ def _augment(args) -> int:
             print(f"{task}: {redrawn} of {len(params)} draws redrawn to end inside the target region "
                   f"(augment.goal_in_region; margin {cfg.goal_margin_m} m)")
         feats.append(np.stack([to_features(t) for t in trajs]))
+        written = set()
         for s in range(0, len(trajs), cfg.shard_size):
             meta = {"task": task, "augmentation": cfg.to_dict(), "seed": seed, "demos": [str(f) for f in files],
                     "params": params[s:s + cfg.shard_size], "synthetic": True}
-            save_shard(out / f"{task}_{s // cfg.shard_size:03d}.npz", trajs[s:s + cfg.shard_size], meta)
+            path = out / f"{task}_{s // cfg.shard_size:03d}.npz"
+            save_shard(path, trajs[s:s + cfg.shard_size], meta)
+            written.add(path.name)
+        # shards of an earlier, larger run would otherwise be read back as part of this one
+        for stale in out.glob(f"{task}_[0-9][0-9][0-9].npz"):
+            if stale.name not in written:
+                stale.unlink()
     compute_norm_stats(np.concatenate(feats)).save(out / "norm_stats.npz")
     atomic_write_json(out / "dataset.json", {"tasks": list(tasks), "augmentation": cfg.to_dict(), "seed": seed,
                                              "synthetic": True, "norm_stats": "norm_stats.npz"})

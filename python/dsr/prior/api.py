@@ -5,14 +5,19 @@ o0: (N, 9) initial object poses [position (3) m world, rot6d (6)], or (N, 4, 4) 
 """
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from dsr.prior.dataset import Normalizer
+from dsr.prior.dataset import Normalizer, o0_outside_range
 
-__all__ = ["Prior", "o0_from_pose"]
+__all__ = ["Prior", "o0_from_pose", "ExtrapolationWarning"]
+
+
+class ExtrapolationWarning(UserWarning):
+    """Initial object poses outside the range a prior was trained on."""
 
 
 def o0_from_pose(T_object_to_world: np.ndarray) -> np.ndarray:
@@ -64,6 +69,14 @@ class Prior:
         if o0.ndim != 2 or o0.shape[1] != 9 or not np.all(np.isfinite(o0)):
             raise ValueError(f"o0: expected finite (N, 9) [position, rot6d] or (N, 4, 4), got shape {o0.shape}")
         u = self.text_embedding(task_text)
+        box = self.ckpt.get("o0_range", {}).get(task_text)
+        if box is not None:
+            outside = o0_outside_range(o0, box)
+            if outside.any():
+                (x0, y0), (x1, y1) = box["xy_min"], box["xy_max"]
+                warnings.warn(f"o0: {int(outside.sum())} of {len(o0)} initial object positions lie outside the trained "
+                              f"range of '{task_text}' (x in [{x0:.3f}, {x1:.3f}] m, y in [{y0:.3f}, {y1:.3f}] m): the "
+                              "prior extrapolates there", ExtrapolationWarning, stacklevel=3)
         return u, o0
 
     @torch.no_grad()

@@ -20,7 +20,8 @@ def _add_training_args(p, out_help: str, epochs_help: str) -> None:
     """The arguments _config_and_data reads, shared by `train` and `tune-tcvae`."""
     p.add_argument("--data", default="data", help="data root holding augmented/ (default: data)")
     p.add_argument("--out", default="runs/prior", help=out_help)
-    p.add_argument("--config", default="cpu", help="profile name (cpu, paper) or YAML path (default cpu)")
+    p.add_argument("--profile", "--config", dest="config", default="cpu",
+                   help="profile name (tiny, cpu, paper) or YAML path (default cpu)")
     p.add_argument("--epochs", type=int, default=None, help=epochs_help)
     p.add_argument("--seed", type=int, default=None, help="override train.seed")
     p.add_argument("--device", default="cpu")
@@ -131,6 +132,33 @@ def _eval(args) -> int:
     return 0
 
 
+def _teachers(s: str) -> dict:
+    out = {}
+    for item in filter(None, s.split(",")):
+        task, sep, path = item.partition("=")
+        if not sep or not task or not path:
+            raise argparse.ArgumentTypeError(f"--teacher: expected TASK=CHECKPOINT[,TASK=CHECKPOINT], got {item!r}")
+        out[task] = path
+    return out
+
+
+def _fidelity(args) -> int:
+    from dsr.prior.fidelity import run_fidelity
+
+    teachers = args.teacher
+    if teachers is None:  # the shipped teachers, when the package has them
+        from dsr.assets import find
+        from dsr.data.demos import TASK_NAMES
+
+        teachers = {t: str(p) for t in TASK_NAMES if (p := find("teacher", t, required=False)) is not None}
+    rec = run_fidelity(args.checkpoint, args.data, args.out, train_data_dir=args.train_data, baselines=args.baselines,
+                       teachers=teachers, num_envs=args.num_envs, trials=args.trials,
+                       grid_xy_step_cm=args.grid_xy_step_cm, grid_yaw_step_deg=args.grid_yaw_step_deg,
+                       feasibility=not args.no_feasibility, seed=args.seed, device=args.device)
+    print(Path(args.out, "fidelity.md").read_text())
+    return 0 if rec else 1
+
+
 def register(subparsers) -> None:
     """Add the ``prior`` command group to ``dsr``'s subparsers."""
     p = subparsers.add_parser("prior", help="motion priors: HOI-MMFP, TC-VAE, DiT-Full (train, sample, eval, bank)")
@@ -172,6 +200,24 @@ def register(subparsers) -> None:
     b.add_argument("--yaw-range", type=float, default=30.0, help="object yaw offsets ~ U(-a, a) [deg]")
     b.add_argument("--device", default="cpu")
     b.set_defaults(func=_bank)
+
+    f = sub.add_parser("fidelity", help="how faithful a prior is to held-out data: reconstruction against PCA, jerk, "
+                                        "Table 1 grid, feasibility in the sim, task validity, memorization")
+    f.add_argument("checkpoint", help="prior checkpoint (e.g. runs/prior/mmfp/checkpoint.pt)")
+    f.add_argument("--data", required=True, help="held-out augmented data (a data root holding augmented/)")
+    f.add_argument("--out", required=True, help="output folder: fidelity.json, fidelity.md, the figures")
+    f.add_argument("--train-data", default=None, help="the data the checkpoint was trained on (PCA baseline, memorization)")
+    f.add_argument("--baselines", nargs="*", default=[], help="further prior checkpoints (TC-VAE, DiT-Full) to measure beside it")
+    f.add_argument("--teacher", type=_teachers, default=None,
+                   help="TASK=CHECKPOINT[,...] teachers for the feasibility section (default: the shipped teachers)")
+    f.add_argument("--num-envs", type=int, default=None, help="environments per task (default: one per held-out trajectory)")
+    f.add_argument("--trials", type=int, default=1)
+    f.add_argument("--grid-xy-step-cm", type=float, default=5.0, help="Table 1 grid step in x, y [cm] (default 5)")
+    f.add_argument("--grid-yaw-step-deg", type=float, default=10.0, help="Table 1 grid step in yaw [deg] (default 10)")
+    f.add_argument("--no-feasibility", action="store_true", help="skip the simulated feasibility section")
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--device", default="cpu")
+    f.set_defaults(func=_fidelity)
 
     e = sub.add_parser("eval", help="Table 1 (left), jerk, Fig. 3/8-style plots for trained runs")
     e.add_argument("runs", help="run folder of `dsr prior train` (holds <method>/checkpoint.pt)")

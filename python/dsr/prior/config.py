@@ -30,6 +30,16 @@ class ModelConfig:
     time_embed_dim: int = 256    #: sinusoidal time embedding size
     time_scale: float = 1000.0   #: s in [0, 1] is scaled by this before the sinusoids
     frame_patch: int = 1         #: frames per sequence token; 1 = one token per time step (the paper)
+    #: AE / VAE decoder output: "frames" (one token per frame patch, a linear head per token: App. B) or "bspline"
+    #: (one token per control point of a clamped cubic B-spline over the T frames: smooth by construction)
+    decoder: str = "frames"
+    control_points: int = 44     #: K of the "bspline" decoder
+    #: AE / VAE encoder and decoder: "transformer" (App. B) or "mlp" (pre-norm residual MLP blocks over the whole
+    #: trajectory at the B-spline's control points; needs ``decoder: bspline``)
+    backbone: str = "transformer"
+    mlp_width: int = 512         #: width of the "mlp" backbone (each block: width -> 2 width -> width)
+    mlp_blocks: int = 2          #: residual blocks of the "mlp" encoder and of its decoder
+    standardize_latent: bool = False  #: HOI-MMFP: the flow runs on z* standardized per coordinate (train split)
 
 
 @dataclass
@@ -92,6 +102,14 @@ class PriorConfig:
             raise ValueError(f"model.d_model ({m.d_model}) must be divisible by model.num_heads ({m.num_heads})")
         if m.frame_patch < 1 or m.num_frames % m.frame_patch:
             raise ValueError(f"model.frame_patch ({m.frame_patch}) must divide model.num_frames ({m.num_frames})")
+        if m.decoder not in ("frames", "bspline"):
+            raise ValueError(f"model.decoder: expected 'frames' or 'bspline', got {m.decoder!r}")
+        if m.decoder == "bspline" and not 4 <= m.control_points <= m.num_frames:
+            raise ValueError(f"model.control_points ({m.control_points}) must be in [4, model.num_frames = {m.num_frames}]")
+        if m.backbone not in ("transformer", "mlp"):
+            raise ValueError(f"model.backbone: expected 'transformer' or 'mlp', got {m.backbone!r}")
+        if m.backbone == "mlp" and m.decoder != "bspline":
+            raise ValueError("model.backbone 'mlp' needs model.decoder 'bspline' (it maps the control points)")
         if self.sample.solver not in ("heun", "euler"):
             raise ValueError(f"sample.solver: expected 'heun' or 'euler', got {self.sample.solver!r}")
         if self.sample.steps < 1 or self.train.epochs < 0 or self.train.batch_size < 1:

@@ -13,7 +13,8 @@ import numpy as np
 from dsr.data.features import FEATURE_SLICES
 from dsr.data.schema import FEATURE_DIM
 
-__all__ = ["O0_SLICE", "PriorData", "Normalizer", "load_augmented", "o0_from_features", "split_indices"]
+__all__ = ["O0_SLICE", "PriorData", "Normalizer", "load_augmented", "o0_from_features", "split_indices", "o0_range",
+           "o0_outside_range"]
 
 O0_SLICE = slice(FEATURE_SLICES["object_pos"].start, FEATURE_SLICES["object_rot6d"].stop)  # 9:18
 
@@ -113,3 +114,20 @@ def split_indices(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, n
     perm = np.random.default_rng(seed).permutation(n)
     n_val = min(max(int(np.ceil(val_fraction * n)), 1 if n > 1 else 0), n - 1)
     return np.sort(perm[n_val:]), np.sort(perm[:n_val])
+
+
+def o0_range(data: PriorData) -> dict:
+    """{task text: {"xy_min": [x, y], "xy_max": [x, y]}}: the box of the initial object positions [m, world] of
+    ``data`` per task (stored in every prior checkpoint; sampling outside it is extrapolation)."""
+    out = {}
+    for text in sorted(set(data.texts)):
+        xy = data.o0[[i for i, t in enumerate(data.texts) if t == text], :2]
+        out[text] = {"xy_min": xy.min(0).tolist(), "xy_max": xy.max(0).tolist()}
+    return out
+
+
+def o0_outside_range(o0: np.ndarray, box: dict, margin_m: float = 0.01) -> np.ndarray:
+    """(N,) bool: initial object positions (N, 9) outside ``box`` (one task's ``o0_range``) by more than margin."""
+    lo, hi = np.asarray(box["xy_min"]) - margin_m, np.asarray(box["xy_max"]) + margin_m
+    xy = np.asarray(o0)[:, :2]
+    return np.any((xy < lo) | (xy > hi), axis=1)

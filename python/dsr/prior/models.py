@@ -17,7 +17,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from dsr.prior.config import PriorConfig
-from dsr.prior.nn import CondEmbed, DiTBlock, FinalLayer, TimeEmbed, mlp2, patchify, transformer, unpatchify
+from dsr.prior.nn import (CondEmbed, DiTBlock, FinalLayer, TimeEmbed, bspline_basis, mlp2, patchify, transformer,
+                          unpatchify)
 from dsr.prior.ode import integrate
 
 __all__ = ["rectified_flow_pair", "MotionAE", "LatentFlow", "HOIMMFP", "TCVAE", "DiTFull", "build_model"]
@@ -51,19 +52,91 @@ class _SeqEncoder(nn.Module):
 
 
 class _SeqDecoder(nn.Module):
-    """(B, d) code -> (B, T, D): broadcast over the tokens + positional embeddings -> Transformer -> linear head."""
+    """(B, d) code -> (B, T, D): broadcast over the tokens + positional embeddings -> Transformer -> linear head.
+
+    ``decoder: frames``: one token per frame patch, the head gives the patch's frames. ``decoder: bspline``: one
+    token per control point, the head gives the control point (D,), and the frames are basis (T, K) @ points (K, D).
+    """
 
     def __init__(self, cfg: PriorConfig):
         super().__init__()
         m = cfg.model
-        self.p, self.D = m.frame_patch, m.feature_dim
-        self.pos = _pos(m.num_frames // self.p, m.d_model)
+        self.D = m.feature_dim
+        if m.decoder == "bspline":
+            self.p = 1
+            self.register_buffer("basis", bspline_basis(m.num_frames, m.control_points), persistent=False)
+            n_tokens = m.control_points
+        else:
+            self.p = m.frame_patch
+            self.basis = None
+            n_tokens = m.num_frames // self.p
+        self.pos = _pos(n_tokens, m.d_model)
         self.body = transformer(m.d_model, m.num_heads, m.num_layers, m.mlp_ratio, m.dropout)
         self.head = nn.Linear(m.d_model, m.feature_dim * self.p)
 
     def forward(self, code):
-        h = self.body(code[:, None, :] + self.pos)
-        return unpatchify(self.head(h), self.p, self.D)
+        out = self.head(self.body(code[:, None, :] + self.pos))
+        if self.basis is not None:
+            return torch.einsum("tk,bkd->btd", self.basis.to(out.dtype), out)
+        return unpatchify(out, self.p, self.D)
+
+
+class _ResBlock(nn.Module):
+    """Pre-norm residual MLP block: x + W2 GELU(W1 LN(x))."""
+
+    def __init__(self, d: int, hidden: int):
+        super().__init__()
+        self.norm = nn.LayerNorm(d)
+        self.mlp = nn.Sequential(nn.Linear(d, hidden), nn.GELU(), nn.Linear(hidden, d))
+
+    def forward(self, x):
+        return x + self.mlp(self.norm(x))
+
+
+def _res_mlp(d_in: int, cfg: PriorConfig, d_out: int) -> nn.Sequential:
+    m = cfg.model
+    w = m.mlp_width
+    return nn.Sequential(nn.Linear(d_in, w), *[_ResBlock(w, 2 * w) for _ in range(m.mlp_blocks)],
+                         nn.LayerNorm(w), nn.Linear(w, d_out))
+
+
+class _MLPEncoder(nn.Module):
+    """(B, T, D) -> (B, d_out): the least-squares control points of the trajectory (K, D), flattened, through a
+    residual MLP."""
+
+    def __init__(self, cfg: PriorConfig, d_out: int):
+        super().__init__()
+        m = cfg.model
+        self.register_buffer("project", torch.linalg.pinv(bspline_basis(m.num_frames, m.control_points)),
+                             persistent=False)
+        self.net = _res_mlp(m.control_points * m.feature_dim, cfg, d_out)
+
+    def forward(self, x):
+        c = torch.einsum("kt,btd->bkd", self.project.to(x.dtype), x)
+        return self.net(c.reshape(x.shape[0], -1))
+
+
+class _MLPDecoder(nn.Module):
+    """(B, d) code -> (B, T, D): a residual MLP gives the K control points, the frames are basis @ points."""
+
+    def __init__(self, cfg: PriorConfig):
+        super().__init__()
+        m = cfg.model
+        self.K, self.D = m.control_points, m.feature_dim
+        self.register_buffer("basis", bspline_basis(m.num_frames, m.control_points), persistent=False)
+        self.net = _res_mlp(m.d_model, cfg, m.control_points * m.feature_dim)
+
+    def forward(self, code):
+        pts = self.net(code).view(code.shape[0], self.K, self.D)
+        return torch.einsum("tk,bkd->btd", self.basis.to(pts.dtype), pts)
+
+
+def _encoder(cfg: PriorConfig, d_out: int) -> nn.Module:
+    return _MLPEncoder(cfg, d_out) if cfg.model.backbone == "mlp" else _SeqEncoder(cfg, d_out)
+
+
+def _decoder(cfg: PriorConfig) -> nn.Module:
+    return _MLPDecoder(cfg) if cfg.model.backbone == "mlp" else _SeqDecoder(cfg)
 
 
 class MotionAE(nn.Module):
@@ -73,9 +146,9 @@ class MotionAE(nn.Module):
         super().__init__()
         m = cfg.model
         self.cfg = cfg
-        self.encoder = _SeqEncoder(cfg, m.latent_dim)
+        self.encoder = _encoder(cfg, m.latent_dim)
         self.expand = mlp2(m.latent_dim, m.d_model, m.d_model)
-        self.decoder = _SeqDecoder(cfg)
+        self.decoder = _decoder(cfg)
 
     def encode(self, x):
         return self.encoder(x)
@@ -130,8 +203,18 @@ class HOIMMFP(nn.Module):
         self.cfg = cfg
         self.ae = MotionAE(cfg)
         self.flow = LatentFlow(cfg)
+        # the flow's coordinates: (z* - z_mean) / z_std (identity unless model.standardize_latent; set_latent_stats)
+        self.register_buffer("z_mean", torch.zeros(cfg.model.latent_dim))
+        self.register_buffer("z_std", torch.ones(cfg.model.latent_dim))
+
+    def set_latent_stats(self, z_star: torch.Tensor) -> None:
+        """Standardize the flow's coordinates by the (N, latent) training codes (when the config asks for it)."""
+        if self.cfg.model.standardize_latent:
+            self.z_mean.copy_(z_star.mean(0))
+            self.z_std.copy_(z_star.std(0).clamp_min(1e-6))
 
     def flow_loss(self, z_star, u, o0n, generator=None) -> dict:
+        z_star = (z_star - self.z_mean) / self.z_std
         B = z_star.shape[0]
         z0 = torch.randn(z_star.shape, generator=generator, device="cpu").to(z_star.device)
         s = torch.rand(B, generator=generator, device="cpu").to(z_star.device)
@@ -142,7 +225,7 @@ class HOIMMFP(nn.Module):
     @torch.no_grad()
     def sample_latent(self, u, o0n, generator=None, steps=50, solver="heun"):
         z0 = torch.randn((u.shape[0], self.cfg.model.latent_dim), generator=generator, device="cpu").to(u.device)
-        return integrate(lambda z, s: self.flow(z, s, u, o0n), z0, steps, solver)
+        return integrate(lambda z, s: self.flow(z, s, u, o0n), z0, steps, solver) * self.z_std + self.z_mean
 
     @torch.no_grad()
     def sample(self, u, o0n, generator=None, steps=50, solver="heun", return_latent=False):
@@ -158,10 +241,10 @@ class TCVAE(nn.Module):
         super().__init__()
         m = cfg.model
         self.cfg = cfg
-        self.encoder = _SeqEncoder(cfg, 2 * m.latent_dim)
+        self.encoder = _encoder(cfg, 2 * m.latent_dim)
         self.expand = mlp2(m.latent_dim, m.d_model, m.d_model)
         self.cond = CondEmbed(m.text_dim, m.o0_dim, m.d_model)
-        self.decoder = _SeqDecoder(cfg)
+        self.decoder = _decoder(cfg)
         h = cfg.tcvae.aux_hidden
         self.aux = nn.Sequential(nn.Linear(m.latent_dim, h), nn.SiLU(), nn.Linear(h, h), nn.SiLU(),
                                  nn.Linear(h, m.text_dim + m.o0_dim))

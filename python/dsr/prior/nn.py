@@ -9,7 +9,7 @@ import torch.nn.functional as F
 from torch import nn
 
 __all__ = ["mlp2", "CondEmbed", "timestep_embedding", "TimeEmbed", "DiTBlock", "FinalLayer", "transformer",
-           "patchify", "unpatchify"]
+           "patchify", "unpatchify", "bspline_basis"]
 
 
 def mlp2(d_in: int, d_hidden: int, d_out: int) -> nn.Sequential:
@@ -124,3 +124,35 @@ def patchify(x: torch.Tensor, p: int) -> torch.Tensor:
 def unpatchify(x: torch.Tensor, p: int, D: int) -> torch.Tensor:
     B, L, _ = x.shape
     return x.reshape(B, L * p, D)
+
+
+def bspline_basis(num_frames: int, num_control: int, degree: int = 3) -> torch.Tensor:
+    """(T, K) clamped uniform B-spline basis on T evenly spaced frames (Cox-de Boor).
+
+    Row t holds the weights of the K control points at frame t: the rows sum to 1, frame 0 is control point 0 and
+    frame T-1 control point K-1, and a trajectory B @ C has a continuous second derivative, so its jerk is bounded by
+    the third differences of C (the decoder's output is smooth by construction).
+    """
+    if num_control < degree + 1:
+        raise ValueError(f"num_control ({num_control}) must be >= degree + 1 ({degree + 1})")
+    import numpy as np
+
+    inner = np.linspace(0.0, 1.0, num_control - degree + 1)
+    knots = np.concatenate([np.zeros(degree), inner, np.ones(degree)])
+    t = np.linspace(0.0, 1.0, num_frames)
+    # degree 0: the half-open knot spans, the last span closed so that t = 1 has a basis function
+    B = np.zeros((num_frames, len(knots) - 1))
+    for i in range(len(knots) - 1):
+        if knots[i] < knots[i + 1]:
+            B[:, i] = (t >= knots[i]) & ((t < knots[i + 1]) | ((knots[i + 1] == 1.0) & (t == 1.0)))
+    for k in range(1, degree + 1):
+        nxt = np.zeros((num_frames, len(knots) - 1 - k))
+        for i in range(len(knots) - 1 - k):
+            left = knots[i + k] - knots[i]
+            right = knots[i + k + 1] - knots[i + 1]
+            if left > 0:
+                nxt[:, i] += (t - knots[i]) / left * B[:, i]
+            if right > 0:
+                nxt[:, i] += (knots[i + k + 1] - t) / right * B[:, i + 1]
+        B = nxt
+    return torch.as_tensor(B, dtype=torch.float32)

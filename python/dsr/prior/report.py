@@ -8,11 +8,13 @@ same samples; the augmented training data is reported as a reference row.
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from dsr.prior import METHODS
+from dsr.prior.api import ExtrapolationWarning
 from dsr.prior.metrics import first_frame_wrist_error, jerk_summary, sweep_o0
 
 __all__ = ["evaluate_prior", "run_evaluation", "format_table", "PAPER"]
@@ -27,10 +29,12 @@ def evaluate_prior(prior, tasks, xy_step_cm=1.0, yaw_step_deg=5.0, grid=False, s
     for k, (text, name) in enumerate(tasks):
         o0, off, labels = sweep_o0(name, xy_step_m=xy_step_cm / 100.0, yaw_step_deg=yaw_step_deg, grid=grid)
         t0 = time.perf_counter()
-        if keep_latent and prior.method == "mmfp":
-            x, z = prior.sample(text, o0, seed=seed + k, return_latent=True)
-        else:
-            x, z = prior.sample(text, o0, seed=seed + k), None
+        with warnings.catch_warnings():  # the sweep may leave the trained range on purpose
+            warnings.simplefilter("ignore", ExtrapolationWarning)
+            if keep_latent and prior.method == "mmfp":
+                x, z = prior.sample(text, o0, seed=seed + k, return_latent=True)
+            else:
+                x, z = prior.sample(text, o0, seed=seed + k), None
         dt = time.perf_counter() - t0
         e_p, e_r = first_frame_wrist_error(x)
         per_task[name] = {"x": x, "z": z, "offsets": off, "labels": labels, "pos_err": e_p, "rot_err": e_r,

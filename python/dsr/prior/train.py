@@ -17,7 +17,8 @@ import torch
 
 from dsr.prior.checkpoint import CheckpointError, load_checkpoint, restore_model, save_checkpoint
 from dsr.prior.config import PriorConfig
-from dsr.prior.dataset import Normalizer, PriorData, split_indices
+from dsr.prior.dataset import Normalizer, PriorData, o0_range, split_indices
+from dsr.prior.fidelity import demo_fingerprint
 from dsr.prior.models import build_model
 
 __all__ = ["train_method", "prepare_tensors", "load_trained", "ae_lr"]
@@ -103,7 +104,9 @@ def train_method(method: str, cfg: PriorConfig, data: PriorData, out_dir: str | 
             "texts": {t: np.asarray(text_table[t], np.float64).tolist() for t in texts},
             "task_fps": {t: float(np.median(data.fps[[i for i, s in enumerate(data.texts) if s == t]])) for t in texts},
             "task_names": {t: data.tasks[data.texts.index(t)] for t in texts},
-            "split": {"train": tr_idx.tolist(), "val": va_idx.tolist()}}
+            "split": {"train": tr_idx.tolist(), "val": va_idx.tolist()},
+            "demo_fingerprint": demo_fingerprint(data.x, data.tasks),
+            "o0_range": o0_range(train)}
     E1 = cfg.train.ae_epochs if (method == "mmfp" and cfg.train.ae_epochs is not None) else cfg.train.epochs
     E2 = cfg.train.flow_epochs if cfg.train.flow_epochs is not None else cfg.train.epochs
     stages = [("ae", E1), ("flow", E2)] if method == "mmfp" else [("main", E1)]
@@ -156,6 +159,7 @@ def train_method(method: str, cfg: PriorConfig, data: PriorData, out_dir: str | 
                 model.ae.eval()
                 with torch.no_grad():
                     src = dict(src, z=torch.cat([model.ae.encode(src["x"][i:i + 512]) for i in range(0, len(src["x"]), 512)]))
+                    model.set_latent_stats(src["z"])
                     vz = T["val"]["x"]
                     val_z = model.ae.encode(vz)
             n = src["x"].shape[0]
