@@ -196,3 +196,44 @@ def test_fidelity_cli_end_to_end_on_a_tiny_prior(tiny_prior, two_demo_sets, tmp_
                  "--no-feasibility", "--grid-xy-step-cm", "20", "--grid-yaw-step-deg", "30"]) == 0
     assert "other demonstrations" in (other / "fidelity.md").read_text()
     assert "WARNING" in capsys.readouterr().out
+
+
+def test_a_shipped_prior_keeps_its_records_and_samples_as_the_run_checkpoint(tiny_prior, tmp_path):
+    from dsr.assets import strip_checkpoint
+    from dsr.prior.api import Prior
+
+    shipped = strip_checkpoint(tiny_prior, tmp_path / "prior_mmfp.pt", "prior")
+    full, small = Prior.load(tiny_prior), Prior.load(shipped)
+    assert small.ckpt["weights_dtype"] == "float16" and shipped.stat().st_size < 0.7 * tiny_prior.stat().st_size
+    for key in ("demo_fingerprint", "o0_range", "split"):
+        assert small.ckpt[key] == full.ckpt[key]
+    text = next(iter(full.texts))
+    o0 = full.norm.o0_mean[None]  # inside the trained range
+    a, b = full.sample(text, o0, seed=3), small.sample(text, o0, seed=3)
+    assert np.abs(a - b)[..., :3].max() < 2e-3  # wrist positions within 2 mm
+
+
+def test_goals_read_the_record_and_pool_feasibility_over_tasks():
+    from dsr.prior.fidelity import goals
+
+    def cell(p, d):
+        return {"prior": {"sr": p, "episodes": 100}, "data": {"sr": d, "episodes": 100}}
+
+    rec = {"method": "mmfp",
+           "reconstruction": {"model": {"overall": {"nmse": 0.01, "wrist_pos_mm": 4.0, "fingertip_mm": 6.0}},
+                              "pca16": {"overall": {"nmse": 0.03}}},
+           "smoothness": {"mmfp": {"overall": {"trans_ratio": 1.2, "rot_ratio": 1.6}}},
+           "table1": {"mmfp": {"pos_mean_m": 0.01, "rot_mean_deg": 2.0}},
+           "extrapolation": {"mmfp": {"pos_mean_m": 0.03}, "tcvae": {"pos_mean_m": 0.05}},
+           "validity": {"mmfp": {"overall": 0.96}},
+           # book: no success on data; pooled, the ratio is (0.5 + 0.4 + 0) / (0.5 + 0.5 + 0)
+           "feasibility": {"bowl": {"kinematic_retargeting": cell(0.5, 0.5)},
+                           "hammer": {"kinematic_retargeting": cell(0.4, 0.5)},
+                           "book": {"kinematic_retargeting": cell(0.0, 0.0)}}}
+    g = {name: (value, ok) for name, value, ok in goals(rec)}
+    assert g["autoencoder normalized MSE <= 0.02"][1] and not g["autoencoder normalized MSE <= 0.25 x PCA's"][1]
+    assert g["reconstruction: wrist error <= 5 mm"][1] and not g["reconstruction: fingertip error <= 5 mm"][1]
+    assert not g["sample jerk <= 1.5 x the data's (translational / rotational)"][1]
+    assert g["task validity >= 95 %"][1] and g["extrapolation: first-frame error below TC-VAE's (Table 1's ordering)"][1]
+    ratio, ok = g["feasibility, kinematic retargeting: SR on prior / SR on data >= 0.9 (pooled)"]
+    assert ratio == "0.90" and ok

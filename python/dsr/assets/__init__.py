@@ -16,8 +16,9 @@ recreate it (``dsr demo --retrain``). The assets folder is the package's own, or
 ``root`` argument.
 
 Shipping (``ship_checkpoints``, also ``scripts/ship_checkpoints.py``) strips what inference does not need: a prior
-keeps what ``dsr.prior.api.Prior.load`` reads (format, config, normalizer, text embeddings, weights, task names and
-rates); a policy drops the optimizer, the critic and the training state, keeping what
+keeps what ``dsr.prior.api.Prior.load`` and ``dsr prior fidelity`` read (format, config, normalizer, text
+embeddings, weights in float16, task names and rates, the training demonstrations' fingerprint, o0 range and split); a
+policy drops the optimizer, the critic and the training state, keeping what
 ``dsr.rl.evaluate.evaluate``/``load_policy`` read (``actor_state_dict``, ``dsr_config``, ``dsr_ablation``).
 """
 from __future__ import annotations
@@ -45,7 +46,7 @@ _PACKAGE_DIR = Path(__file__).resolve().parent
 _POLICY_DROP = ("optimizer", "critic", "rnd", "infos", "train_state", "rng")
 #: the keys a shipped prior keeps (dsr.prior.checkpoint.load_checkpoint + Prior.__init__)
 _PRIOR_KEEP = ("format", "version", "method", "config", "normalizer", "texts", "model", "task_fps", "task_names",
-               "complete", "demo_fingerprint", "o0_range")
+               "complete", "demo_fingerprint", "o0_range", "split")
 
 
 class AssetError(FileNotFoundError):
@@ -192,6 +193,10 @@ def strip_checkpoint(src, dst, kind: str) -> Path:
         if not ck.get("complete", False):
             raise ValueError(f"{src}: prior training is not complete; finish it before shipping")
         small = {k: ck[k] for k in _PRIOR_KEEP if k in ck}
+        # float16 halves the file; loading copies the weights back into the float32 model (tested: the samples
+        # move by far less than the prior's own error)
+        small["model"] = {k: v.half() if v.is_floating_point() else v for k, v in ck["model"].items()}
+        small["weights_dtype"] = "float16"
     elif kind in ("teacher", "student"):
         ck = torch.load(src, map_location="cpu", weights_only=False)
         if not isinstance(ck, dict) or "dsr_config" not in ck:

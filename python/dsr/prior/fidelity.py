@@ -35,7 +35,7 @@ import numpy as np
 from dsr.data.features import FEATURE_SLICES as FS
 
 __all__ = ["demo_signatures", "demo_fingerprint", "compare_fingerprints", "physical_errors", "PCABaseline",
-           "nearest_distances", "extrapolation_offsets", "run_fidelity", "format_fidelity"]
+           "nearest_distances", "extrapolation_offsets", "run_fidelity", "format_fidelity", "goals"]
 
 #: keypoint resolution of a demonstration's signature [m]: far below the data's noise, far above float error
 _SIGNATURE_RESOLUTION_M = 1e-5
@@ -339,9 +339,9 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
     rec["smoothness"], rec["table1"], rec["extrapolation"], rec["validity"], rec["memorization"] = {}, {}, {}, {}, {}
     samples_main = None
     val_ref = validity_data = None
-    if train is not None:
-        train_n = norm.norm_x(train.x)
-        val_ref = nearest_distances(xn, train_n)
+    if train is not None:  # on the spline projections: the data's sensor noise would otherwise set every distance
+        train_s = _bspline_projection(norm.norm_x(train.x), k_basis)
+        val_ref = nearest_distances(_bspline_projection(xn, k_basis), train_s)
     validity_data = _validity(data.x, groups, fps_data)
     rec["validity"]["data"] = validity_data
     for key, p in priors.items():
@@ -363,7 +363,7 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
         fps_p = lambda i, p=p: p.fps(data.texts[i])  # noqa: E731
         rec["validity"][key] = _validity(s, groups, fps_p)
         if train is not None:
-            d = nearest_distances(norm.norm_x(s), norm.norm_x(train.x))
+            d = nearest_distances(_bspline_projection(norm.norm_x(s), k_basis), train_s)
             rec["memorization"][key] = {"sample_to_train_median": float(np.median(d)), "sample_to_train_mean": float(d.mean()),
                                         "heldout_to_train_median": float(np.median(val_ref)),
                                         "heldout_to_train_mean": float(val_ref.mean()),
@@ -409,6 +409,51 @@ def _figures(priors: dict, tasks_text, out: Path, seed: int) -> None:
         plot_fig8(res["mmfp"], out / "prior_fig8_latent.png")
 
 
+def _pooled_ratio(feasibility: dict, controller: str):
+    """SR on prior references over SR on data references, episodes pooled over the tasks (None without data
+    successes)."""
+    cells = [row[controller] for row in feasibility.values() if controller in row]
+    if not cells:
+        return None
+    prior = sum(c["prior"]["sr"] * c["prior"]["episodes"] for c in cells)
+    data = sum(c["data"]["sr"] * c["data"]["episodes"] for c in cells)
+    return prior / data if data > 0 else None
+
+
+def goals(rec: dict) -> list:
+    """[(goal, measured, met)] of the prior-fidelity targets, for the record's own method."""
+    m = rec["method"]
+    out = []
+    r = rec["reconstruction"]
+    if "model" in r:
+        o = r["model"]["overall"]
+        out.append(("autoencoder normalized MSE <= 0.02", f"{o['nmse']:.4f}", o["nmse"] <= 0.02))
+        pca = next((v["overall"]["nmse"] for k, v in r.items() if k.startswith("pca")), None)
+        if pca is not None:
+            out.append(("autoencoder normalized MSE <= 0.25 x PCA's", f"{o['nmse'] / pca:.2f} x", o["nmse"] <= 0.25 * pca))
+        out.append(("reconstruction: wrist error <= 5 mm", f"{o['wrist_pos_mm']:.2f} mm", o["wrist_pos_mm"] <= 5.0))
+        out.append(("reconstruction: fingertip error <= 5 mm", f"{o['fingertip_mm']:.2f} mm", o["fingertip_mm"] <= 5.0))
+    sm = rec["smoothness"][m]["overall"]
+    out.append(("sample jerk <= 1.5 x the data's (translational / rotational)",
+                f"{sm['trans_ratio']:.2f} / {sm['rot_ratio']:.2f}", sm["trans_ratio"] <= 1.5 and sm["rot_ratio"] <= 1.5))
+    t1 = rec["table1"][m]
+    out.append(("first-frame wrist error on the grid <= 0.015 m / 2.5 deg (mean)",
+                f"{t1['pos_mean_m']:.4f} m / {t1['rot_mean_deg']:.2f} deg",
+                t1["pos_mean_m"] <= 0.015 and t1["rot_mean_deg"] <= 2.5))
+    for ctrl in ("kinematic_retargeting", "teacher"):
+        ratio = _pooled_ratio(rec.get("feasibility") or {}, ctrl)
+        if ratio is not None:
+            out.append((f"feasibility, {ctrl.replace('_', ' ')}: SR on prior / SR on data >= 0.9 (pooled)",
+                        f"{ratio:.2f}", ratio >= 0.9))
+    v = rec["validity"][m]["overall"]
+    out.append(("task validity >= 95 %", f"{100 * v:.1f} %", v >= 0.95))
+    if "tcvae" in rec["extrapolation"] and m != "tcvae":
+        a, b = rec["extrapolation"][m]["pos_mean_m"], rec["extrapolation"]["tcvae"]["pos_mean_m"]
+        out.append(("extrapolation: first-frame error below TC-VAE's (Table 1's ordering)",
+                    f"{a:.4f} m against {b:.4f} m", a < b))
+    return out
+
+
 def _f(v, fmt="{:.3f}"):
     return "-" if v is None else fmt.format(v)
 
@@ -427,7 +472,9 @@ def format_fidelity(rec: dict) -> str:
               f"(foreign demonstrations per task: {fp['foreign']}; untrained tasks: {fp['untrained_tasks']}).", ""]
     else:
         L += ["The held-out data comes from the checkpoint's training demonstrations (fingerprint match).", ""]
-    L += ["## Reconstruction (held-out trajectories)", "",
+    L += ["## Goals", "", "| goal | measured | met |", "|---|---|---|"]
+    L += [f"| {g} | {v} | {'yes' if ok else '**no**'} |" for g, v, ok in goals(rec)]
+    L += ["", "## Reconstruction (held-out trajectories)", "",
           "| row | nMSE | wrist pos [mm] | wrist rot [deg] | fingertip [mm] | object pos [mm] | object rot [deg] |",
           "|---|---:|---:|---:|---:|---:|---:|"]
     for name, e in rec["reconstruction"].items():
@@ -472,7 +519,7 @@ def format_fidelity(rec: dict) -> str:
     for k, v in rec["validity"].items():
         L.append(f"| {k} | {v['overall']:.3f} | " + " | ".join(f"{v['per_task'][t]:.3f}" for t in rec["tasks"]) + " |")
     if rec.get("memorization"):
-        L += ["", "## Memorization: RMS distance (normalized features) to the nearest training trajectory", "",
+        L += ["", "## Memorization: RMS distance (normalized features, spline-projected) to the nearest training trajectory", "",
               "| prior | samples (median) | held-out data (median) | ratio |", "|---|---:|---:|---:|"]
         for k, m in rec["memorization"].items():
             L.append(f"| {k} | {m['sample_to_train_median']:.4f} | {m['heldout_to_train_median']:.4f} | {m['ratio_median']:.2f} |")
