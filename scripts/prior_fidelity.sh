@@ -8,7 +8,7 @@
 #                                                      # HOI-MMFP with the other two as baselines
 #
 # The data commands are deterministic in their seeds: demonstrations seed 0; training augmentation seed 0 (300 per
-# task), held-out augmentation seed 1 (50 per task).
+# task), held-out augmentation seed 1 (200 per task).
 set -euo pipefail
 OUT=${1:?usage: prior_fidelity.sh OUT [--train]}
 MODE=${2:-}
@@ -20,7 +20,7 @@ fi
 if [ ! -d "$OUT/heldout/augmented" ]; then
   mkdir -p "$OUT/heldout"
   cp -r "$OUT/data/demos" "$OUT/heldout/demos"
-  dsr data augment --out "$OUT/heldout" --seed 1 --num-per-task 50
+  dsr data augment --out "$OUT/heldout" --seed 1 --num-per-task 200
 fi
 if [ "$MODE" = "--train" ]; then
   # two processes of one thread each: HOI-MMFP on one core, TC-VAE then DiT-Full on the other

@@ -40,3 +40,14 @@ def test_shipped_prior_is_smooth_grounded_and_trained_on_todays_demonstrations(h
     assert js["trans_rms"] <= 2.0 * jd["trans_rms"] and js["rot_rms"] <= 2.0 * jd["rot_rms"], (js, jd)
     pos, rot = first_frame_wrist_error(x)
     assert pos.mean() <= 0.03, pos
+
+
+def test_shipped_prior_manifest_entry_says_how_it_was_made():
+    from dsr.assets import find, load_manifest
+    from dsr.prior.checkpoint import load_checkpoint
+
+    entry = load_manifest().entries("prior")[0]
+    assert entry.git_commit and not entry.git_commit.endswith("-dirty")
+    assert "dsr prior train" in entry.command and f"--profile {entry.profile}" in entry.command
+    ck = load_checkpoint(find("prior"))
+    assert ck["config"]["profile"] == entry.profile and ck["complete"]
