@@ -288,6 +288,7 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
                                         "no fingerprint)" if not fp["known"] else
                                         f"comes from other demonstrations than {checkpoint} was trained on: {fp}"))
     rec: dict = {"checkpoint": str(checkpoint), "method": prior.method, "data": str(data_dir),
+                 "baselines": [str(b) for b in baselines],
                  "num_trajectories": len(data), "tasks": list(groups), "seed": seed, "fingerprint": fp,
                  "config": prior.ckpt["config"]}
     norm = prior.norm
@@ -531,5 +532,6 @@ def format_fidelity(rec: dict) -> str:
                 L.append(f"| {t} | {name} | {c['prior']['sr']:.3f} | {c['data']['sr']:.3f} | {_f(c['ratio'], '{:.2f}')} | "
                          f"{c['prior']['episodes']} |")
     L += ["", f"Regenerate: `dsr prior fidelity {rec['checkpoint']} --data {rec['data']}"
-          + (f" --train-data {rec['train_data']['path']}" if rec.get("train_data") else "") + " --out DIR`.", ""]
+          + (f" --train-data {rec['train_data']['path']}" if rec.get("train_data") else "")
+          + (f" --baselines {' '.join(rec['baselines'])}" if rec.get("baselines") else "") + " --out DIR`.", ""]
     return "\n".join(L)
