@@ -1,4 +1,4 @@
-"""Throughput of the MuJoCo Warp backend (issue 11): policy steps/s of the full pipeline and the raw physics
+"""Throughput of the MuJoCo Warp backend: policy steps/s of the full pipeline and the raw physics
 bound, against the CPU backend (mujoco.rollout) measured in the same run.
 
 For each N (default 1024, 4096, 8192 worlds; ``--smoke``: N = 2 on Warp's CPU device, a few steps):

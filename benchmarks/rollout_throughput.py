@@ -1,4 +1,4 @@
-"""Environment throughput against the raw physics bound, in one run (issue 3).
+"""Environment throughput against the raw physics bound, in one run.
 
 For N in {64, 256, 1024}, threads in {1, 2} and two contact regimes:
 - env: DexEnv policy steps/s with the full pipeline (task-space residual action with random actions, quintic

@@ -11,7 +11,7 @@
 
     python benchmarks/runtime_latency.py [--reps 2000] [--json out.json]
 
-Goals (issue 7): policy step p99 < 5 ms, streaming tick p99 < 100 us. Shared, loaded machines give noisy
+Goals: policy step p99 < 5 ms, streaming tick p99 < 100 us. Shared, loaded machines give noisy
 absolute numbers: read p50 and the ratios, and rerun on a quiet machine for the goals.
 """
 from __future__ import annotations

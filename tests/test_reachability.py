@@ -25,7 +25,7 @@ def chosen_base_summary(trajectories):
     return _summary(trajectories, (ROBOT_BASE_POS, ROBOT_BASE_QUAT))
 
 
-# The watering can's planned grasp (session 10) leaves two of its seven demonstrations partly out of reach: at
+# The watering can's planned grasp leaves two of its seven demonstrations partly out of reach: at
 # demo seed 0, demonstrations 3 and 4 reach 32 % and 70 % of their frames (up to 8 cm off), 0.87 over the task.
 # Known defect (docs/data.md, "Planned pinch grasps"); strict, so that a fix shows up here.
 _CAN_OUT_OF_REACH = pytest.mark.xfail(strict=True, reason="two watering-can demonstrations partly out of reach")
