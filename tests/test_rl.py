@@ -55,7 +55,7 @@ def test_every_shipped_profile_loads_under_its_own_name(profile):
 
 def test_the_held_out_recipe_profiles():
     """Stage 1 trains on the demonstrations, stage 2 on a data folder, both at std 0.5 without randomization;
-    stage 2's entropy bonus is the default scaled by reward_scale (docs/rl.md, "Session 6")."""
+    stage 2's entropy bonus is the default scaled by reward_scale (docs/rl.md)."""
     s1, s2 = load_rl_config("cpu_nodr_demos", task="bowl"), load_rl_config("cpu_nodr_finetune", task="bowl")
     default = load_rl_config("cpu_nodr", task="bowl", references={"source": "data"})
     for c in (s1, s2):

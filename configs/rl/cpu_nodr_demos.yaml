@@ -1,5 +1,5 @@
-# Stage 1 of the held-out bowl recipe (docs/rl.md, "Session 6"): `cpu_nodr` with the initial action noise std
-# 0.5 (1.0 in Table 5; 0.5 learned on more seeds, docs/rl.md "Session 5"), on the 7 scripted demonstrations:
+# Stage 1 of the held-out bowl recipe (docs/rl.md): `cpu_nodr` with the initial action noise std
+# 0.5 (1.0 in Table 5; 0.5 learned on more seeds, docs/rl.md), on the 7 scripted demonstrations:
 #   dsr rl train --task bowl --profile cpu_nodr_demos
 profile: cpu_nodr_demos
 num_envs: 128

@@ -1,4 +1,4 @@
-# Stage 2 of the held-out bowl recipe (docs/rl.md, "Session 6"): fine-tune a stage-1 teacher on 300 augmented
+# Stage 2 of the held-out bowl recipe (docs/rl.md): fine-tune a stage-1 teacher on 300 augmented
 # references. The entropy bonus is scaled with reward_scale (0.005 x 0.05), which keeps the action std at 0.65
 # (unscaled, it grew to 0.83 and SR fell):
 #   dsr rl train --task bowl --profile cpu_nodr_finetune --data DATA/augmented --init-from STAGE1/model_999.pt

@@ -1,5 +1,5 @@
-# Stage 2 of the held-out bowl recipe started from the shipped bowl teacher instead of a stage-1 run (docs/rl.md,
-# "Session 8"). The shipped teacher carries no critic, so the critic starts fresh and learns alone for 50
+# Stage 2 of the held-out bowl recipe started from the shipped bowl teacher instead of a stage-1 run (docs/rl.md).
+# The shipped teacher carries no critic, so the critic starts fresh and learns alone for 50
 # iterations (the actor frozen); the action std restarts at 0.65 (the shipped teacher ended at ~1.1):
 #   dsr data demos --out data --task bowl
 #   dsr data augment --out data --task bowl --num-per-task 300 --config configs/data/augment_5cm.yaml

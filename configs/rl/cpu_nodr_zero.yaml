@@ -1,7 +1,7 @@
 # `cpu_nodr_demos` with the actor's output layer zeroed at the start (network.zero_init_actor_output), so that a
 # residual teacher starts as kinematic retargeting of its references instead of a random residual. Made for the
 # tasks whose planned grasps kinematic retargeting already carries some of the way (bottle, hammer, watering can;
-# docs/rl.md, "Session 10"):
+# docs/rl.md):
 #   dsr rl train --task hammer --profile cpu_nodr_zero --data HAMMER_SET/augmented --iterations 400
 profile: cpu_nodr_zero
 num_envs: 128

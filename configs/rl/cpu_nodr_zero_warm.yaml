@@ -1,4 +1,4 @@
-# `cpu_nodr_zero` with a critic warm-up and a smaller exploration std (docs/rl.md, "Session 11"). A zeroed actor
+# `cpu_nodr_zero` with a critic warm-up and a smaller exploration std (docs/rl.md). A zeroed actor
 # is kinematic retargeting, but the first PPO updates, from a random critic, pull it off: the bottle teacher's
 # checkpoint after one update scored 64 % on test_s0, where kinematic retargeting scores 95.5 %. Here the actor
 # (and its std) stays frozen for 50 iterations while the critic learns, and explores at std 0.25 instead of 0.5:

@@ -131,7 +131,7 @@ class RlConfig:
     init_checkpoint: str = ""
     #: with init_checkpoint (ignored without): the action std the fine-tune starts from (0: the checkpoint's
     #: own). The shipped bowl teacher ends at std ~1.1; 0.5-0.65 is what learned on held-out references
-    #: (docs/rl.md, Sessions 5-6)
+    #: (docs/rl.md)
     init_action_std: float = 0.0
     #: with init_checkpoint or network.zero_init_actor_output (ignored otherwise: a random actor has no
     #: behaviour to keep): the first iterations update only the critic (the actor, its std included, is frozen,
@@ -141,7 +141,7 @@ class RlConfig:
     #: with init_checkpoint (ignored without), for a Full run: make the actor's encoder and the critic blind to
     #: e (dsr.rl.models.blind_intrinsics) at the run's initial e, and start e's normalizer at the randomization
     #: ranges' std. For a randomized fine-tune of a teacher trained without randomization, so that it starts as
-    #: its w/o dynamics counterpart does (docs/student.md, "Session 8")
+    #: its w/o dynamics counterpart does (docs/student.md)
     init_blind_intrinsics: bool = False
 
 

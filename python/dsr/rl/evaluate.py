@@ -232,7 +232,7 @@ def select_checkpoint(run_dir, references: dict, num_envs: int = 100, trials: in
     """Scores every checkpoint of a run on validation references and returns (the best, the scores in
     iteration order). Best: the highest SR, then the lower OTE, then the earlier iteration. The references
     must be a set the run neither trained nor is tested on; picking on a test set would report that set's
-    best case (docs/rl.md, "Session 11")."""
+    best case (docs/rl.md)."""
     from dsr.rl.train import run_checkpoints
 
     found = run_checkpoints(run_dir)
