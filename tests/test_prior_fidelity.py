@@ -237,3 +237,14 @@ def test_goals_read_the_record_and_pool_feasibility_over_tasks():
     assert g["task validity >= 95 %"][1] and g["extrapolation: first-frame error below TC-VAE's (Table 1's ordering)"][1]
     ratio, ok = g["feasibility, kinematic retargeting: SR on prior / SR on data >= 0.9 (pooled)"]
     assert ratio == "0.90" and ok
+
+
+def test_fidelity_cli_rejects_bad_flags_and_a_foreign_task_before_any_work(tiny_prior, two_demo_sets, tmp_path):
+    base = ["prior", "fidelity", str(tiny_prior), "--data", str(two_demo_sets[0]), "--out", str(tmp_path / "f")]
+    with pytest.raises(ValueError, match="--trials: expected >= 1, got 0"):
+        main(base + ["--trials", "0"])
+    with pytest.raises(ValueError, match="--grid-xy-step-cm: expected > 0, got -5"):
+        main(base + ["--grid-xy-step-cm", "-5"])
+    with pytest.raises(SystemExit):
+        main(base + ["--teacher", "hammer"])  # TASK=CHECKPOINT expected
+    assert not (tmp_path / "f" / "fidelity.json").exists()

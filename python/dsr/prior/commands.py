@@ -143,7 +143,13 @@ def _teachers(s: str) -> dict:
 
 
 def _fidelity(args) -> int:
-    from dsr.prior.fidelity import run_fidelity
+    from dsr.prior.fidelity import format_fidelity, run_fidelity
+
+    if args.trials < 1:
+        raise ValueError(f"--trials: expected >= 1, got {args.trials}")
+    for flag, v in (("--grid-xy-step-cm", args.grid_xy_step_cm), ("--grid-yaw-step-deg", args.grid_yaw_step_deg)):
+        if not v > 0:
+            raise ValueError(f"{flag}: expected > 0, got {v}")
 
     teachers = args.teacher
     if teachers is None:  # the shipped teachers, when the package has them
@@ -155,8 +161,8 @@ def _fidelity(args) -> int:
                        teachers=teachers, num_envs=args.num_envs, trials=args.trials,
                        grid_xy_step_cm=args.grid_xy_step_cm, grid_yaw_step_deg=args.grid_yaw_step_deg,
                        feasibility=not args.no_feasibility, seed=args.seed, device=args.device)
-    print(Path(args.out, "fidelity.md").read_text())
-    return 0 if rec else 1
+    print(format_fidelity(rec))
+    return 0
 
 
 def register(subparsers) -> None:

@@ -108,6 +108,8 @@ class PriorConfig:
             raise ValueError(f"model.control_points ({m.control_points}) must be in [4, model.num_frames = {m.num_frames}]")
         if m.backbone not in ("transformer", "mlp"):
             raise ValueError(f"model.backbone: expected 'transformer' or 'mlp', got {m.backbone!r}")
+        if m.mlp_width < 1 or m.mlp_blocks < 0:
+            raise ValueError(f"model.mlp_width must be >= 1 and model.mlp_blocks >= 0, got {m.mlp_width}, {m.mlp_blocks}")
         if m.backbone == "mlp" and m.decoder != "bspline":
             raise ValueError("model.backbone 'mlp' needs model.decoder 'bspline' (it maps the control points)")
         if self.sample.solver not in ("heun", "euler"):

@@ -201,8 +201,8 @@ def _first_frame(prior, tasks_text, offsets: np.ndarray, seed: int) -> dict:
             "rot_median_deg": float(np.median(ang)), "n": int(pos.size)}
 
 
-def _feasibility(prior, data, groups, samples, out: Path, teachers: dict, num_envs: int | None, trials: int,
-                 seed: int, profile: str, log) -> dict:
+def _feasibility(prior, checkpoint, data, data_root: Path, groups, samples, out: Path, teachers: dict,
+                 num_envs: int | None, trials: int, seed: int, profile: str, log) -> dict:
     """Kinematic retargeting and teachers on prior references (a bank at the held-out o0) and on the held-out
     references themselves (their shards), randomization off."""
     from dsr.io_utils import atomic_save_npz
@@ -216,8 +216,8 @@ def _feasibility(prior, data, groups, samples, out: Path, teachers: dict, num_en
         bank = out / "banks" / f"prior_{task}.npz"
         atomic_save_npz(bank, o0=data.o0[idx], offsets=offsets_from_o0(nominal_o0(task), data.o0[idx]),
                         features=samples[idx], fps=np.float64(prior.fps(text)), task_text=np.str_(text),
-                        method=np.str_(prior.method), checkpoint=np.str_(str(prior.path)), seed=np.int64(seed))
-        refs = {"prior": {"source": "bank", "bank": str(bank)}, "data": {"source": "data", "data": str(data.root)}}
+                        method=np.str_(prior.method), checkpoint=np.str_(str(checkpoint)), seed=np.int64(seed))
+        refs = {"prior": {"source": "bank", "bank": str(bank)}, "data": {"source": "data", "data": str(data_root)}}
         n = num_envs or len(idx)
         row = {}
         runs = [("kinematic_retargeting", None)] + ([("teacher", teachers[task])] if task in teachers else [])
@@ -248,8 +248,11 @@ def _validity(x: np.ndarray, groups: dict, fps_of, policy_dt: float = 0.05) -> d
 
     per = {}
     for task, idx in groups.items():
-        ok = np.concatenate([screen_references(to_policy_rate(x[i:i + 1], fps_of(i), policy_dt), task, policy_dt)["ok"]
-                             for i in idx])
+        fps = np.array([fps_of(i) for i in idx])
+        ok = np.empty(len(idx), dtype=bool)
+        for rate in np.unique(fps):  # one batched screen per frame rate (a demonstration's, or the prior's)
+            sel = fps == rate
+            ok[sel] = screen_references(to_policy_rate(x[idx[sel]], float(rate), policy_dt), task, policy_dt)["ok"]
         per[task] = float(ok.mean())
     n = sum(len(i) for i in groups.values())
     return {"per_task": per, "overall": float(sum(per[t] * len(i) for t, i in groups.items()) / n)}
@@ -274,9 +277,8 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     prior = Prior.load(checkpoint, device=device)
-    prior.path = Path(checkpoint)
     data = load_augmented(data_dir)
-    data.root = Path(data_dir) / "augmented" if (Path(data_dir) / "augmented").is_dir() else Path(data_dir)
+    data_root = Path(data_dir) / "augmented" if (Path(data_dir) / "augmented").is_dir() else Path(data_dir)
     known = set(prior.task_names.values())
     unknown = sorted(set(data.tasks) - known)
     if unknown:
@@ -328,7 +330,6 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
     priors = {prior.method: prior}
     for b in baselines:
         pb = Prior.load(b, device=device)
-        pb.path = Path(b)
         priors[pb.method if pb.method not in priors else f"{pb.method}:{b}"] = pb
     fps_data = lambda i: float(data.fps[i])  # noqa: E731
     jd = {t: jerk_summary(data.x[idx], data.fps[idx]) for t, idx in groups.items()}
@@ -339,19 +340,17 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
                                       grid_xy_step_cm / 100.0, grid_yaw_step_deg)
     rec["smoothness"], rec["table1"], rec["extrapolation"], rec["validity"], rec["memorization"] = {}, {}, {}, {}, {}
     samples_main = None
-    val_ref = validity_data = None
     if train is not None:  # on the spline projections: the data's sensor noise would otherwise set every distance
         train_s = _bspline_projection(norm.norm_x(train.x), k_basis)
         val_ref = nearest_distances(_bspline_projection(xn, k_basis), train_s)
-    validity_data = _validity(data.x, groups, fps_data)
-    rec["validity"]["data"] = validity_data
+    rec["validity"]["data"] = _validity(data.x, groups, fps_data)
     for key, p in priors.items():
         t0 = time.perf_counter()
         s = _sample_for(p, data, groups, seed)
         if p is prior:
             samples_main = s
         js = {t: jerk_summary(s[idx], p.fps(data.texts[idx[0]])) for t, idx in groups.items()}
-        js_all = jerk_summary(s, np.concatenate([[p.fps(data.texts[i])] for i in range(len(data))]))
+        js_all = jerk_summary(s, np.array([p.fps(t) for t in data.texts]))
         rec["smoothness"][key] = {
             "overall": {"trans_rms": js_all["trans_rms"], "rot_rms": js_all["rot_rms"],
                         "trans_ratio": js_all["trans_rms"] / jd_all["trans_rms"],
@@ -383,7 +382,8 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
 
     # feasibility
     if feasibility:
-        rec["feasibility"] = _feasibility(prior, data, groups, samples_main, out, teachers or {}, num_envs, trials,
+        rec["feasibility"] = _feasibility(prior, checkpoint, data, data_root, groups, samples_main, out, teachers or {},
+                                          num_envs, trials,
                                           seed, profile, log)
     rec["wall_s"] = time.perf_counter() - t_start
     _figures(priors, tasks_text, out, seed)
