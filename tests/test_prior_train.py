@@ -125,22 +125,28 @@ def test_cli_train_sample_bank_eval(tiny_data, tmp_path, fake_text_cache, capsys
         main(["prior", "sample", str(bad), "--task", "hammer", "--out", str(tmp_path / "x.npz")])
 
 
-def test_ae_cosine_schedule_and_separate_ae_epochs(tiny_data, tmp_path):
+def test_cosine_schedules_and_separate_stage_epochs(tiny_data, tmp_path):
     from dsr.prior import train as train_mod
     from dsr.prior.checkpoint import load_checkpoint
     from dsr.prior.dataset import load_augmented
 
     cfg = config_from_dict({**TINY, "train": {**TINY["train"], "epochs": 1, "ae_epochs": 3, "lr": 1e-3,
                                               "ae_lr_schedule": "cosine", "ae_warmup_epochs": 1,
-                                              "ae_min_lr_ratio": 0.1}})
+                                              "ae_min_lr_ratio": 0.1, "flow_epochs": 2,
+                                              "flow_lr_schedule": "cosine", "flow_min_lr_ratio": 0.5}})
     spe, total = 4, 12
-    lrs = [train_mod.ae_lr(cfg, s, total, spe) for s in range(total)]
+    lrs = [train_mod.stage_lr(cfg, "ae", s, total, spe) for s in range(total)]
     np.testing.assert_allclose(lrs[:4], [2.5e-4, 5e-4, 7.5e-4, 1e-3])  # linear warmup over one epoch
     np.testing.assert_allclose([lrs[4], lrs[-1]], [1e-3, 1e-4])        # cosine from lr to lr * min ratio
     assert all(a >= b for a, b in zip(lrs[3:], lrs[4:]))
+    flow = [train_mod.stage_lr(cfg, "flow", s, total, spe) for s in range(total)]
+    np.testing.assert_allclose([flow[0], flow[-1]], [1e-3, 5e-4])      # no warmup in stage 2
+    assert all(a >= b for a, b in zip(flow, flow[1:]))
+    assert {train_mod.stage_lr(cfg, "main", s, total, spe) for s in range(total)} == {1e-3}  # TC-VAE, DiT-Full
     data = load_augmented(tiny_data, max_per_task=3)
     ck = load_checkpoint(train_mod.train_method("mmfp", cfg, data, tmp_path, _table(data), progress=False,
                                                 tensorboard=False))
-    assert [h["stage"] for h in ck["train_state"]["history"]] == ["ae"] * 3 + ["flow"]
-    with pytest.raises(ValueError, match="ae_lr_schedule"):
-        config_from_dict({**TINY, "train": {**TINY["train"], "ae_lr_schedule": "step"}})
+    assert [h["stage"] for h in ck["train_state"]["history"]] == ["ae"] * 3 + ["flow"] * 2
+    for key in ("ae_lr_schedule", "flow_lr_schedule"):
+        with pytest.raises(ValueError, match=key):
+            config_from_dict({**TINY, "train": {**TINY["train"], key: "step"}})

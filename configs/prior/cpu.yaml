@@ -6,6 +6,8 @@
 #   - the latent flow runs on z* standardized per coordinate;
 #   - d_h 128 for the latent flow and DiT-Full, DiT-Full on 10-frame tokens (22 instead of 220);
 #   - 200 epochs of batch 64 (4,600 steps) for every method and stage, lr 1e-3, a cosine schedule for the AE;
+#     HOI-MMFP's latent flow trains for 300 epochs under a cosine schedule (its annealed end is what places the
+#     object inside the task's goal: task validity in docs/prior.md);
 #   - no dropout (the data's 1,425 training trajectories are fitted, not memorized: see the memorization section
 #     of `dsr prior fidelity`).
 profile: cpu
@@ -32,6 +34,9 @@ train:
   ae_lr_schedule: cosine
   ae_warmup_epochs: 5
   ae_min_lr_ratio: 0.02
+  flow_epochs: 300
+  flow_lr_schedule: cosine
+  flow_min_lr_ratio: 0.02
   checkpoint_every: 20
 tcvae:
   # chosen by `dsr prior tune-tcvae` on validation for the earlier Transformer architecture of this profile, not

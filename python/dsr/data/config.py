@@ -26,9 +26,11 @@ class AugmentConfig:
     shard_size: int = 100          #: trajectories per npz shard
     symmetric_rotation: bool = True  #: random rotation about the symmetry axis for symmetric objects
     #: tasks with a target region (bowl, book): redraw a transform that carries the final object position out of
-    #: the region shrunk by goal_margin_m (G moves the placement with the pick, so a reference may end outside it)
+    #: the region shrunk by goal_margin_m (G moves the placement with the pick, so a reference may end outside it).
+    #: The margin keeps every goal 2 cm inside, so that a prior fitted to these references, whose placements
+    #: spread by about that much, still ends inside the region (task validity, docs/prior.md)
     goal_in_region: bool = True
-    goal_margin_m: float = 0.0
+    goal_margin_m: float = 0.02
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -66,6 +66,8 @@ class TrainConfig:
     ae_lr_schedule: str = "constant"  #: HOI-MMFP stage 1: "constant" or "cosine" (linear warmup, cosine decay)
     ae_warmup_epochs: int = 0       #: linear warmup of the "cosine" schedule [epochs]
     ae_min_lr_ratio: float = 0.0    #: the "cosine" schedule ends at lr * this
+    flow_lr_schedule: str = "constant"  #: HOI-MMFP stage 2: "constant" or "cosine" (cosine decay, no warmup)
+    flow_min_lr_ratio: float = 0.0  #: stage 2's "cosine" schedule ends at lr * this
     batch_size: int = 256
     lr: float = 3e-4
     weight_decay: float = 1e-4
@@ -120,6 +122,10 @@ class PriorConfig:
             raise ValueError(f"train.ae_lr_schedule: expected 'constant' or 'cosine', got {self.train.ae_lr_schedule!r}")
         if self.train.ae_warmup_epochs < 0 or not 0.0 <= self.train.ae_min_lr_ratio <= 1.0:
             raise ValueError("train.ae_warmup_epochs must be >= 0 and train.ae_min_lr_ratio in [0, 1]")
+        if self.train.flow_lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"train.flow_lr_schedule: expected 'constant' or 'cosine', got {self.train.flow_lr_schedule!r}")
+        if not 0.0 <= self.train.flow_min_lr_ratio <= 1.0:
+            raise ValueError(f"train.flow_min_lr_ratio: expected in [0, 1], got {self.train.flow_min_lr_ratio}")
         if not 0.0 < self.train.val_fraction < 1.0:
             raise ValueError(f"train.val_fraction: expected in (0, 1), got {self.train.val_fraction}")
         return self

@@ -21,7 +21,7 @@ from dsr.prior.dataset import Normalizer, PriorData, o0_range, split_indices
 from dsr.prior.fidelity import demo_fingerprint
 from dsr.prior.models import build_model
 
-__all__ = ["train_method", "prepare_tensors", "load_trained", "ae_lr"]
+__all__ = ["train_method", "prepare_tensors", "load_trained", "stage_lr"]
 
 
 def prepare_tensors(data: PriorData, norm: Normalizer, text_table: dict, device) -> dict:
@@ -173,10 +173,10 @@ def train_method(method: str, cfg: PriorConfig, data: PriorData, out_dir: str | 
                 sums = {}
                 for i_b, b in enumerate(_batches(n, cfg.train.batch_size, g_order)):
                     b = b.to(device)
-                    if stage == "ae" and cfg.train.ae_lr_schedule != "constant":
-                        lr = ae_lr(cfg, st["epoch"] * steps_per_epoch + i_b, n_epochs * steps_per_epoch, steps_per_epoch)
-                        for grp in opts["main"].param_groups:
-                            grp["lr"] = lr
+                    lr = stage_lr(cfg, stage, st["epoch"] * steps_per_epoch + i_b, n_epochs * steps_per_epoch,
+                                  steps_per_epoch)
+                    for grp in opts["main"].param_groups:
+                        grp["lr"] = lr
                     with _autocast(device, cfg):
                         if stage == "ae":
                             out = model.ae.loss(src["x"][b], generator=g_noise)
@@ -227,18 +227,28 @@ def train_method(method: str, cfg: PriorConfig, data: PriorData, out_dir: str | 
     return ck_path
 
 
-def ae_lr(cfg: PriorConfig, step: int, total_steps: int, steps_per_epoch: int) -> float:
-    """Learning rate of HOI-MMFP's stage 1 at ``step`` (0-based) of ``total_steps`` under the "cosine" schedule:
-    linear warmup from lr / warmup_steps to lr over ``ae_warmup_epochs``, then a cosine from lr to
-    lr * ``ae_min_lr_ratio`` at the last step. A pure function of the step, so resuming needs no extra state."""
+def stage_lr(cfg: PriorConfig, stage: str, step: int, total_steps: int, steps_per_epoch: int) -> float:
+    """Learning rate at ``step`` (0-based) of ``total_steps`` of a training stage ("ae", "flow" or "main").
+
+    HOI-MMFP's stages follow ``train.ae_lr_schedule`` / ``train.flow_lr_schedule``; every other stage is constant
+    at ``train.lr``. "cosine": a linear warmup from lr / warmup_steps to lr over ``ae_warmup_epochs`` (stage 1
+    only), then a cosine from lr to lr * min_lr_ratio at the last step. A pure function of the step, so resuming
+    needs no extra state."""
     import math
 
     t = cfg.train
-    warm = t.ae_warmup_epochs * steps_per_epoch
+    if stage == "ae":
+        schedule, warm, min_ratio = t.ae_lr_schedule, t.ae_warmup_epochs * steps_per_epoch, t.ae_min_lr_ratio
+    elif stage == "flow":
+        schedule, warm, min_ratio = t.flow_lr_schedule, 0, t.flow_min_lr_ratio
+    else:
+        schedule, warm, min_ratio = "constant", 0, 1.0
+    if schedule == "constant":
+        return t.lr
     if step < warm:
         return t.lr * (step + 1) / warm
     frac = (step - warm) / max(total_steps - warm - 1, 1)
-    return t.lr * (t.ae_min_lr_ratio + (1.0 - t.ae_min_lr_ratio) * 0.5 * (1.0 + math.cos(math.pi * min(frac, 1.0))))
+    return t.lr * (min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * min(frac, 1.0))))
 
 
 @torch.no_grad()
