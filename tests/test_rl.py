@@ -202,6 +202,11 @@ def test_training_smoke_checkpoints_atomically_and_resumes(tmp_path):
     assert not list(run.glob("*.tmp*"))
     rows = (run / "progress.csv").read_text().strip().splitlines()
     assert len(rows) == 3 and rows[0].startswith("iteration,env_steps")
+    header = rows[0].split(",")
+    for name in ("learning_rate", "value_loss", "surrogate_loss", "entropy"):  # PPO's own state, per iteration
+        col = [float(r.split(",")[header.index(name)]) for r in rows[1:]]
+        assert all(np.isfinite(col)), name
+    assert float(rows[1].split(",")[header.index("learning_rate")]) > 0
     saved = torch.load(ckpt, weights_only=False)
     assert saved["dsr_config"]["task"] == "bowl" and saved["iter"] == 1
     before = {k: v.clone() for k, v in saved["actor_state_dict"].items()}

@@ -30,7 +30,8 @@ __all__ = ["RetrainStep", "retrain_steps", "retrain", "PROFILES"]
 
 #: per profile: the prior config, the augmented trajectories per task (None: the data config's), the bank size and
 #: the teacher's RL profile (cpu: ``cpu_nodr``, randomization off, as the shipped teachers: from scratch with Table 9
-#: randomization on, the cpu budget does not learn the bowl; docs/rl.md)
+#: randomization on, the cpu budget does not learn the bowl; docs/experiments.md, "Randomization and sensitivity
+#: (Table 9)")
 PROFILES = {"cpu": {"prior": "cpu", "augment": None, "bank": 1024, "teacher": "cpu_nodr"},
             "paper": {"prior": "paper", "augment": None, "bank": 1024, "teacher": "paper"},
             "tiny": {"prior": "tiny", "augment": 4, "bank": 16, "teacher": "tiny"}}

@@ -74,7 +74,8 @@ class TeacherModel(MLPModel):
 
 class MeanActionEnsemble:
     """The mean action of policies that read the same observations: teachers of one recipe trained from
-    different seeds fail on different references (docs/rl.md), and their mean action removes part
+    different seeds fail on different references (docs/experiments.md, "Ensembles of teachers and their
+    students"), and their mean action removes part
     of that spread. A policy is any callable obs -> (N, num_actions) tensor (a TeacherModel, or the inference
     policy of rsl-rl's runner); each applies its own observation normalizer."""
 

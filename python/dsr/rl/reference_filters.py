@@ -1,4 +1,4 @@
-"""Post-processing of prior references before they reach the environment (docs/rl.md, "Reference quality").
+"""Post-processing of prior references before they reach the environment (docs/rl.md, "Reference filters").
 
 The cpu-profile HOI-MMFP's samples carry frame-to-frame noise that the demonstrations do not: at the 20 Hz
 policy rate the bowl bank's object moves with a mean |acceleration| of 6.7 m/s^2 (median over samples) against

@@ -37,7 +37,7 @@ ACTOR_GROUPS = ("e", "p_hand", "p_arm", "b", "f", "tau_hat")
 CRITIC_GROUPS = ("priv", "p_hand", "p_arm", "b", "f", "tau_hat", "e")
 PROGRESS_COLUMNS = ("iteration", "env_steps", "wall_s", "episodes", "success_rate", "mean_return",
                     "reward_per_step", "r_obj", "r_hand", "r_wrist", "r_contact", "p_col", "p_reg", "action_std",
-                    "diverged", "collect_s", "learn_s")
+                    "diverged", "collect_s", "learn_s", "learning_rate", "value_loss", "surrogate_loss", "entropy")
 
 
 def ablation_groups(ablation: str) -> tuple[tuple, tuple]:
@@ -314,7 +314,9 @@ class TeacherRunner:
                "success_rate": st["successes"] / st["episodes"] if st["episodes"] else float("nan"),
                "mean_return": st["return_sum"] / st["episodes"] if st["episodes"] else float("nan"),
                "reward_per_step": float("nan"), "action_std": float(kw["action_std"].detach().mean()),
-               "diverged": st["diverged"], "collect_s": kw["collect_time"], "learn_s": kw["learn_time"]}
+               "diverged": st["diverged"], "collect_s": kw["collect_time"], "learn_s": kw["learn_time"],
+               "learning_rate": float(kw["learning_rate"]), "value_loss": float(kw["loss_dict"]["value"]),
+               "surrogate_loss": float(kw["loss_dict"]["surrogate"]), "entropy": float(kw["loss_dict"]["entropy"])}
         w = self.env.reward_fn.params
         weights = {"r_obj": w.w_obj, "r_hand": w.w_hand, "r_wrist": w.w_wrist, "r_contact": w.w_contact,
                    "p_col": w.w_penalty, "p_reg": w.w_penalty}
@@ -341,10 +343,12 @@ class TeacherRunner:
         if not path.is_file():
             return
         lines = path.read_text().strip().splitlines()
+        header = lines[0].split(",")
         for line in lines[1:]:
-            vals = line.split(",")
-            row = {c: (int(v) if c in ("iteration", "env_steps", "episodes", "diverged") else float(v))
-                   for c, v in zip(PROGRESS_COLUMNS, vals)}
+            vals = dict(zip(header, line.split(",")))
+            # a column the file lacks (written before it was recorded) resumes as NaN
+            row = {c: (int(vals[c]) if c in ("iteration", "env_steps", "episodes", "diverged")
+                       else float(vals.get(c, "nan"))) for c in PROGRESS_COLUMNS}
             self.rows.append(row)
         if self.rows:
             self._wall_before = self.rows[-1]["wall_s"]
