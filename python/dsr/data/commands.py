@@ -1,4 +1,4 @@
-"""``dsr data demos|augment|validate|plot``."""
+"""``dsr data demos|import|augment|validate|plot``."""
 from __future__ import annotations
 
 import argparse
@@ -21,6 +21,49 @@ def _demos(args) -> int:
             save_trajectory(Path(args.out) / "demos" / task / f"demo_{i:02d}.npz", tr)
     print(f"wrote {cfg.num_per_task} synthetic demonstrations x {len(tasks)} tasks to {Path(args.out) / 'demos'} "
           f"in {time.perf_counter() - t0:.2f} s")
+    return 0
+
+
+def _import(args) -> int:
+    """Read every recording, convert it, then write them all (a bad file leaves nothing written)."""
+    from dsr.data.demos import TASKS
+    from dsr.data.importers import import_recording, parse_scale
+    from dsr.data.io import save_trajectory
+    from dsr.data.recording_formats import read_keypoint_recording
+    from dsr.data.schema import TrajectoryMeta
+
+    import numpy as np
+
+    scale = parse_scale(args.scale)
+    for name in ("fps", "target_fps"):
+        v = getattr(args, name)
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise ValueError(f"--{name.replace('_', '-')}: expected a finite frame rate > 0 [Hz], got {v}")
+    spec = TASKS[args.task]
+    folder = Path(args.out) / "demos" / args.task
+    stems = [Path(f).stem for f in args.files]
+    for stem in stems:
+        if stems.count(stem) > 1:
+            clash = [f for f, s in zip(args.files, stems) if s == stem]
+            raise ValueError(f"FILE: expected inputs with distinct names (each is written to {folder}/NAME.npz), "
+                             f"got {' and '.join(clash)}")
+    converted = []
+    for f in args.files:
+        rec = read_keypoint_recording(f, args.format, fps=args.fps)
+        meta = TrajectoryMeta(task_text=spec.text if args.task_text is None else args.task_text,
+                              object_name=spec.object_name if args.object_name is None else args.object_name,
+                              fps=rec.fps,
+                              symmetry_axis=None if spec.symmetry_axis is None else np.array(spec.symmetry_axis, float),
+                              source=f"import:{args.format}:{Path(f).name}", synthetic=False, extra={"task": args.task})
+        converted.append((f, *import_recording(rec, args.format, args.hand, meta, scale, args.target_fps)))
+    for f, tr, info in converted:
+        path = save_trajectory(folder / f"{Path(f).stem}.npz", tr)
+        resampled = f" (recorded {info['fps_recorded']:g} Hz)" if tr.meta.fps != info["fps_recorded"] else ""
+        print(f"{f} -> {path}: {tr.num_frames} frames at {tr.meta.fps:g} Hz{resampled}, "
+              f"{'left hand mirrored to right' if info['mirrored'] else 'right hand'}, "
+              f"{'wrist frame from the keypoints' if info['wrist_frame'] == 'keypoints' else 'wrist pose given'}, "
+              f"hand size {info['hand_size_m'] * 100:.2f} cm, "
+              f"scale {info['scale']:.4f} ({info['scale_mode']})")
     return 0
 
 
@@ -136,6 +179,30 @@ def register(data_subparsers) -> None:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--config", default=None, help="YAML with demos:/augment: sections (unknown keys rejected)")
     p.set_defaults(func=_demos)
+    p = data_subparsers.add_parser(
+        "import", help="recordings of real hands (world keypoints + object pose) into demonstrations",
+        description="Convert hand-object recordings (.npz, .json or .csv: world-frame keypoints, object pose, "
+                    "optional wrist pose) into validated right-hand trajectories in OUT/demos/TASK/NAME.npz, "
+                    "where `dsr data augment --out OUT` reads them. Formats, wrist frame, mirroring and scale: "
+                    "docs/data.md, 'Importing your own recordings'.")
+    p.add_argument("files", nargs="+", metavar="FILE", help="recordings (.npz, .json or .csv)")
+    p.add_argument("--format", required=True, choices=("mano21", "mediapipe21", "dsr25"),
+                   help="keypoint layout: 21 points in MediaPipe/MANO order (0 wrist, thumb 1-4, index 5-8, "
+                        "middle 9-12, ring 13-16, little 17-20) or the 25-point dsr25 layout")
+    p.add_argument("--hand", required=True, choices=("right", "left"),
+                   help="the recorded hand; a left hand is mirrored across the world x-z plane (y -> -y)")
+    p.add_argument("--task", required=True, choices=TASK_NAMES,
+                   help="the task the recordings show: sets the folder OUT/demos/TASK/, and the default task "
+                        "text, object name and symmetry axis")
+    p.add_argument("--fps", type=float, default=None, help="frame rate [Hz]; overrides the file's (required for .csv)")
+    p.add_argument("--target-fps", type=float, default=None, help="resample to this frame rate [Hz] (default: keep)")
+    p.add_argument("--task-text", default=None, help="task instruction (default: the task's)")
+    p.add_argument("--object-name", default=None, help="object name (default: the task's)")
+    p.add_argument("--scale", default="auto", metavar="auto|FLOAT",
+                   help="hand-size factor on the wrist-frame keypoints: auto (default) = robot hand size / "
+                        "recorded hand size (wrist to middle MCP); 1 keeps the recorded size")
+    p.add_argument("--out", required=True, help="data folder; files go to OUT/demos/TASK/NAME.npz")
+    p.set_defaults(func=_import)
     p = data_subparsers.add_parser("augment", help="object-centric augmentation (App. A) into npz shards")
     p.add_argument("--out", default="data", help="folder holding demos/ (default data/); writes OUT/augmented/")
     p.add_argument("--task", choices=tasks, default="all")
