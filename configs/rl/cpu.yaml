@@ -1,7 +1,7 @@
 # Teacher PPO on this 2-core CPU (dsr.rl.config.RlConfig). Changes against `paper` (Tables 5 and 7 otherwise):
 #   num_envs 8192 -> 128, actor/critic [1024, 512, 256, 128] -> [256, 128, 64] (the update of the paper-size MLPs
 #   costs more than the physics here), iterations 5000 -> 600 (1.84 M env steps, ~17 min on one core).
-# Additions to the paper (docs/rl.md, "What made the teacher learn"): an episode ends when the object is more than
+# Additions to the paper (docs/rl.md, "Tracking-failure termination"): an episode ends when the object is more than
 #   10 cm from the reference (sim.physics.object_deviation_limit; training only, evaluation scores whole
 #   episodes), and prior references are re-anchored on the real object (references.anchor).
 profile: cpu

@@ -1,19 +1,8 @@
-# Stage 1 of the held-out bowl recipe (docs/rl.md): `cpu_nodr` with the initial action noise std
-# 0.5 (1.0 in Table 5; 0.5 learned on more seeds, docs/rl.md), on the 7 scripted demonstrations:
+# Stage 1 of the held-out bowl recipe (docs/rl.md): `cpu_nodr` on the 7 scripted demonstrations for 1000
+# iterations, from an action noise std of 0.5 (Table 5: 1.0; 0.5 learned on more seeds).
 #   dsr rl train --task bowl --profile cpu_nodr_demos
+base: cpu_nodr
 profile: cpu_nodr_demos
-num_envs: 128
 iterations: 1000
-num_steps_per_env: 24
-save_interval: 50
-seed: 0
-threads: 2
-network:
-  actor_hidden_dims: [256, 128, 64]
-  critic_hidden_dims: [256, 128, 64]
-  encoder_hidden_dims: [128, 64]
-  latent_dim: 16
-  activation: elu
-  init_noise_std: 0.5
-references: {source: data, anchor: true}
-sim: {physics: {object_deviation_limit: 0.10}, randomization: {enabled: false}}
+network: {init_noise_std: 0.5}
+references: {source: data}

@@ -28,11 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DemoConfig", "run_demo", "reference_playback_frames", "render_side_by_side", "plot_reference_jerk"]
+__all__ = ["DemoRunConfig", "run_demo", "reference_playback_frames", "render_side_by_side", "plot_reference_jerk"]
 
 
 @dataclass
-class DemoConfig:
+class DemoRunConfig:
+    """Settings of a ``dsr demo`` run (not to be confused with dsr.data.config.DemoConfig, the scripted
+    demonstration generator's)."""
     out: str = "runs/demo"
     seed: int = 0
     num_envs: int = 100  #: per task; at 16 a cell moves by +-10 % between seeds (bowl: 18.8 % vs 1.0 % at 100)
@@ -294,7 +296,7 @@ def _render_main(argv) -> int:
     return 0
 
 
-def _write_config(cfg: DemoConfig, path, extra: dict) -> None:
+def _write_config(cfg: DemoRunConfig, path, extra: dict) -> None:
     import yaml
 
     from dsr.io_utils import atomic_write_text
@@ -327,14 +329,14 @@ def _policy_sim(checkpoint, sim: dict | None) -> dict | None:
     return {**trained, **(sim or {})} or None
 
 
-def run_demo(cfg: DemoConfig | None = None, log=print, **overrides) -> dict:
+def run_demo(cfg: DemoRunConfig | None = None, log=print, **overrides) -> dict:
     """Runs the demo (see the module docstring); returns {"results": [...], "timings": {...}, "out": Path}.
     Raises dsr.assets.AssetError when the shipped prior is missing or a shipped file is corrupt."""
     from dsr.assets import AssetError, load_manifest, verify
     from dsr.data.demos import TASK_NAMES
     from dsr.io_utils import atomic_write_json
 
-    cfg = dataclasses.replace(cfg or DemoConfig(), **overrides)
+    cfg = dataclasses.replace(cfg or DemoRunConfig(), **overrides)
     if cfg.num_envs < 1 or cfg.trials < 1:
         raise ValueError(f"num_envs, trials: expected >= 1, got {cfg.num_envs}, {cfg.trials}")
     if cfg.policy not in ("auto", "teacher", "student"):

@@ -16,9 +16,9 @@ def _demo(args) -> int:
                 assets_root=args.assets, progress=not args.no_progress)
         if args.retrain_only:
             return 0
-    from dsr.demo import DemoConfig, run_demo
+    from dsr.demo import DemoRunConfig, run_demo
 
-    cfg = DemoConfig(out=args.out, seed=args.seed, num_envs=args.num_envs, tasks=tuple(args.tasks or ()),
+    cfg = DemoRunConfig(out=args.out, seed=args.seed, num_envs=args.num_envs, tasks=tuple(args.tasks or ()),
                      trials=args.trials, profile="tiny" if args.profile == "tiny" else "cpu",
                      assets=args.assets or "", policy=args.policy, video=not args.no_video,
                      max_episode_steps=args.max_episode_steps, progress=not args.no_progress)

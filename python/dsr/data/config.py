@@ -1,14 +1,17 @@
 """Typed configuration of the data pipeline; YAML files may set any field, unknown keys are rejected."""
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+
+from dsr.config_loader import build_dataclass, read_yaml_profile
 
 __all__ = ["AugmentConfig", "DemoConfig", "load_config"]
 
 
 @dataclass
 class DemoConfig:
+    """The scripted demonstration generator (``dsr data demos``, dsr.data.demos)."""
     num_per_task: int = 7          #: demonstrations per task
     seed: int = 0
     yaw_range_deg: float = 30.0    #: initial object yaws spread over +/- this
@@ -42,36 +45,10 @@ class DataConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
 
-def _build(cls, d: dict, where: str):
-    if not isinstance(d, dict):
-        raise ValueError(f"{where}: expected a mapping, got {type(d).__name__}")
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(d) - set(known))
-    if unknown:
-        raise ValueError(f"{where}: unknown keys {unknown}; known: {sorted(known)}")
-    kw = {}
-    for k, v in d.items():
-        default = getattr(cls(), k)
-        if hasattr(default, "__dataclass_fields__"):
-            kw[k] = _build(type(default), v, f"{where}.{k}")
-        elif isinstance(default, bool) and not isinstance(v, bool):
-            raise ValueError(f"{where}.{k}: expected a bool, got {v!r}")
-        elif isinstance(default, (int, float)) and not isinstance(default, bool):
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or (isinstance(default, int) and not isinstance(v, int)):
-                raise ValueError(f"{where}.{k}: expected {type(default).__name__}, got {v!r}")
-            kw[k] = type(default)(v)
-        else:
-            kw[k] = v
-        kw.setdefault(k, v)
-    return cls(**kw)
-
-
 def load_config(path: str | Path | None = None) -> DataConfig:
-    """The defaults, overridden by a YAML file's ``demos:`` and ``augment:`` sections."""
+    """The defaults, overridden by a YAML file's ``demos:`` and ``augment:`` sections (a path, or a profile name
+    of configs/data/; ``base:`` inheritance as in dsr.config_loader)."""
     if path is None:
         return DataConfig()
-    import yaml
-
-    with open(path) as f:
-        d = yaml.safe_load(f) or {}
-    return _build(DataConfig, d, str(path))
+    d, p = read_yaml_profile("data", path, not_found=FileNotFoundError)
+    return build_dataclass(DataConfig, d, str(p))

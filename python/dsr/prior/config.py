@@ -1,11 +1,12 @@
-"""Typed configuration of the motion priors. YAML files (configs/prior/<profile>.yaml) may set any field; unknown
-keys are rejected with the dotted key named in the error. The resolved config is saved next to every run and inside
-every checkpoint."""
+"""Typed configuration of the motion priors. YAML files (configs/prior/<profile>.yaml, with ``base:`` inheritance:
+dsr.config_loader) may set any field; unknown keys are rejected with the dotted key named in the error. The resolved
+config is saved next to every run and inside every checkpoint."""
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from dsr.config_loader import build_dataclass, read_yaml_profile
 from dsr.paths import config_dir
 
 __all__ = ["ModelConfig", "AEConfig", "TCVAEConfig", "TrainConfig", "SampleConfig", "PriorConfig", "load_config",
@@ -131,57 +132,14 @@ class PriorConfig:
         return self
 
 
-def _build(cls, d, where: str, prefix: str = ""):
-    if not isinstance(d, dict):
-        raise ValueError(f"{where}: {prefix or 'config'}: expected a mapping, got {type(d).__name__}")
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(d) - set(known))
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {', '.join(repr(prefix + k) for k in unknown)}; "
-                         f"known in {prefix.rstrip('.') or 'the top level'}: {sorted(known)}")
-    default_obj = cls()
-    kw = {}
-    for k, v in d.items():
-        default = getattr(default_obj, k)
-        key = f"{where}: {prefix}{k}"
-        if hasattr(default, "__dataclass_fields__"):
-            kw[k] = _build(type(default), v, where, f"{prefix}{k}.")
-            continue
-        ftype = str(known[k].type)
-        if v is None:
-            if "None" not in ftype:
-                raise ValueError(f"{key}: may not be null")
-        elif isinstance(default, bool) or ftype == "bool":
-            if not isinstance(v, bool):
-                raise ValueError(f"{key}: expected a bool, got {v!r}")
-        elif ftype.startswith("int"):
-            if not isinstance(v, int) or isinstance(v, bool):
-                raise ValueError(f"{key}: expected an int, got {v!r}")
-        elif ftype.startswith("float"):
-            if not isinstance(v, (int, float)) or isinstance(v, bool):
-                raise ValueError(f"{key}: expected a number, got {v!r}")
-            v = float(v)
-        elif ftype.startswith("str") and not isinstance(v, str):
-            raise ValueError(f"{key}: expected a string, got {v!r}")
-        kw[k] = v
-    return cls(**kw)
-
-
 def config_from_dict(d: dict, where: str = "config") -> PriorConfig:
-    return _build(PriorConfig, d, where).validate()
+    """A validated PriorConfig from a mapping of its sections (``model:``, ``train:``, ...; every key optional)."""
+    return build_dataclass(PriorConfig, d, where).validate()
 
 
 def load_config(profile_or_path: str | Path = "cpu") -> PriorConfig:
     """A profile name ("cpu", "paper": configs/prior/<name>.yaml) or a YAML path -> validated PriorConfig."""
-    import yaml
-
-    p = Path(profile_or_path)
-    if not p.suffix:
-        p = CONFIG_DIR / f"{profile_or_path}.yaml"
-    if not p.is_file():
-        raise FileNotFoundError(f"prior config {p} not found (profiles: {sorted(q.stem for q in CONFIG_DIR.glob('*.yaml'))})")
-    with open(p) as f:
-        d = yaml.safe_load(f) or {}
+    d, p = read_yaml_profile("prior", profile_or_path, not_found=FileNotFoundError)
     return config_from_dict(d, str(p))
 
 

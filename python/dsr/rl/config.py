@@ -1,6 +1,7 @@
 """Typed config of a teacher PPO run (``configs/rl/<profile>.yaml``), validated on load.
 
-Every key is optional; unknown keys, wrong types and out-of-range values raise ``RlConfigError`` naming the key.
+Every key is optional (a profile may inherit another's with ``base:``, dsr.config_loader); unknown keys, wrong
+types and out-of-range values raise ``RlConfigError`` naming the key.
 The environment is the action representation's sim config (``configs/sim/<action>.yaml``, or ``default.yaml``
 for ``task_residual``) with ``sim`` overrides on top; ``num_envs``, ``seed``, ``task`` and the physics threads
 come from this config, and the episode lasts the task's ``episode_s``.
@@ -12,7 +13,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dsr.sim.config import ACTION_REPRESENTATIONS, SimConfig, _build, load_sim_config
+from dsr.config_loader import build_dataclass, deep_merge, merge_overrides, plain, read_yaml_profile
+from dsr.sim.config import ACTION_REPRESENTATIONS, SimConfig, load_sim_config
 
 __all__ = ["RlConfig", "NetworkConfig", "PPOConfig", "ReferenceConfig", "RlConfigError", "load_rl_config",
            "rl_config_from_dict", "rl_config_to_dict", "save_rl_config", "make_sim_config", "REFERENCE_SOURCES"]
@@ -131,7 +133,7 @@ class RlConfig:
     init_checkpoint: str = ""
     #: with init_checkpoint (ignored without): the action std the fine-tune starts from (0: the checkpoint's
     #: own). The shipped bowl teacher ends at std ~1.1; 0.5-0.65 is what learned on held-out references
-    #: (docs/rl.md)
+    #: (docs/experiments.md, "Teachers: the two-stage recipe on held-out bowl references")
     init_action_std: float = 0.0
     #: with init_checkpoint or network.zero_init_actor_output (ignored otherwise: a random actor has no
     #: behaviour to keep): the first iterations update only the critic (the actor, its std included, is frozen,
@@ -149,7 +151,7 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
     from dsr.tasks.config import TASK_NAMES
 
     def bad(key, expected, got):
-        raise RlConfigError(f"{where}.{key}: expected {expected}, got {got!r}")
+        raise RlConfigError(f"{where}: {key}: expected {expected}, got {got!r}")
 
     if cfg.task not in TASK_NAMES:
         bad("task", f"one of {list(TASK_NAMES)}", cfg.task)
@@ -225,76 +227,29 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
     try:
         make_sim_config(cfg, where)  # the sim overrides are validated by the sim config
     except ValueError as e:
-        raise RlConfigError(f"{where}.sim: {e}") from None
+        raise RlConfigError(f"{where}: {e}") from None  # the sim config names the key as sim.<key>
     return cfg
 
 
 def rl_config_from_dict(d: dict, where: str = "rl") -> RlConfig:
-    try:
-        cfg = _build(RlConfig, d or {}, where)  # the sim config's builder: unknown keys rejected, types coerced
-    except ValueError as e:
-        raise RlConfigError(str(e)) from None
-    return _check(cfg, where)
-
-
-def read_profile(section: str, profile_or_path, overrides: dict, error: type) -> tuple[dict, Path]:
-    """The mapping of a shipped profile ``configs/<section>/<name>.yaml`` or a YAML path, with top-level
-    ``overrides`` applied (None values ignored, nested sections merged); bad names and files raise ``error``."""
-    import yaml
-
-    from dsr.paths import config_dir
-
-    p = Path(profile_or_path)
-    if not p.suffix:
-        p = config_dir(section, f"{profile_or_path}.yaml")
-        if not p.is_file():
-            known = sorted(f.stem for f in config_dir(section).glob("*.yaml"))
-            raise error(f"profile: unknown {profile_or_path!r}; known profiles: {known} (or a YAML path)")
-    if not p.is_file():
-        raise error(f"config: no such file {p}")
-    with open(p) as f:
-        d = yaml.safe_load(f) or {}
-    if not isinstance(d, dict):
-        raise error(f"{p}: expected a mapping at the top level, got {type(d).__name__}")
-    for k, v in overrides.items():
-        if v is None:
-            continue
-        if isinstance(v, dict) and isinstance(d.get(k), dict):
-            d[k] = {**d[k], **v}
-        else:
-            d[k] = v
-    return d, p
-
-
-def plain(x):
-    """A dataclass-derived value as plain YAML types (tuples as lists)."""
-    if isinstance(x, dict):
-        return {k: plain(v) for k, v in x.items()}
-    if isinstance(x, (tuple, list)):
-        return [plain(v) for v in x]
-    return x
+    """A validated RlConfig from a mapping of its keys (every key optional); ``where`` names the source."""
+    return _check(build_dataclass(RlConfig, d or {}, where, error=RlConfigError), where)
 
 
 def load_rl_config(profile_or_path: str | Path = "cpu", **overrides) -> RlConfig:
-    """A shipped profile (``cpu``, ``paper``, ``tiny``) or a YAML path, then top-level ``overrides`` (None values
-    are ignored, nested sections merge: ``references={"source": "data"}``)."""
-    d, p = read_profile("rl", profile_or_path, overrides, RlConfigError)
-    return rl_config_from_dict(d, f"{p}: rl")
+    """A shipped profile (``cpu``, ``paper``, ``tiny``, ...) or a YAML path, then top-level ``overrides`` (None
+    values are ignored, nested sections merge: ``references={"source": "data"}``)."""
+    d, p = read_yaml_profile("rl", profile_or_path, RlConfigError)
+    return rl_config_from_dict(merge_overrides(d, overrides), str(p))
 
 
 def make_sim_config(cfg: RlConfig, where: str = "rl") -> SimConfig:
     """The environment's SimConfig: the action representation's sim file, the ``sim`` overrides, then the run's
     task, N, seed, physics threads and episode length (the task's ``episode_s`` at the policy rate)."""
-    from dsr.paths import config_dir
     from dsr.tasks import load_task_config
 
-    name = "default" if cfg.action == "task_residual" else cfg.action
-    base = config_dir("sim", f"{name}.yaml")
-    import yaml
-
-    with open(base) as f:
-        d = yaml.safe_load(f) or {}
-    d = _merge(d, cfg.sim or {})
+    d, _ = read_yaml_profile("sim", "default" if cfg.action == "task_residual" else cfg.action)
+    d = deep_merge(d, cfg.sim or {})
     phys = dict(d.get("physics", {}))
     phys.setdefault("nthread", cfg.threads)
     d["physics"] = phys
@@ -303,13 +258,6 @@ def make_sim_config(cfg: RlConfig, where: str = "rl") -> SimConfig:
         task = load_task_config(cfg.task)
         sim.max_episode_steps = int(round(task.episode_s / sim.physics.policy_dt))
     return sim
-
-
-def _merge(a: dict, b: dict) -> dict:
-    out = dict(a)
-    for k, v in b.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
 
 
 def rl_config_to_dict(cfg: RlConfig) -> dict:

@@ -248,11 +248,9 @@ def _eval_sim_overrides(base: dict, sim: dict | None) -> dict:
     """The sim section of an evaluation: the run's, with ``sim`` merged in per section, and the tracking-failure
     termination (``physics.object_deviation_limit``, a training device) always off, so that every method is
     scored on whole episodes: SR at the episode's end, OTE/OOE over all of its steps."""
-    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in (base or {}).items()}
-    for k, v in (sim or {}).items():
-        out[k] = {**out.get(k, {}), **v} if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    out["physics"] = {**out.get("physics", {}), "object_deviation_limit": 0.0}
-    return out
+    from dsr.config_loader import deep_merge
+
+    return deep_merge(deep_merge(base or {}, sim or {}), {"physics": {"object_deviation_limit": 0.0}})
 
 
 def _default_label(action: str, stage: str, ablation: str) -> str:

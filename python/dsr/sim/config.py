@@ -10,7 +10,8 @@ import dataclasses
 import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+
+from dsr.config_loader import build_kwargs, deep_merge, field_default, plain, read_yaml_profile, split_where
 
 __all__ = [
     "ACTION_REPRESENTATIONS", "KNOWN_TASKS", "Range", "PhysicsConfig", "ActionConfig", "ObservationConfig",
@@ -215,100 +216,35 @@ def validate(cfg: SimConfig, where: str = "sim") -> None:
             _fail(f"{w}.{name}", f"range [{lo}, {hi}] outside the allowed [{lo_b}, {hi_b}]")
 
 
-def _coerce(where: str, default: Any, v: Any) -> Any:
-    if isinstance(default, bool):
-        if not isinstance(v, bool):
-            _fail(where, f"expected a bool, got {v!r}")
-        return v
-    if isinstance(default, int):
-        if not isinstance(v, int) or isinstance(v, bool):
-            _fail(where, f"expected an integer, got {v!r}")
-        return v
-    if isinstance(default, float):
-        if not isinstance(v, (int, float)) or isinstance(v, bool):
-            _fail(where, f"expected a number, got {v!r}")
-        return float(v)
-    if isinstance(default, str):
-        if not isinstance(v, str):
-            _fail(where, f"expected a string, got {v!r}")
-        return v
-    if isinstance(default, dict):
-        if not isinstance(v, dict):
-            _fail(where, f"expected a mapping, got {v!r}")
-        return dict(v)
-    if isinstance(default, list):  # lists of names (e.g. checkpoint paths)
-        if not isinstance(v, (list, tuple)) or not all(isinstance(x, str) for x in v):
-            _fail(where, f"expected a list of strings, got {v!r}")
-        return list(v)
-    if isinstance(default, tuple) and default and all(isinstance(x, int) for x in default):
-        # integer lists (layer widths) may have any non-zero length
-        if not isinstance(v, (list, tuple)) or len(v) == 0 or \
-                not all(isinstance(x, int) and not isinstance(x, bool) for x in v):
-            _fail(where, f"expected a non-empty list of integers, got {v!r}")
-        return tuple(int(x) for x in v)
-    if isinstance(default, tuple):
-        if not isinstance(v, (list, tuple)) or len(v) != len(default) or \
-                not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-            _fail(where, f"expected a list of {len(default)} numbers, got {v!r}")
-        return tuple(float(x) for x in v)
-    return v
-
-
-def _build(cls, d: Any, where: str):
-    if not isinstance(d, dict):
-        _fail(where, f"expected a mapping, got {type(d).__name__}")
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(d) - known)
-    if unknown:
-        _fail(f"{where}.{unknown[0]}", f"unknown key; known keys of {where}: {sorted(known)}")
-    defaults = {f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory()) for f in fields(cls)}
-    kw = {}
-    for k, v in d.items():
-        if dataclasses.is_dataclass(defaults[k]) and not isinstance(defaults[k], type):
-            kw[k] = _build(type(defaults[k]), v, f"{where}.{k}")
-        else:
-            kw[k] = _coerce(f"{where}.{k}", defaults[k], v)
-    if cls is SimConfig:
-        cfg = SimConfig.__new__(SimConfig)
-        for k, v in defaults.items():
-            setattr(cfg, k, kw.get(k, v))
-        validate(cfg, where)
-        return cfg
-    return cls(**kw)
-
-
 def sim_config_from_dict(d: dict, where: str = "sim") -> SimConfig:
-    """A SimConfig from a mapping (the YAML file's ``sim:`` section or the whole file)."""
-    return _build(SimConfig, d, where)
+    """A SimConfig from a mapping (the YAML file's ``sim:`` section or the whole file). ``where`` is
+    ``[<file>: ]<root>``, as in ``validate``'s messages: keys are named ``<root>.<dotted key>``."""
+    kw = build_kwargs(SimConfig, d, *split_where(where))
+    # built without __init__, whose __post_init__ would validate under the name "sim" instead of the file's
+    cfg = SimConfig.__new__(SimConfig)
+    for f in fields(SimConfig):
+        setattr(cfg, f.name, kw[f.name] if f.name in kw else field_default(f))
+    validate(cfg, where)
+    return cfg
 
 
 def load_sim_config(path: str | Path | None = None, **overrides) -> SimConfig:
-    """Defaults, overridden by the YAML file at ``path`` (top-level keys of SimConfig, optionally under ``sim:``),
-    then by keyword ``overrides`` of top-level keys (e.g. ``num_envs=8``)."""
+    """Defaults, overridden by the YAML file at ``path`` (top-level keys of SimConfig, optionally under ``sim:``;
+    ``base:`` inheritance as in dsr.config_loader), then by keyword ``overrides`` of top-level keys (e.g.
+    ``num_envs=8``; nested sections merge key by key: ``physics={"nthread": 2}``)."""
     d: dict = {}
     where = "sim"
     if path is not None:
-        import yaml
-
-        with open(path) as f:
-            d = yaml.safe_load(f) or {}
-        if isinstance(d, dict) and set(d) == {"sim"}:
+        d, p = read_yaml_profile("sim", path, not_found=FileNotFoundError)
+        if set(d) == {"sim"}:
             d = d["sim"]
-        where = f"{path}: sim"
-    d = {**d, **overrides}
-    return sim_config_from_dict(d, where)
+        where = f"{p}: sim"
+    return sim_config_from_dict(deep_merge(d, overrides), where)
 
 
 def sim_config_to_dict(cfg: SimConfig) -> dict:
     """Plain nested dict (tuples as lists), round-trips through ``sim_config_from_dict``."""
-    def conv(x):
-        if isinstance(x, dict):
-            return {k: conv(v) for k, v in x.items()}
-        if isinstance(x, tuple):
-            return [conv(v) for v in x]
-        return x
-
-    return conv(dataclasses.asdict(cfg))
+    return plain(dataclasses.asdict(cfg))
 
 
 def save_sim_config(cfg: SimConfig, path: str | Path) -> Path:

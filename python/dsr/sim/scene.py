@@ -80,18 +80,9 @@ class ContactSettings:
 def contact_settings_from_dict(d: dict | None, where: str = "contact") -> ContactSettings:
     """ContactSettings from a config mapping (e.g. a YAML ``contact:`` section); unknown keys and bad values raise
     ValueError naming ``<where>.<key>``."""
-    import dataclasses
+    from dsr.config_loader import build_kwargs, split_where
 
-    d = {} if d is None else d
-    if not isinstance(d, dict):
-        raise ValueError(f"{where}: expected a mapping, got {type(d).__name__}")
-    known = {f.name for f in dataclasses.fields(ContactSettings)}
-    bad = sorted(set(d) - known)
-    if bad:
-        raise ValueError(f"{where}.{bad[0]}: unknown key; known: {sorted(known)}")
-    kw = dict(d)
-    if "friction" in kw:
-        kw["friction"] = tuple(float(x) for x in kw["friction"])
+    kw = build_kwargs(ContactSettings, {} if d is None else d, *split_where(where))  # unknown keys, types
     try:
         return ContactSettings(**kw)
     except ValueError as e:

@@ -1,9 +1,10 @@
 """Typed config of a student distillation run (``configs/student/<profile>.yaml``), validated on load.
 
-Every key is optional; unknown keys, wrong types and out-of-range values raise ``StudentConfigError`` naming the
-key. The environment (task, action representation, references, sim settings) is the teacher's: it comes from the
-teacher checkpoint's ``dsr_config``, with this config's ``num_envs``, ``seed``, ``threads`` and ``sim`` overrides on
-top, so that the student sees the distribution the teacher was trained on.
+Every key is optional (a profile may inherit another's with ``base:``, dsr.config_loader); unknown keys, wrong
+types and out-of-range values raise ``StudentConfigError`` naming the key. The environment (task, action
+representation, references, sim settings) is the teacher's: it comes from the teacher checkpoint's ``dsr_config``,
+with this config's ``num_envs``, ``seed``, ``threads`` and ``sim`` overrides on top, so that the student sees the
+distribution the teacher was trained on.
 """
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dsr.sim.config import _build
+from dsr.config_loader import build_dataclass, merge_overrides, plain, read_yaml_profile
 
 __all__ = ["StudentConfig", "AdaptationConfig", "DistillConfig", "StudentConfigError", "load_student_config",
            "student_config_from_dict", "student_config_to_dict", "save_student_config", "B_INPUTS"]
@@ -76,7 +77,7 @@ class StudentConfig:
 
 def _check(cfg: StudentConfig, where: str) -> StudentConfig:
     def bad(key, expected, got):
-        raise StudentConfigError(f"{where}.{key}: expected {expected}, got {got!r}")
+        raise StudentConfigError(f"{where}: {key}: expected {expected}, got {got!r}")
 
     for key in ("num_envs", "iterations", "num_steps_per_env", "save_interval", "threads", "torch_threads"):
         if getattr(cfg, key) < 1:
@@ -114,25 +115,18 @@ def _check(cfg: StudentConfig, where: str) -> StudentConfig:
 
 
 def student_config_from_dict(d: dict, where: str = "student") -> StudentConfig:
-    try:
-        cfg = _build(StudentConfig, d or {}, where)  # unknown keys rejected, types coerced
-    except ValueError as e:
-        raise StudentConfigError(str(e)) from None
-    return _check(cfg, where)
+    """A validated StudentConfig from a mapping of its keys (every key optional); ``where`` names the source."""
+    return _check(build_dataclass(StudentConfig, d or {}, where, error=StudentConfigError), where)
 
 
 def load_student_config(profile_or_path: str | Path = "cpu", **overrides) -> StudentConfig:
     """A shipped profile (``cpu``, ``paper``, ``tiny``) or a YAML path, then top-level ``overrides`` (None values
     are ignored, nested sections merge: ``distill={"beta_start": 0.0}``)."""
-    from dsr.rl.config import read_profile
-
-    d, p = read_profile("student", profile_or_path, overrides, StudentConfigError)
-    return student_config_from_dict(d, f"{p}: student")
+    d, p = read_yaml_profile("student", profile_or_path, StudentConfigError)
+    return student_config_from_dict(merge_overrides(d, overrides), str(p))
 
 
 def student_config_to_dict(cfg: StudentConfig) -> dict:
-    from dsr.rl.config import plain
-
     return plain(dataclasses.asdict(cfg))
 
 

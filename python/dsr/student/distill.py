@@ -107,7 +107,8 @@ def load_student(checkpoint, device: str = "cpu"):
 def env_config(teacher_cfg, cfg: StudentConfig, teacher_dir: Path | None = None):
     """The environment's RlConfig: the teacher's, with the student run's num_envs, seed, threads, device and sim
     overrides; a bank the teacher generated into its run folder is referenced by absolute path."""
-    from dsr.rl.config import _merge, rl_config_from_dict, rl_config_to_dict
+    from dsr.config_loader import deep_merge
+    from dsr.rl.config import rl_config_from_dict, rl_config_to_dict
 
     d = rl_config_to_dict(teacher_cfg)
     d.update(num_envs=cfg.num_envs, seed=cfg.seed, threads=cfg.threads, torch_threads=cfg.torch_threads,
@@ -118,7 +119,7 @@ def env_config(teacher_cfg, cfg: StudentConfig, teacher_dir: Path | None = None)
         if bank.is_file():
             r["bank"] = str(bank.resolve())
     if cfg.sim:
-        d["sim"] = _merge(d.get("sim") or {}, cfg.sim)
+        d["sim"] = deep_merge(d.get("sim") or {}, cfg.sim)
     return rl_config_from_dict(d, "student: environment")
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dsr.config_loader import build_kwargs, read_yaml_profile
 from dsr.data.demos import TASKS
 from dsr.paths import config_dir
 
@@ -91,42 +92,47 @@ class TaskConfig:
         return dataclasses.asdict(self)
 
 
-_SECTIONS = {"object": ObjectConfig, "init": InitRegion, "target": TargetConfig, "success": SuccessConfig,
-             "partition": PartitionConfig}
-_PAIRS = {("init", "x"), ("init", "y"), ("init", "yaw_deg")}
-_TRIPLES = {("target", "region_center"), ("target", "region_half"), ("partition", "center"), ("partition", "half")}
+@dataclass(frozen=True)
+class _TaskFile:
+    """The keys of a task's YAML file: TaskConfig's sections and episode length (its name, text, object and
+    symmetry axis come from dsr.data.demos.TASKS), and the file's own task name, checked against the task."""
+
+    task: str | None = None
+    episode_s: float = TaskConfig.__dataclass_fields__["episode_s"].default
+    object: ObjectConfig = field(default_factory=ObjectConfig)
+    init: InitRegion = field(default_factory=InitRegion)
+    target: TargetConfig = field(default_factory=TargetConfig)
+    success: SuccessConfig = field(default_factory=SuccessConfig)
+    partition: PartitionConfig = field(default_factory=PartitionConfig)
+
+
+_SECTIONS = ("object", "init", "target", "success", "partition")
 _POSITIVE = {("object", "mass"), ("object", "friction"), ("object", "scale"), ("success", "pos_tol"),
              ("success", "angle_tol_deg"), ("success", "upright_tol_deg"), ("success", "max_speed")}
 _NONNEG = {("success", "lift_height"), ("success", "pour_tilt_deg"), ("success", "strike_speed")}
 
 
-def _value(sec: str, key: str, v, default, where: str):
+def _check_value(sec: str, key: str, v, where: str) -> None:
+    """Ranges of one (type-checked) section value; raises TaskConfigError naming ``sec.key``."""
     w = f"{where}: {sec}.{key}"
-    if isinstance(default, bool):
-        if not isinstance(v, bool):
-            raise TaskConfigError(f"{w}: expected a bool, got {v!r}")
-        return v
-    if isinstance(default, tuple):
-        n = 2 if (sec, key) in _PAIRS else 3
-        if not isinstance(v, (list, tuple)) or len(v) != n or not all(
-                isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v):
-            raise TaskConfigError(f"{w}: expected a list of {n} finite numbers, got {v!r}")
-        v = tuple(float(x) for x in v)
-        if n == 2 and not v[0] <= v[1]:
+    if isinstance(v, bool):
+        return
+    if isinstance(v, tuple):
+        if not all(np.isfinite(x) for x in v):
+            raise TaskConfigError(f"{w}: expected a list of {len(v)} finite numbers, got {list(v)}")
+        if len(v) == 2 and not v[0] <= v[1]:
             raise TaskConfigError(f"{w}: expected [low, high] with low <= high, got {list(v)}")
         if key in ("region_half", "half") and min(v) < 0:
             raise TaskConfigError(f"{w}: half extents must be >= 0, got {list(v)}")
-        return v
-    if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v):
+        return
+    if not np.isfinite(v):
         raise TaskConfigError(f"{w}: expected a finite number, got {v!r}")
-    v = float(v)
     if (sec, key) in _POSITIVE and v <= 0:
         raise TaskConfigError(f"{w}: must be > 0, got {v}")
     if (sec, key) in _NONNEG and v < 0:
         raise TaskConfigError(f"{w}: must be >= 0, got {v}")
     if (sec, key) == ("success", "upright_tol_deg") and v > 180:
         raise TaskConfigError(f"{w}: must be <= 180, got {v}")
-    return v
 
 
 def task_config_from_dict(name: str, d: dict, where: str = "<dict>") -> TaskConfig:
@@ -134,46 +140,26 @@ def task_config_from_dict(name: str, d: dict, where: str = "<dict>") -> TaskConf
     if name not in TASKS:
         raise TaskConfigError(f"task: unknown task {name!r}; known: {list(TASK_NAMES)}")
     spec = TASKS[name]
-    if not isinstance(d, dict):
-        raise TaskConfigError(f"{where}: expected a mapping, got {type(d).__name__}")
-    d = dict(d)
-    if "task" in d:
-        if d.pop("task") != name:
-            raise TaskConfigError(f"{where}: task: the file is for another task than {name!r}")
-    kw = {}
-    if "episode_s" in d:
-        v = d.pop("episode_s")
-        if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
-            raise TaskConfigError(f"{where}: episode_s: expected a number > 0, got {v!r}")
-        kw["episode_s"] = float(v)
-    unknown = sorted(set(d) - set(_SECTIONS))
-    if unknown:
-        raise TaskConfigError(f"{where}: unknown key {unknown[0]!r}; known: {sorted(_SECTIONS) + ['episode_s', 'task']}")
-    for sec, cls in _SECTIONS.items():
-        body = d.get(sec, {}) or {}
-        if not isinstance(body, dict):
-            raise TaskConfigError(f"{where}: {sec}: expected a mapping, got {type(body).__name__}")
-        known = {f.name for f in dataclasses.fields(cls)}
-        bad = sorted(set(body) - known)
-        if bad:
-            raise TaskConfigError(f"{where}: unknown key '{sec}.{bad[0]}'; known in {sec}: {sorted(known)}")
-        default = cls()
-        kw[sec] = cls(**{k: _value(sec, k, v, getattr(default, k), where) for k, v in body.items()})
+    if isinstance(d, dict):  # a section with nothing under it (``partition:``) is an empty one
+        d = {k: {} if v is None and k in _SECTIONS else v for k, v in d.items()}
+    kw = build_kwargs(_TaskFile, d, where, error=TaskConfigError)
+    if kw.pop("task", None) not in (None, name):
+        raise TaskConfigError(f"{where}: task: the file is for another task than {name!r}")
+    if not kw.get("episode_s", 1.0) > 0:
+        raise TaskConfigError(f"{where}: episode_s: expected a number > 0, got {kw['episode_s']!r}")
+    for sec, body in kw.items():
+        if dataclasses.is_dataclass(body):
+            for f in dataclasses.fields(body):
+                _check_value(sec, f.name, getattr(body, f.name), where)
     return TaskConfig(name=name, text=spec.text, object_name=spec.object_name,
                       symmetry_axis=None if spec.symmetry_axis is None else tuple(float(x) for x in spec.symmetry_axis),
                       **kw)
 
 
 def load_task_config(task: str, path: str | Path | None = None) -> TaskConfig:
-    """The config of ``task`` from ``path`` (default: configs/tasks/<task>.yaml of this checkout)."""
-    import yaml
-
+    """The config of ``task`` from ``path`` (default: configs/tasks/<task>.yaml of this checkout; ``base:``
+    inheritance as in dsr.config_loader)."""
     if task not in TASKS:
         raise TaskConfigError(f"task: unknown task {task!r}; known: {list(TASK_NAMES)}")
-    p = Path(path) if path is not None else CONFIG_DIR / f"{task}.yaml"
-    try:
-        with open(p) as f:
-            d = yaml.safe_load(f) or {}
-    except FileNotFoundError:
-        raise TaskConfigError(f"{p}: task config file not found") from None
+    d, p = read_yaml_profile("tasks", task if path is None else Path(path), TaskConfigError)
     return task_config_from_dict(task, d, str(p))
