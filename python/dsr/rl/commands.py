@@ -393,3 +393,7 @@ def register(sub) -> None:
     b.add_argument("--device", default="cpu")
     b.add_argument("--out", required=True)
     b.set_defaults(func=_bank)
+
+    from dsr.rl.joint_limits import register as register_joint_limits
+
+    register_joint_limits(rs)
