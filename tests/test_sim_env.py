@@ -271,6 +271,22 @@ def test_restitution_maps_onto_the_contact_damping_by_default():
     env.close()
 
 
+def drop_rebound(model, object_qpos_adr, height: float = 0.15) -> float:
+    """Rebound coefficient of the object dropped ``height`` onto the table from the scene's keyframe pose: its
+    upward over its downward speed at the first bounce (1 s at the scene's 120 Hz)."""
+    data = mujoco.MjData(model)
+    z_adr = int(np.asarray(object_qpos_adr)[2])
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    data.qpos[z_adr] += height
+    z = []
+    for _ in range(120):
+        mujoco.mj_step(model, data)
+        z.append(data.qpos[z_adr])
+    vz = np.diff(z) / model.opt.timestep
+    i = int(np.argmin(vz[:60]))
+    return float(-vz[i:i + 30].max() / vz[i])
+
+
 def test_restitution_solref_gives_the_rebound_it_names():
     """Drop the bowl on the table with both contact sides at restitution e: the measured rebound coefficient
     (upward over downward speed at the bounce) grows with e and stays near it (MuJoCo's discrete soft contact adds
@@ -279,21 +295,11 @@ def test_restitution_solref_gives_the_rebound_it_names():
     from dsr.sim.scene import build_scene
 
     model, index = build_scene("bowl")  # a private model: the test writes its solref
-    data = mujoco.MjData(model)
     geoms = np.concatenate([np.asarray(index.object_geom_ids), np.atleast_1d(index.table_geom_id)])
-    z_adr = int(np.asarray(index.object_qpos_adr)[2])
     measured = []
     for e in (0.0, 0.2, 0.4):
         model.geom_solref[geoms] = restitution_solref(e)
-        mujoco.mj_resetDataKeyframe(model, data, 0)
-        data.qpos[z_adr] += 0.15
-        z = []
-        for _ in range(120):
-            mujoco.mj_step(model, data)
-            z.append(data.qpos[z_adr])
-        vz = np.diff(z) / model.opt.timestep
-        i = int(np.argmin(vz[:60]))
-        measured.append(-vz[i:i + 30].max() / vz[i])
+        measured.append(drop_rebound(model, index.object_qpos_adr))
     assert measured[0] < measured[1] < measured[2]
     np.testing.assert_allclose(measured, [0.0, 0.2, 0.4], atol=0.12)
 
