@@ -60,8 +60,10 @@ if(DSR_BUILD_PYTHON)
   pybind11_add_module(_core ${DSR_BINDING_SOURCES})
   target_link_libraries(_core PRIVATE dsr_core)
   install(TARGETS _core LIBRARY DESTINATION dsr)
-  # The YAML configs ship inside the package (dsr.paths.config_dir finds them there or in a checkout).
-  install(DIRECTORY "${PROJECT_SOURCE_DIR}/configs/" DESTINATION dsr/configs FILES_MATCHING PATTERN "*.yaml")
+  # The YAML configs ship inside the package (dsr.paths.config_dir finds them there or in a checkout), with the
+  # meshes a task's YAML names (configs/tasks/meshes/: the example mug's).
+  install(DIRECTORY "${PROJECT_SOURCE_DIR}/configs/" DESTINATION dsr/configs
+          FILES_MATCHING PATTERN "*.yaml" PATTERN "*.obj" PATTERN "*.stl")
   # The shipped checkpoints and their manifest (dsr.assets), installed explicitly so that they ship even where a
   # .gitignore pattern (e.g. *.pt for run folders) would drop them from the wheel's copy of python/dsr.
   install(DIRECTORY "${PROJECT_SOURCE_DIR}/python/dsr/assets/" DESTINATION dsr/assets

@@ -1,14 +1,16 @@
 """Random search of the arm base placement maximizing wrist reachability over the five tasks (docs/sim_model.md).
 
     PYTHONPATH=python python scripts/base_placement_search.py [num_samples] [seed]
+
+(reachability.py is imported from this folder, which Python puts first on the path when it runs this script.)
 """
 import sys
 import time
 
 import numpy as np
+from reachability import base_pose, summarize, task_trajectories, wrist_reachability
 
 from dsr.data.demos import TASK_NAMES
-from dsr.sim.reachability import base_pose, summarize, task_trajectories, wrist_reachability
 
 n_samples = int(sys.argv[1]) if len(sys.argv) > 1 else 60
 rng = np.random.default_rng(int(sys.argv[2]) if len(sys.argv) > 2 else 0)

@@ -46,7 +46,7 @@ def menagerie_model(relative: str):
 @pytest.fixture
 def fake_text_cache(tmp_path, monkeypatch):
     """A text encoder whose disk cache already holds unit vectors for the task texts (no model load in CI)."""
-    from dsr.data.demos import TASKS
+    from dsr.tasks import TASKS
     from dsr.prior import text
 
     enc = text.TextEncoder(cache_dir=tmp_path / "textcache")

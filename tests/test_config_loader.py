@@ -70,6 +70,20 @@ def test_an_unknown_base_lists_the_known_profiles(tmp_path):
         read_yaml_profile("rl", wrong)
 
 
+def test_path_keys_are_relative_to_their_own_file_and_own_keys_are_not_inherited(tmp_path, monkeypatch):
+    _write(tmp_path / "a" / "base.yaml", "name: base\nobj: {mesh: m/x.obj, mass: 1}\nparts: {files: [p.obj, q.stl]}\n")
+    child = _write(tmp_path / "b" / "child.yaml", "base: ../a/base.yaml\nobj: {mass: 2}\nown: o.obj\n")
+    monkeypatch.chdir(tmp_path)
+    d, _ = read_yaml_profile("tasks", child, path_keys=("obj.mesh", "parts.files", "own"), own_keys=("name",))
+    a = (tmp_path / "a").resolve()
+    assert d == {"obj": {"mesh": str(a / "m" / "x.obj"), "mass": 2}, "own": str((tmp_path / "b" / "o.obj").resolve()),
+                 "parts": {"files": [str(a / "p.obj"), str(a / "q.stl")]}}  # the base's name is not the child's
+    # without path_keys the values are as written; a value of another type is left for the dataclass builder
+    assert read_yaml_profile("tasks", child)[0]["obj"]["mesh"] == "m/x.obj"
+    odd = _write(tmp_path / "odd.yaml", "obj: {mesh: 3}\n")
+    assert read_yaml_profile("tasks", odd, path_keys=("obj.mesh",))[0] == {"obj": {"mesh": 3}}
+
+
 def test_unknown_profiles_and_files_raise_the_callers_error(tmp_path):
     with pytest.raises(RlConfigError, match=r"^rl config 'gpu9000' not found: not a shipped profile; "
                                             r"known profiles: \[.*'cpu_nodr'.*'tiny'"):

@@ -80,18 +80,74 @@ def test_reproduce_training_plan_parses():
 
     plan = training_plan(ReproduceConfig(profile="tiny", runs="R"), ["hammer"])
     parser = build_parser()
-    for argv, _ in plan:
-        parser.parse_args(argv)
+    for step, _ in plan:
+        parser.parse_args(step.argv)
     names = [str(p) for _, p in plan]
     for n in ("R/rl/hammer_task_residual_ditfull", "R/rl/hammer_task_residual_no_contact", "R/rl/hammer_joint_absolute"):
         assert n in names
+
+
+def _stage_call_recorder(monkeypatch, targets) -> list:
+    """Replaces each stage function ``module:name`` by one recording (target, its bound arguments without log)."""
+    import importlib
+    import inspect
+
+    calls = []
+    for target in targets:
+        module, _, name = target.partition(":")
+        mod = importlib.import_module(module)
+        sig = inspect.signature(getattr(mod, name))
+
+        def record(*args, _target=target, _sig=sig, **kwargs):
+            bound = _sig.bind(*args, **kwargs)
+            bound.apply_defaults()
+            calls.append((_target, {k: v for k, v in bound.arguments.items() if k != "log"}))
+
+        monkeypatch.setattr(mod, name, record)
+    return calls
+
+
+def test_pipeline_steps_call_what_their_recorded_command_lines_call(tmp_path, monkeypatch):
+    """Each step of `dsr demo --retrain` and `dsr reproduce --train` calls the stage function that the CLI
+    handler of its recorded command calls, with the same arguments: the manifest's command lines reproduce the
+    runs."""
+    from dsr.reproduce import ReproduceConfig, training_plan
+    from dsr.retrain import retrain_steps
+
+    student = "dsr rl distill --teacher {teacher} --profile {profile} --threads 1 --iterations 100 --out {out}"
+    steps = retrain_steps(tmp_path / "R", ["bowl"], "tiny", seed=3, progress=False, students={"bowl": student})
+    steps += [s for s, _ in training_plan(ReproduceConfig(profile="tiny", runs=str(tmp_path / "P"), progress=False),
+                                          ["hammer"])]
+    assert {s.stage for s in steps} == {"data", "prior", "bank", "teacher", "student"}
+    calls = _stage_call_recorder(monkeypatch, {s.target for s in steps if s.stage != "student"}
+                                 | {"dsr.student.distill:distill_student"})
+    for s in steps:
+        assert main(s.argv) == 0, s.command
+        (cli_target, cli_args), = calls
+        calls.clear()
+        s.run(log=lambda *_: None)
+        (target, args), = calls
+        calls.clear()
+        assert target == cli_target and args == cli_args, s.command
+
+
+def test_retrain_student_step_runs_only_distill_commands(tmp_path):
+    from dsr.retrain import retrain_steps
+
+    steps = retrain_steps(tmp_path, ["bowl"], "tiny", students={"bowl": "dsr student train --teacher {teacher}"})
+    with pytest.raises(ValueError, match=r"`dsr student train --teacher .*` is not a `dsr rl distill` command"):
+        steps[-1].run(log=lambda *_: None)
+    steps = retrain_steps(tmp_path, ["bowl"], "tiny",
+                          students={"bowl": "dsr rl distill --teacher {teacher} --colour red"})
+    with pytest.raises(ValueError, match="dsr rl distill: unrecognized arguments: --colour red"):
+        steps[-1].run(log=lambda *_: None)
 
 
 @pytest.fixture(scope="module")
 def tiny_shipped(tmp_path_factory):
     """`dsr demo --retrain --profile tiny` for bowl: data, prior, bank, teacher, shipped into a temporary assets
     folder (a text encoder whose cache holds random unit vectors: no model load)."""
-    from dsr.data.demos import TASKS
+    from dsr.tasks import TASKS
     from dsr.prior import text
 
     root = tmp_path_factory.mktemp("tiny")

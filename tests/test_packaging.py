@@ -21,6 +21,7 @@ def test_installed_package_has_every_source_file():
     missing = _files(SOURCE) - _files(installed)
     assert not missing, f"installed package {installed} lacks: {sorted(missing)}"
     configs = REPO_ROOT / "configs"
-    shipped = {str(p.relative_to(configs)) for p in configs.rglob("*.yaml")}
-    installed_configs = {str(p.relative_to(installed / "configs")) for p in (installed / "configs").rglob("*.yaml")}
+    shipped = {str(p.relative_to(configs)) for ext in ("*.yaml", "*.obj", "*.stl") for p in configs.rglob(ext)}
+    installed_configs = {str(p.relative_to(installed / "configs")) for ext in ("*.yaml", "*.obj", "*.stl")
+                         for p in (installed / "configs").rglob(ext)}
     assert shipped <= installed_configs, f"installed package lacks configs: {sorted(shipped - installed_configs)}"

@@ -1,10 +1,16 @@
-"""The arm base placement reaches the demonstrations' wrist trajectories (docs/sim_model.md, "Base placement")."""
+"""The arm base placement reaches the demonstrations' wrist trajectories (docs/sim_model.md, "Base placement").
+The reachability analysis is an offline tool, scripts/reachability.py, imported from that folder."""
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from dsr.data.demos import TASK_NAMES
-from dsr.sim.reachability import POS_TOL, ROT_TOL_DEG, base_pose, summarize, task_trajectories, wrist_reachability
 from dsr.sim.scene import ROBOT_BASE_POS, ROBOT_BASE_QUAT
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+from reachability import POS_TOL, ROT_TOL_DEG, base_pose, summarize, task_trajectories, wrist_reachability  # noqa: E402
 
 MIN_REACHED = 0.90  # per task, frames within 1 cm and 5 deg (measured: 0.93-0.98, docs/sim_model.md)
 

@@ -391,6 +391,11 @@ def test_cli_train_eval_plot(tmp_path, capsys):
     torch.set_num_threads(before)
     assert main(["rl", "plot", str(run), "--out", str(tmp_path / "c.png")]) == 0
     assert (tmp_path / "c.png").stat().st_size > 1000
+    assert main(["rl", "plot", str(run), str(run), "--labels", "a", "b", "--diagnostics",
+                 "--out", str(tmp_path / "d.png")]) == 0
+    assert (tmp_path / "d.png").stat().st_size > 1000
+    with pytest.raises(ValueError, match="labels: expected 2, got 1"):
+        main(["rl", "plot", str(run), str(run), "--labels", "a", "--diagnostics", "--out", str(tmp_path / "e.png")])
 
 
 def _rigid(x, R, p, frames):

@@ -1,6 +1,7 @@
 """The C++ safety filter (dsr._core.safety_filter_step, the SafetyLayer's default backend) against its NumPy
-reference (dsr.reference.safety_filter): the same commands and the same counters and log records on long random
-and adversarial streams; the binding rejects bad arguments with a ValueError naming them."""
+reference (dsr.reference.safety_filter: the SafetyLayer's NumPy backend, dsr.deploy.safety_numpy): the same
+commands and the same counters and log records on long random and adversarial streams; the binding rejects bad
+arguments with a ValueError naming them."""
 from __future__ import annotations
 
 import logging

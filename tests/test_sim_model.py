@@ -197,7 +197,7 @@ def test_read_contacts_normalizes_and_batches(bottle_scene):
 
 # ------------------------------------------------------------------------------------- configs and errors
 def test_task_configs_load_with_one_text_source():
-    from dsr.data.demos import TASKS
+    from dsr.tasks import TASKS
 
     for task in TASK_NAMES:
         cfg = load_task_config(task)

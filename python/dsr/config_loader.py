@@ -10,6 +10,12 @@ and checking every value's type, with the dotted key named in the error (``confi
 YAML path relative to the file (``base: other.yaml``). The base is read the same way (it may have a base of its
 own) and the file's keys are laid over it with ``deep_merge``: nested mappings merge key by key, lists and scalars
 replace. ``base`` itself is not part of the result.
+
+File paths inside a file (``path_keys``): a key that holds a file path (``object.mesh`` of a task) is relative to
+the file that sets it. ``read_yaml_profile(..., path_keys=("object.mesh",))`` resolves such values (a string or a
+list of strings) against their own file's folder before the files are merged, so that a base's path keeps meaning
+the base's file. Keys a file does not inherit (``own_keys``: a task file's ``task:``, the name it declares) are
+dropped from its base's mapping before the merge.
 """
 from __future__ import annotations
 
@@ -87,11 +93,31 @@ def _read_mapping(path: Path, error: type) -> dict:
     return d
 
 
-def _read_with_bases(section: str, path: Path, error: type, chain: tuple[Path, ...]) -> dict:
-    """The file's mapping laid over its base's (recursively); ``chain``: the files that led here, for cycles."""
+def _resolve_paths(d: dict, path: Path, path_keys: tuple[str, ...]) -> dict:
+    """``d`` (the mapping of file ``path``) with the values of the dotted ``path_keys`` it sets (a string or a
+    list of strings) made absolute against the file's folder; a value of another type is left for the builder."""
+    for key in path_keys:
+        *parents, leaf = key.split(".")
+        node = d
+        for k in parents:
+            node = node.get(k) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or not isinstance(node.get(leaf), (str, list)):
+            continue
+        v = node[leaf]
+        if isinstance(v, list) and not all(isinstance(x, str) for x in v):
+            continue
+        absolute = [str((path.parent / x).resolve()) if x else x for x in ([v] if isinstance(v, str) else v)]
+        node[leaf] = absolute[0] if isinstance(v, str) else absolute
+    return d
+
+
+def _read_with_bases(section: str, path: Path, error: type, chain: tuple[Path, ...],
+                     path_keys: tuple[str, ...] = (), own_keys: tuple[str, ...] = ()) -> dict:
+    """The file's mapping laid over its base's (recursively), without the base's ``own_keys``; ``chain``: the
+    files that led here, for cycles."""
     if path.resolve() in {p.resolve() for p in chain}:
         raise error(f"{chain[0]}: base: inheritance cycle {' -> '.join(str(p) for p in chain + (path,))}")
-    d = _read_mapping(path, error)
+    d = _resolve_paths(_read_mapping(path, error), path, path_keys)
     if "base" not in d:
         return d
     base = d.pop("base")
@@ -99,18 +125,22 @@ def _read_with_bases(section: str, path: Path, error: type, chain: tuple[Path, .
         raise error(f"{path}: base: expected a {section} profile name or a YAML path, got {base!r}")
     # a missing base is an error of this file, whatever error the caller gives for a missing top-level file
     base_path = profile_path(section, base, error, f"{path}: base", relative_to=path.parent)
-    return deep_merge(_read_with_bases(section, base_path, error, chain + (path,)), d)
+    inherited = _read_with_bases(section, base_path, error, chain + (path,), path_keys, own_keys)
+    return deep_merge({k: v for k, v in inherited.items() if k not in own_keys}, d)
 
 
 def read_yaml_profile(section: str, profile_or_path: str | Path, error: type = ValueError,
-                      not_found: type | None = None) -> tuple[dict, Path]:
+                      not_found: type | None = None, path_keys: tuple[str, ...] = (),
+                      own_keys: tuple[str, ...] = ()) -> tuple[dict, Path]:
     """The resolved mapping of a shipped profile (``configs/<section>/<name>.yaml``, a name without a suffix) or
-    of a YAML path, and the file it came from. ``base:`` inheritance is resolved (see the module docstring).
+    of a YAML path, and the file it came from. ``base:`` inheritance is resolved (see the module docstring);
+    ``path_keys``: dotted keys whose values are file paths relative to the file that sets them, returned absolute;
+    ``own_keys``: top-level keys a file does not inherit from its base (a task file's ``task:``, its own name).
 
     An unknown profile name or a missing file raises ``not_found`` (default: ``error``), naming the known
     profiles; a file that is not a mapping, a bad or missing base and an inheritance cycle raise ``error``."""
     path = profile_path(section, profile_or_path, not_found or error)
-    return _read_with_bases(section, path, error, ()), path
+    return _read_with_bases(section, path, error, (), tuple(path_keys), tuple(own_keys)), path
 
 
 # ---------------------------------------------------------------------------------------------- merging

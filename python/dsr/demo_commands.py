@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import sys
 
-from dsr.tasks.config import TASK_NAMES
+from dsr.tasks.registry import TASK_NAMES
 
 
 def _demo(args) -> int:

@@ -1,38 +1,65 @@
 """Atomic file writes: write to a temporary file in the target's folder, fsync, then rename.
 
-A crash or a bad input never leaves a half-written file behind under the final name.
+A crash or a bad input never leaves a half-written file behind under the final name: the previous file stays
+as it was, and the temporary file is removed.
+
+``atomic_path`` is the one mechanism: a context manager that hands out the temporary path for any writer (a
+library that takes a file name: torch, ONNX, PyAV) and renames it onto the target when the block succeeds. The
+other functions are writers built on it.
 """
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
-import tempfile
+import secrets
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save_npz"]
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save_npz",
+           "atomic_torch_save"]
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]:
+    """A temporary path beside ``path`` to write to; on leaving the block without an exception, the file written
+    there is fsynced and renamed onto ``path`` (atomically replacing it); on an exception it is removed and
+    ``path`` is left as it was. Creates the parent folders.
+
+    The temporary file is ``.<name>.<pid>.<random><suffix>`` in ``path``'s folder (a hidden name that no
+    ``<name>*`` or ``*.pt`` pattern of a reader matches with the default suffix); pass a suffix ending in the
+    target's extension (e.g. ``".tmp.mp4"``) for writers that choose a format by it. The block must create
+    the file (it is not created beforehand, so the writer's own permissions apply).
+
+    Example::
+
+        with atomic_path(out / "policy.onnx") as tmp:
+            torch.onnx.export(module, args, str(tmp))
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{suffix}")
+    try:
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)  # FileNotFoundError when the block wrote nothing
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically; creates parent folders. Returns the path."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_path(path) as tmp, open(tmp, "xb") as f:
+        f.write(data)
     return path
 
 
@@ -60,3 +87,14 @@ def atomic_save_npz(path: str | os.PathLike, compressed: bool = True, **arrays: 
     buf = io.BytesIO()
     (np.savez_compressed if compressed else np.savez)(buf, **arrays)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+def atomic_torch_save(obj: Any, path: str | os.PathLike) -> Path:
+    """``torch.save(obj, path)`` atomically (e.g. a training checkpoint: a crash mid-write leaves the previous
+    one intact). Returns the path."""
+    import torch
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
+    return path

@@ -135,33 +135,29 @@ def _subfolders(root: Path) -> list:
 
 # -- training plan -----------------------------------------------------------------------------------------------
 def training_plan(cfg: ReproduceConfig, tasks) -> list:
-    """(argv, produces) of the runs ``--train`` makes when missing, in order."""
-    from dsr.retrain import PROFILES
+    """(step, produces) of the runs ``--train`` makes when missing, in order: each step a
+    ``dsr.retrain.RetrainStep`` (the stage function, its arguments and the equivalent command line)."""
+    from dsr.retrain import PROFILES, augment_step, bank_step, demos_step, prior_step, teacher_step
 
-    R, s, prof = Path(cfg.runs), str(cfg.seed), cfg.profile
+    R, s, prof = Path(cfg.runs), cfg.seed, cfg.profile
     p = PROFILES[prof]
-    quiet = [] if cfg.progress else ["--no-progress"]
     data, prior = R / "data", R / "prior"
-    plan = [(["data", "demos", "--out", str(data), "--seed", s], data / "demos"),
-            (["data", "augment", "--out", str(data), "--seed", s]
-             + (["--num-per-task", str(p["augment"])] if p["augment"] else []), data / "augmented" / "dataset.json")]
+    plan = [(demos_step(data, s), data / "demos"),
+            (augment_step(data, s, p["augment"]), data / "augmented" / "dataset.json")]
     for m in ("mmfp", "tcvae", "ditfull"):
-        plan.append((["prior", "train", "--data", str(data), "--out", str(prior), "--config", p["prior"], "--methods",
-                      m, "--seed", s] + quiet, prior / m / "checkpoint.pt"))
+        plan.append((prior_step(data, prior, p["prior"], m, s, cfg.progress), prior / m / "checkpoint.pt"))
 
     def bank(task, method):
         path = R / "banks" / (f"{task}.npz" if method == "mmfp" else f"{task}_{method}.npz")
-        return (["rl", "bank", "--prior", str(prior / method / "checkpoint.pt"), "--task", task, "--num",
-                 str(p["bank"]), "--seed", s, "--out", str(path)], path)
+        return bank_step(prior / method / "checkpoint.pt", task, p["bank"], s, path), path
 
     def teacher(task, action, bank_path, name, ablation="full"):
-        return (["rl", "train", "--task", task, "--action", action, "--profile", prof, "--seed", s, "--references",
-                 "bank", "--bank", str(bank_path), "--out", str(R / "rl" / name)]
-                + (["--ablation", ablation] if ablation != "full" else []) + quiet, R / "rl" / name)
+        return (teacher_step(task, action, prof, s, bank_path, R / "rl" / name, ablation, cfg.progress),
+                R / "rl" / name)
 
     for task in tasks:
-        argv, path = bank(task, "mmfp")
-        plan.append((argv, path))
+        step, path = bank(task, "mmfp")
+        plan.append((step, path))
         for action in ACTIONS[1:]:
             plan.append(teacher(task, action, path, f"{task}_{action}"))
         if task == "hammer":
@@ -175,26 +171,28 @@ def training_plan(cfg: ReproduceConfig, tasks) -> list:
 
 
 def _run_missing(plan, log) -> list:
-    from dsr.cli import main
+    """Runs the plan's steps whose output is missing (a teacher run without checkpoints, an incomplete prior);
+    a failing step raises its own exception, with a note naming its command."""
     from dsr.rl.train import latest_checkpoint
 
     ran = []
-    for argv, produces in plan:
+    for step, produces in plan:
         p = Path(produces)
-        done = (latest_checkpoint(p) is not None) if (argv[:2] == ["rl", "train"]) else p.exists()
-        if argv[:2] == ["prior", "train"] and p.is_file():
+        done = (latest_checkpoint(p) is not None) if step.stage == "teacher" else p.exists()
+        if step.stage == "prior" and p.is_file():
             from dsr.prior.checkpoint import load_checkpoint
 
             done = bool(load_checkpoint(p).get("complete"))
         if done:
             continue
-        cmd = "dsr " + shlex.join(argv)
-        log(f"[train] {cmd}")
+        log(f"[train] {step.command}")
         t0 = time.perf_counter()
-        rc = main(argv)
-        if rc != 0:
-            raise RuntimeError(f"reproduce --train: `{cmd}` failed with exit status {rc}")
-        ran.append({"command": cmd, "wall_s": time.perf_counter() - t0})
+        try:
+            step.run(log)
+        except Exception as e:
+            e.add_note(f"reproduce --train: {step.command}")
+            raise
+        ran.append({"command": step.command, "wall_s": time.perf_counter() - t0})
     return ran
 
 

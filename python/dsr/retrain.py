@@ -1,5 +1,5 @@
-"""``dsr demo --retrain``: reproduce the shipped checkpoints by running the project's own commands in order, then
-ship them (``dsr.assets.ship_checkpoints``).
+"""``dsr demo --retrain``: reproduce the shipped checkpoints by running the project's own stages in order (the
+commands below, as calls of the functions behind them), then ship them (``dsr.assets.ship_checkpoints``).
 
 The commands, for a profile (``cpu``: the shipped checkpoints; ``tiny``: tests and smoke runs), a seed and a run
 folder ``R``::
@@ -16,17 +16,23 @@ P' is the profile's teacher profile (``PROFILES``: cpu -> cpu_nodr).
 
 The student's distillation is not part of this code base's fixed pipeline; its command string is taken from the
 existing manifest's student entries, with ``{teacher}`` (the new teacher run folder), ``{bank}``, ``{task}``,
-``{seed}``, ``{profile}``, ``{out}`` (R/student/T) and ``{root}`` (R) substituted.
-Every command runs in this process through ``dsr.cli.main`` and is recorded verbatim in the manifest.
+``{seed}``, ``{profile}``, ``{out}`` (R/student/T) and ``{root}`` (R) substituted; it must be a ``dsr rl distill``
+command (its options are parsed as the command line parses them).
+
+Every step runs in this process by calling the stage's Python function (``RetrainStep.target``: the function
+the command's handler calls, with the same arguments), and records the equivalent command line, built from those
+arguments, in the manifest. A failing step raises its own exception, with a note naming the step's command.
 """
 from __future__ import annotations
 
+import importlib
 import shlex
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["RetrainStep", "retrain_steps", "retrain", "PROFILES"]
+__all__ = ["RetrainStep", "retrain_steps", "retrain", "PROFILES", "demos_step", "augment_step", "prior_step",
+           "bank_step", "teacher_step"]
 
 #: per profile: the prior config, the augmented trajectories per task (None: the data config's), the bank size and
 #: the teacher's RL profile (cpu: ``cpu_nodr``, randomization off, as the shipped teachers: from scratch with Table 9
@@ -40,13 +46,93 @@ PROFILES = {"cpu": {"prior": "cpu", "augment": None, "bank": 1024, "teacher": "c
 @dataclass
 class RetrainStep:
     stage: str
-    argv: list  #: arguments of ``dsr`` (without the program name)
+    argv: list  #: the equivalent arguments of ``dsr`` (without the program name), built from ``kwargs``
     task: str | None = None
     produces: dict = field(default_factory=dict)  #: {"kind": ..., "path": ...} for the checkpoints to ship
+    target: str = ""  #: the stage function, ``module:name``; it takes ``kwargs`` and ``log``
+    kwargs: dict = field(default_factory=dict)
 
     @property
     def command(self) -> str:
         return "dsr " + shlex.join(self.argv)
+
+    def run(self, log=print):
+        """Calls the stage function with the step's arguments; returns what it returns."""
+        module, _, name = self.target.partition(":")
+        return getattr(importlib.import_module(module), name)(**self.kwargs, log=log)
+
+
+def _options(kwargs: dict) -> list:
+    """The command line options of a stage function's keyword arguments (the CLI's option names, with dashes):
+    ``--name value``; a list as one comma-separated value; ``--name`` for True; None and False left out;
+    ``progress=False`` as ``--no-progress``."""
+    argv = []
+    for k, v in kwargs.items():
+        flag = "--" + k.replace("_", "-")
+        if k == "progress":
+            argv += [] if v else ["--no-progress"]
+        elif v is None or v is False:
+            continue
+        elif v is True:
+            argv.append(flag)
+        elif isinstance(v, (list, tuple)):
+            argv += [flag, ",".join(map(str, v))]
+        else:
+            argv += [flag, str(v)]
+    return argv
+
+
+def _step(stage: str, words: list, target: str, kwargs: dict, task=None, produces=None) -> RetrainStep:
+    return RetrainStep(stage, list(words) + _options(kwargs), task, produces or {}, target, kwargs)
+
+
+def demos_step(out, seed: int) -> RetrainStep:
+    """``dsr data demos``: dsr.data.generate.write_demos."""
+    return _step("data", ["data", "demos"], "dsr.data.generate:write_demos", {"out": str(out), "seed": seed})
+
+
+def augment_step(out, seed: int, num_per_task: int | None = None) -> RetrainStep:
+    """``dsr data augment``: dsr.data.generate.write_augmented."""
+    return _step("data", ["data", "augment"], "dsr.data.generate:write_augmented",
+                 {"out": str(out), "seed": seed, "num_per_task": num_per_task})
+
+
+def prior_step(data, out, config: str, method: str, seed: int, progress: bool = True) -> RetrainStep:
+    """``dsr prior train`` of one method: dsr.prior.training.train_priors."""
+    return _step("prior", ["prior", "train"], "dsr.prior.training:train_priors",
+                 {"data": str(data), "out": str(out), "config": config, "methods": [method], "seed": seed,
+                  "progress": progress},
+                 produces={"kind": "prior", "path": str(Path(out) / method / "checkpoint.pt"), "method": method})
+
+
+def bank_step(prior, task: str, num: int, seed: int, out) -> RetrainStep:
+    """``dsr rl bank``: dsr.rl.references.write_task_bank."""
+    return _step("bank", ["rl", "bank"], "dsr.rl.references:write_task_bank",
+                 {"prior": str(prior), "task": task, "num": num, "seed": seed, "out": str(out)}, task)
+
+
+def teacher_step(task: str, action: str, profile: str, seed: int, bank, out, ablation: str = "full",
+                 progress: bool = True) -> RetrainStep:
+    """``dsr rl train`` on a bank's references: dsr.rl.train.train_teacher."""
+    kwargs = {"task": task, "action": action, "profile": profile, "seed": seed, "references": "bank",
+              "bank": str(bank), "out": str(out)}
+    if ablation != "full":
+        kwargs["ablation"] = ablation
+    kwargs["progress"] = progress
+    return _step("teacher", ["rl", "train"], "dsr.rl.train:train_teacher", kwargs, task,
+                 produces={"kind": "teacher", "path": str(out), "method": action})
+
+
+def run_student_command(argv: list, log=print):
+    """Runs a student step's command (``argv`` without ``dsr``): a ``rl distill`` command line, through
+    dsr.student.distill.distill_student with its options."""
+    from dsr.rl.commands import distill_options
+    from dsr.student.distill import distill_student
+
+    if list(argv[:2]) != ["rl", "distill"]:
+        raise ValueError(f"retrain: the student command `dsr {shlex.join(argv)}` is not a `dsr rl distill` command "
+                         "(the student stage of this code base)")
+    return distill_student(**distill_options(argv[2:]), log=log)
 
 
 def _student_template(assets_root, task):
@@ -61,50 +147,41 @@ def _student_template(assets_root, task):
 
 def retrain_steps(root, tasks, profile: str = "cpu", seed: int = 0, assets_root=None, progress: bool = True,
                   students: dict | None = None) -> list:
-    """The ordered commands (see the module docstring). ``students``: task -> command template (None: from the
+    """The ordered steps (see the module docstring). ``students``: task -> command template (None: from the
     manifest in ``assets_root``)."""
     if profile not in PROFILES:
         raise ValueError(f"profile: expected one of {list(PROFILES)}, got {profile!r}")
-    p, R, s = PROFILES[profile], Path(root), str(seed)
-    quiet = [] if progress else ["--no-progress"]
-    data, prior = R / "data", R / "prior" / "mmfp" / "checkpoint.pt"
-    steps = [RetrainStep("data", ["data", "demos", "--out", str(data), "--seed", s]),
-             RetrainStep("data", ["data", "augment", "--out", str(data), "--seed", s]
-                         + (["--num-per-task", str(p["augment"])] if p["augment"] else [])),
-             RetrainStep("prior", ["prior", "train", "--data", str(data), "--out", str(R / "prior"), "--config",
-                                   p["prior"], "--methods", "mmfp", "--seed", s] + quiet,
-                         produces={"kind": "prior", "path": str(prior), "method": "mmfp"})]
+    p, R = PROFILES[profile], Path(root)
+    data = R / "data"
+    prior = prior_step(data, R / "prior", p["prior"], "mmfp", seed, progress)
+    steps = [demos_step(data, seed), augment_step(data, seed, p["augment"]), prior]
     for task in tasks:
-        steps.append(RetrainStep("bank", ["rl", "bank", "--prior", str(prior), "--task", task, "--num", str(p["bank"]),
-                                          "--seed", s, "--out", str(R / "banks" / f"{task}.npz")], task))
+        steps.append(bank_step(prior.produces["path"], task, p["bank"], seed, R / "banks" / f"{task}.npz"))
     for task in tasks:
-        run = R / "rl" / task
-        steps.append(RetrainStep("teacher", ["rl", "train", "--task", task, "--action", "task_residual", "--profile",
-                                             p["teacher"], "--seed", s, "--references", "bank", "--bank",
-                                             str(R / "banks" / f"{task}.npz"), "--out", str(run)] + quiet, task,
-                                 produces={"kind": "teacher", "path": str(run), "method": "task_residual"}))
+        steps.append(teacher_step(task, "task_residual", p["teacher"], seed, R / "banks" / f"{task}.npz",
+                                  R / "rl" / task, progress=progress))
     for task in tasks:
         tmpl = (students or {}).get(task) if students is not None else _student_template(assets_root, task)
         if not tmpl:
             continue
-        fill = {"teacher": str(R / "rl" / task), "bank": str(R / "banks" / f"{task}.npz"), "task": task, "seed": s,
-                "profile": profile, "out": str(R / "student" / task), "root": str(R)}
-        cmd = tmpl.format_map(fill)
-        argv = shlex.split(cmd)
+        fill = {"teacher": str(R / "rl" / task), "bank": str(R / "banks" / f"{task}.npz"), "task": task,
+                "seed": str(seed), "profile": profile, "out": str(R / "student" / task), "root": str(R)}
+        argv = shlex.split(tmpl.format_map(fill))
         if argv and argv[0] == "dsr":
             argv = argv[1:]
         steps.append(RetrainStep("student", argv, task,
                                  produces={"kind": "student", "path": str(R / "student" / task),
-                                           "method": "task_residual"}))
+                                           "method": "task_residual"},
+                                 target="dsr.retrain:run_student_command", kwargs={"argv": argv}))
     return steps
 
 
 def retrain(root="runs/retrain", tasks=None, profile: str = "cpu", seed: int = 0, assets_root=None,
             progress: bool = True, log=print, ship: bool = True, students: dict | None = None) -> dict:
-    """Runs ``retrain_steps`` in order (stopping at the first failure, naming the command), then ships the
-    prior, the teachers and the students it produced into ``assets_root`` (the package's assets by default)."""
+    """Runs ``retrain_steps`` in order (stopping at the first failure: its exception, with a note naming the
+    command), then ships the prior, the teachers and the students it produced into ``assets_root`` (the
+    package's assets by default)."""
     from dsr.assets import ship_checkpoints
-    from dsr.cli import main
     from dsr.data.demos import TASK_NAMES
     from dsr.io_utils import atomic_write_json
     from dsr.rl.train import latest_checkpoint
@@ -117,14 +194,16 @@ def retrain(root="runs/retrain", tasks=None, profile: str = "cpu", seed: int = 0
         log(f"[retrain {i}/{len(steps)}] {st.command}")
         t0 = time.perf_counter()
         try:
-            rc = main(st.argv)
-        except SystemExit as e:  # argparse: an unknown command (e.g. the student's, where it is not installed)
-            rc = e.code if isinstance(e.code, int) else 2
+            st.run(log)
+        except Exception as e:
+            times.append({"command": st.command, "wall_s": time.perf_counter() - t0,
+                          "error": f"{type(e).__name__}: {e}"})
+            atomic_write_json(Path(root) / "retrain_log.json", {"profile": profile, "seed": seed, "steps": times})
+            e.add_note(f"retrain step {i}/{len(steps)}: {st.command}")
+            raise
         dt = time.perf_counter() - t0
-        times.append({"command": st.command, "wall_s": dt, "rc": rc})
+        times.append({"command": st.command, "wall_s": dt})
         atomic_write_json(Path(root) / "retrain_log.json", {"profile": profile, "seed": seed, "steps": times})
-        if rc != 0:
-            raise RuntimeError(f"retrain: `{st.command}` failed with exit status {rc}")
         log(f"[retrain {i}/{len(steps)}] done in {dt:.1f} s")
     specs = []
     for st in steps:

@@ -3,34 +3,23 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 
 def _demos(args) -> int:
-    from dsr.data.config import load_config
-    from dsr.data.demos import TASK_NAMES, make_task_demos
-    from dsr.data.io import save_trajectory
+    from dsr.data.generate import write_demos
 
-    cfg = load_config(args.config).demos
-    seed = cfg.seed if args.seed is None else args.seed
-    t0 = time.perf_counter()
-    tasks = TASK_NAMES if args.task == "all" else (args.task,)
-    for task in tasks:
-        for i, tr in enumerate(make_task_demos(task, cfg.num_per_task, seed, cfg.yaw_range_deg)):
-            save_trajectory(Path(args.out) / "demos" / task / f"demo_{i:02d}.npz", tr)
-    print(f"wrote {cfg.num_per_task} synthetic demonstrations x {len(tasks)} tasks to {Path(args.out) / 'demos'} "
-          f"in {time.perf_counter() - t0:.2f} s")
+    write_demos(args.out, task=args.task, seed=args.seed, config=args.config)
     return 0
 
 
 def _import(args) -> int:
     """Read every recording, convert it, then write them all (a bad file leaves nothing written)."""
-    from dsr.data.demos import TASKS
     from dsr.data.importers import import_recording, parse_scale
     from dsr.data.io import save_trajectory
     from dsr.data.recording_formats import read_keypoint_recording
     from dsr.data.schema import TrajectoryMeta
+    from dsr.tasks.registry import task_spec
 
     import numpy as np
 
@@ -39,7 +28,7 @@ def _import(args) -> int:
         v = getattr(args, name)
         if v is not None and not (np.isfinite(v) and v > 0):
             raise ValueError(f"--{name.replace('_', '-')}: expected a finite frame rate > 0 [Hz], got {v}")
-    spec = TASKS[args.task]
+    spec = task_spec(args.task)
     folder = Path(args.out) / "demos" / args.task
     stems = [Path(f).stem for f in args.files]
     for stem in stems:
@@ -68,53 +57,14 @@ def _import(args) -> int:
 
 
 def _augment(args) -> int:
-    from dsr.data.augment import augment_demos
-    from dsr.data.config import load_config
-    from dsr.data.demos import TASK_NAMES
-    from dsr.data.features import compute_norm_stats, to_features
-    from dsr.data.io import load_trajectory, save_shard
-    from dsr.io_utils import atomic_write_json
-    from dsr.tasks.config import load_task_config
+    from dsr.data.generate import MissingDemonstrations, write_augmented
 
-    cfg = load_config(args.config).augment
-    if args.num_per_task is not None:
-        cfg.num_per_task = args.num_per_task
-    seed = cfg.seed if args.seed is None else args.seed
-    t0 = time.perf_counter()
-    tasks = TASK_NAMES if args.task == "all" else (args.task,)
-    out = Path(args.out) / "augmented"
-    import numpy as np
-
-    feats = []
-    for k, task in enumerate(tasks):
-        files = sorted((Path(args.out) / "demos" / task).glob("*.npz"))
-        if not files:
-            print(f"error: no demonstrations in {Path(args.out) / 'demos' / task}; run `dsr data demos` first", file=sys.stderr)
-            return 2
-        demos = [load_trajectory(f) for f in files]
-        target = load_task_config(task).target
-        trajs, params = augment_demos(demos, cfg, seed=seed + 1000 * (TASK_NAMES.index(task) + 1),
-                                      target_region=(target.region_center, target.region_half))
-        redrawn = sum(p["redraws"] > 0 for p in params)
-        if redrawn:
-            print(f"{task}: {redrawn} of {len(params)} draws redrawn to end inside the target region "
-                  f"(augment.goal_in_region; margin {cfg.goal_margin_m} m)")
-        feats.append(np.stack([to_features(t) for t in trajs]))
-        written = set()
-        for s in range(0, len(trajs), cfg.shard_size):
-            meta = {"task": task, "augmentation": cfg.to_dict(), "seed": seed, "demos": [str(f) for f in files],
-                    "params": params[s:s + cfg.shard_size], "synthetic": True}
-            path = out / f"{task}_{s // cfg.shard_size:03d}.npz"
-            save_shard(path, trajs[s:s + cfg.shard_size], meta)
-            written.add(path.name)
-        # shards of an earlier, larger run would otherwise be read back as part of this one
-        for stale in out.glob(f"{task}_[0-9][0-9][0-9].npz"):
-            if stale.name not in written:
-                stale.unlink()
-    compute_norm_stats(np.concatenate(feats)).save(out / "norm_stats.npz")
-    atomic_write_json(out / "dataset.json", {"tasks": list(tasks), "augmentation": cfg.to_dict(), "seed": seed,
-                                             "synthetic": True, "norm_stats": "norm_stats.npz"})
-    print(f"wrote {cfg.num_per_task} augmented trajectories x {len(tasks)} tasks to {out} in {time.perf_counter() - t0:.2f} s")
+    try:
+        write_augmented(args.out, task=args.task, seed=args.seed, num_per_task=args.num_per_task,
+                        config=args.config)
+    except MissingDemonstrations as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -170,9 +120,10 @@ def _plot(args) -> int:
 
 def register(data_subparsers) -> None:
     """Add the data subcommands to the ``dsr data`` subparser group."""
-    from dsr.data.demos import TASK_NAMES
+    from dsr.tasks.registry import task_names
 
-    tasks = ["all", *TASK_NAMES]
+    # "all": the benchmark's five tasks (dsr.tasks.TASK_NAMES); any registered task by name (docs/tasks.md)
+    tasks = ["all", *task_names()]
     p = data_subparsers.add_parser("demos", help="write the SYNTHETIC scripted demonstrations (7 per task)")
     p.add_argument("--out", default="data", help="output folder (default data/); files go to OUT/demos/TASK/")
     p.add_argument("--task", choices=tasks, default="all")
@@ -191,9 +142,9 @@ def register(data_subparsers) -> None:
                         "middle 9-12, ring 13-16, little 17-20) or the 25-point dsr25 layout")
     p.add_argument("--hand", required=True, choices=("right", "left"),
                    help="the recorded hand; a left hand is mirrored across the world x-z plane (y -> -y)")
-    p.add_argument("--task", required=True, choices=TASK_NAMES,
-                   help="the task the recordings show: sets the folder OUT/demos/TASK/, and the default task "
-                        "text, object name and symmetry axis")
+    p.add_argument("--task", required=True, choices=task_names(),
+                   help="the task the recordings show (any registered task: docs/tasks.md): sets the folder "
+                        "OUT/demos/TASK/, and the default task text, object name and symmetry axis")
     p.add_argument("--fps", type=float, default=None, help="frame rate [Hz]; overrides the file's (required for .csv)")
     p.add_argument("--target-fps", type=float, default=None, help="resample to this frame rate [Hz] (default: keep)")
     p.add_argument("--task-text", default=None, help="task instruction (default: the task's)")

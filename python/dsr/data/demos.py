@@ -1,4 +1,4 @@
-"""A scripted, human-like demonstrator for the five tasks (SYNTHETIC data: no motion capture exists).
+"""A scripted, human-like demonstrator for the tasks (SYNTHETIC data: no motion capture exists).
 
 Each demonstration: a reach from the canonical hand start pose to a pre-grasp above the object, a descent with
 the fingers closing, the task motion, the release and a retreat. Keyframes of the wrist are joined by minimum-jerk
@@ -9,18 +9,21 @@ profiles on the parametric hand (``dsr.data.hand``). While grasped, the object m
 World frame: z up, the table top is z = 0, the person/robot sits on the -x side, objects lie near ``OBJECT_XY``.
 Each task is scripted in a canonical frame (object at ``OBJECT_XY``, yaw 0); a demonstration is that script moved
 by a planar transform (the initial yaw, a few cm of offset) plus seeded noise in timing, via points and keypoints.
+
+The script is the task's ``demo.script`` (its YAML, dsr.tasks.registry): the five benchmark tasks' own, or
+``pick_place``, a generic pick-and-place for any object (a mesh task's) parametrized by the ``demo`` keys and the
+object's bounding box: a pinch across the object from above, a lift, a carry and a placement (docs/tasks.md).
 """
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
 from dsr.data.hand import FINGERTIP_KEYPOINTS, hand_keypoints
 from dsr.data.poses import compose, interp_poses, invert, minimum_jerk, rot_z
 from dsr.data.schema import Trajectory, TrajectoryMeta
+from dsr.tasks.registry import TASK_NAMES, task_spec
 
-__all__ = ["TASKS", "TASK_NAMES", "OBJECT_XY", "FPS", "canonical_start_pose", "make_demo", "make_task_demos"]
+__all__ = ["TASK_NAMES", "OBJECT_XY", "FPS", "canonical_start_pose", "make_demo", "make_task_demos"]
 
 FPS = 30.0
 OBJECT_XY = np.array([0.55, 0.0])
@@ -47,25 +50,6 @@ def _axis_rot(axis, angle) -> np.ndarray:
 def canonical_start_pose() -> tuple[np.ndarray, np.ndarray]:
     """The fixed hand start pose (p (3,), R (3, 3)): 30 cm above the table, palm down, fingers forward (+x)."""
     return np.array([0.30, -0.20, 0.30]), _frame([1.0, 0.0, -0.15], [0.0, 0.0, -1.0])
-
-
-@dataclass(frozen=True)
-class TaskSpec:
-    name: str
-    text: str
-    object_name: str
-    symmetry_axis: tuple | None
-
-
-TASKS = {
-    "bottle": TaskSpec("bottle", "reorient the Pringles bottle upright", "pringles_bottle", (0.0, 0.0, 1.0)),
-    "hammer": TaskSpec("hammer", "pick up the hammer and strike", "hammer", None),
-    "watering_can": TaskSpec("watering_can", "pick up the watering can and pour", "watering_can", None),
-    "book": TaskSpec("book", "pick and place the book", "book", None),
-    "bowl": TaskSpec("bowl", "pick and place the bowl", "bowl", (0.0, 0.0, 1.0)),
-}
-TASK_NAMES = tuple(TASKS)
-
 
 
 #: How far the planned fingertip contacts sit inside the object's surface [m]: a firm grip compresses the finger
@@ -130,14 +114,78 @@ def _planned_tips(grasp: dict) -> np.ndarray:
     return np.stack([cylinder_pinch_tips(**{**pinch, "squeeze": -GRASP_CLEARANCE}), cylinder_pinch_tips(**pinch)])
 
 
-def _script(task: str, rng: np.random.Generator):
-    """The task in the canonical frame: object rest pose, grasp wrist pose, object keyframes while grasped.
+#: The generic pick-and-place's grasp from above (``demo.script: pick_place``): palm down, the fingers forward
+#: (+x) over the object's far side, the thumb opposing them on the near side, a pinch across the object along
+#: world x. ``reach``: the pinch's centre along the fingers from the wrist [m] (the bottle's and the watering
+#: can's 11 cm); ``palm``: the palm's surface below the wrist origin [m] (the bottle grasp's 1.11 cm) and
+#: ``clearance`` above the object's top; ``max_depth``: a default pinch at most this far below the top [m];
+#: ``closure``: the bottle grasp's.
+PICK_PLACE_GRASP = dict(reach=0.11, palm=0.0111, clearance=0.002, max_depth=0.05,
+                        closure=(0.55, 0.6, 0.62, 0.64, 0.66))
+
+
+def _pick_place(cfg, rng: np.random.Generator, o: tuple):
+    """The generic pick-and-place script of ``cfg`` (a TaskConfig) with the object at rest pose ``o`` (p, R), in
+    the canonical frame (the returns of ``_script``).
+
+    The grasp comes from the ``demo`` keys and the object's bounding box at rest (dsr.tasks.objects): the pinch
+    closes around ``demo.grasp_center`` (default: the box's centre, at most ``max_depth`` below its top) across
+    ``demo.grasp_width`` (default: the box's x extent); the object is lifted by ``demo.lift_height``, carried to
+    ``demo.place_offset`` (default: the target region's centre, else its start) and put down in its rest
+    orientation.
+    """
+    from dsr.tasks.objects import object_bounds, task_object
+
+    j = lambda s: rng.uniform(-s, s)  # noqa: E731  (via-point jitter)
+    d, g = cfg.demo, PICK_PLACE_GRASP
+    op, R0 = o
+    lo, hi = object_bounds(task_object(cfg))
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    world = corners @ R0.T + op  # the box at rest, in the canonical frame
+    wlo, whi = world.min(axis=0), world.max(axis=0)
+    if d.grasp_center is None:
+        c = 0.5 * (wlo + whi)
+        c[2] = max(c[2], whi[2] - g["max_depth"])
+    else:
+        c = op + R0 @ np.asarray(d.grasp_center, float)
+    width = d.grasp_width or float(whi[0] - wlo[0])
+    wrist_z = whi[2] + g["palm"] + g["clearance"]
+    depth = wrist_z - c[2]  # the pinch's depth below the wrist, along the palm normal
+    R_w = _frame([1, 0, 0], [0, 0, -1])  # palm down, fingers forward (+x)
+    w = (c - R_w @ np.array([depth, 0.0, g["reach"]]), R_w)
+    spread = min(0.045, 0.35 * float(whi[1] - wlo[1]))
+    tips = _planned_tips(dict(axis_x=depth, axis_z=g["reach"], radius=0.5 * width, finger_deg=0.0,
+                              thumb_deg=180.0, thumb_y=0.0, finger_spread=spread))
+    if d.place_offset is not None:
+        place_xy = np.asarray(d.place_offset, float)
+    elif max(cfg.target.region_half) > 0:
+        place_xy = np.asarray(cfg.target.region_center[:2], float) - OBJECT_XY
+    else:
+        place_xy = np.zeros(2)
+    lift = op + [-0.02 + j(0.01), j(0.01), d.lift_height + j(0.01)]
+    place = op + [place_xy[0] + j(0.01), place_xy[1] + j(0.01), 0.0]
+    keys = [(0.9, lift, R0), (1.1, place + [0, 0, 0.5 * d.lift_height], R0), (0.6, place, R0)]
+    return o, w, np.array(g["closure"]), keys, np.array([0, 0, 0.10]), tips
+
+
+def _script(task, rng: np.random.Generator):
+    """The task (a registered name or a TaskConfig) in the canonical frame: object rest pose, grasp wrist pose,
+    object keyframes while grasped; the script is the task's ``demo.script``.
 
     Returns (o_rest (p, R), w_grasp (p, R), closure at grasp (5,), grasped_keys: list of (duration, p, R) object
     poses after the grasp, the last one resting on the table), approach offset (3,) world), planned fingertips
     ((2, 4, 3) wrist frame, thumb/index/middle/ring: the pre-shape around the object, then the contacts; or None:
     the parametric hand's closure alone).
     """
+    cfg = task_spec(task) if isinstance(task, str) else task
+    task = cfg.demo.script
+    if task == "pick_place":
+        from dsr import kernels
+        from dsr.tasks.objects import task_object
+
+        shape = task_object(cfg)
+        o = (np.array([*OBJECT_XY, float(shape.rest_pos[2])]), kernels.quat_to_matrix(np.asarray(shape.rest_quat)))
+        return _pick_place(cfg, rng, o)
     j = lambda s: rng.uniform(-s, s)  # noqa: E731  (via-point jitter)
     x0, y0 = OBJECT_XY
     I = np.eye(3)
@@ -207,14 +255,18 @@ def _script(task: str, rng: np.random.Generator):
         place = o[0] + [-0.04 + j(0.01), 0.25 + j(0.01), 0]
         keys = [(0.9, o[0] + [-0.03, 0.04, 0.14 + j(0.01)], I), (1.1, place + [0, 0, 0.06], I), (0.6, place, I)]
         return o, w, closure, keys, np.array([-0.04, 0, 0.10]), None
-    raise ValueError(f"task: expected one of {TASK_NAMES}, got {task!r}")
+    raise ValueError(f"{cfg.path or cfg.name}: demo.script: expected one of the scripts, got {task!r}")
 
 
 def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float = FPS) -> Trajectory:
-    """One synthetic demonstration of ``task`` with initial object yaw ``yaw`` [rad], deterministic in ``seed``."""
+    """One synthetic demonstration of ``task`` (a registered task with a ``demo.script``) with initial object yaw
+    ``yaw`` [rad], deterministic in ``seed``."""
     rng = np.random.default_rng(seed)
-    spec = TASKS[task]
-    (op, oR), (wp, wR), closure, keys, approach, grasp_tips = _script(task, rng)
+    spec = task_spec(task)
+    if spec.demo.script is None:
+        raise ValueError(f"{spec.path}: demo.script: task {task!r} has no scripted demonstration (null); set one "
+                         f"of the scripts (pick_place: docs/tasks.md) or import recordings with `dsr data import`")
+    (op, oR), (wp, wR), closure, keys, approach, grasp_tips = _script(spec, rng)
     # the planar transform placing the canonical script: yaw about the object's vertical axis, then offset
     Rg = rot_z(yaw)[0]
     pivot = np.array([*OBJECT_XY, 0.0])
@@ -296,8 +348,9 @@ def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float
 
 
 def make_task_demos(task: str, num: int = 7, seed: int = 0, yaw_range_deg: float = 30.0) -> list[Trajectory]:
-    """``num`` demonstrations with initial yaws spread over +/- yaw_range_deg (jittered), deterministic in seed."""
-    rng = np.random.default_rng([seed, TASK_NAMES.index(task)])
+    """``num`` demonstrations with initial yaws spread over +/- yaw_range_deg (jittered), deterministic in seed
+    (and in the task's seed stream: its benchmark index, else a number from its name)."""
+    rng = np.random.default_rng([seed, task_spec(task).seed_stream])
     yaws = np.deg2rad(np.linspace(-yaw_range_deg, yaw_range_deg, num) + rng.uniform(-3, 3, num))
     offsets = rng.uniform(-0.02, 0.02, (num, 2))
     seeds = rng.integers(0, 2**31, num)

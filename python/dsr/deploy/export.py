@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from dsr.io_utils import atomic_path
 from dsr.deploy.policy import STUDENT_DIM, DeployablePolicy, student_vector
 
 __all__ = ["StudentShapedModule", "export_onnx", "export_torchscript", "parity_check", "export_policy",
@@ -53,15 +54,13 @@ def export_onnx(module: nn.Module, path, opset: int = 17) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     module = module.eval()
     x = torch.zeros(1, STUDENT_DIM)
-    tmp = path.with_name(path.name + ".tmp")
-    with torch.no_grad(), warnings.catch_warnings():
+    with atomic_path(path) as tmp, torch.no_grad(), warnings.catch_warnings():
         # the GRUs' initial states are zeros created inside the graph, so any batch size runs (parity_check
         # runs batch M and batch 1); the exporter's generic warning about batch sizes does not apply
         warnings.filterwarnings("ignore", message="Exporting a model to ONNX with a batch_size")
         torch.onnx.export(module, (x,), str(tmp), input_names=["student"], output_names=["action"],
                           dynamic_axes={"student": {0: "batch"}, "action": {0: "batch"}}, opset_version=opset,
-                          dynamo=False)
-    tmp.replace(path)  # atomic: a reader never sees a half-written model
+                          dynamo=False)  # atomic: a reader never sees a half-written model
     return path
 
 
@@ -71,9 +70,8 @@ def export_torchscript(module: nn.Module, path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     with torch.no_grad():
         ts = torch.jit.trace(module.eval(), torch.zeros(1, STUDENT_DIM))
-    tmp = path.with_name(path.name + ".tmp")
-    ts.save(str(tmp))
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        ts.save(str(tmp))
     return path
 
 

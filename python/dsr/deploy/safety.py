@@ -29,8 +29,9 @@ episode).
 
 Implementation: the arithmetic runs in the C++ kernel dsr._core.safety_filter_step (cpp/src/safety_filter.cpp: a
 const SafetyFilterModel, a preallocated SafetyFilterState, no allocation per tick, ~1 us for 23 joints) by
-default; its NumPy reference, operation for operation the same, is dsr.reference.safety_filter (``backend=
-"numpy"``). Both return per-tick hit counts (robots per event and joint); the counters and the logging stay here.
+default; its NumPy backend, operation for operation the same, is dsr.deploy.safety_numpy (``backend="numpy"``;
+the NumPy reference the tests compare the kernel with). Both return per-tick hit counts (robots per event and
+joint); the counters and the logging stay here.
 """
 from __future__ import annotations
 
@@ -39,8 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dsr.reference.safety_filter import JOINT_EVENTS, ROW_EVENTS, FilterState, initial_state, stop_displacement
-from dsr.reference.safety_filter import step as reference_step
+from dsr.deploy.safety_numpy import JOINT_EVENTS, ROW_EVENTS, FilterState, initial_state, stop_displacement
+from dsr.deploy.safety_numpy import step as numpy_step
 
 __all__ = ["JointLimits", "TrackerGains", "SafetyLayer", "Watchdog", "HAND_LIMITS", "MARGINS", "COUNTER_NAMES",
            "BACKENDS", "stop_displacement"]
@@ -184,8 +185,8 @@ class SafetyLayer:
         gains: the tracking cascade.
         hard_limits: checked on every emitted command (a hit counts ``limit_violation`` and is logged at
             ERROR; by the construction above it never happens). Default ``JointLimits.hard()``.
-        backend: "cpp" (the C++ kernel dsr._core.safety_filter_step, the default) or "numpy" (the reference
-            dsr.reference.safety_filter.step); both emit the same numbers and count the same hits.
+        backend: "cpp" (the C++ kernel dsr._core.safety_filter_step, the default) or "numpy"
+            (dsr.deploy.safety_numpy.step); both emit the same numbers and count the same hits.
     """
 
     def __init__(self, limits: JointLimits | None = None, batch: int = 1, dt: float = 0.001,
@@ -283,7 +284,7 @@ class SafetyLayer:
         (log.info if first else log.debug)("safety: %s x%d %s", name, hits, detail)
 
     def _record(self, row_hits, joint_hits) -> None:
-        """Counters and log records of one tick's hit counts (the layout of dsr.reference.safety_filter.step):
+        """Counters and log records of one tick's hit counts (the layout of dsr.deploy.safety_numpy.step):
         row_hits (2,) robots, joint_hits (7, n) robots per joint."""
         for e, name in enumerate(ROW_EVENTS):
             if row_hits[e]:
@@ -320,8 +321,8 @@ class SafetyLayer:
         B, n = self.batch, self.n
         single = self.batch == 1 and (q_cmd is None or np.ndim(q_cmd) == 1)
         if self._kernel_state is None:
-            out, row_hits, joint_hits = reference_step(self._ref, q_cmd, stop, self.limits, self.hard, self.gains,
-                                                       self.dt)
+            out, row_hits, joint_hits = numpy_step(self._ref, q_cmd, stop, self.limits, self.hard, self.gains,
+                                                   self.dt)
             self._record(row_hits, joint_hits)
             return out[0] if single else out
         if q_cmd is not None:

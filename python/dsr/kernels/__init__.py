@@ -1,5 +1,6 @@
 """Thin wrappers over the C++ kernels in ``dsr._core``: coerce inputs, infer the batch size, allocate outputs,
-accept ``out=``. NumPy reference implementations of the same kernels live in ``dsr.reference``."""
+accept ``out=``. NumPy reference implementations of the same kernels, used by the tests and benchmarks, live in
+``dsr.reference``."""
 from dsr.kernels.rotation import *  # noqa: F401,F403
 from dsr.kernels.reward import *  # noqa: F401,F403
 from dsr.kernels.arm import *  # noqa: F401,F403

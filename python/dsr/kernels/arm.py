@@ -1,8 +1,9 @@
 """Franka Panda arm kinematics (C++): batched forward kinematics, geometric Jacobian and damped-least-squares IK.
 
 The chain is T_base_to_world * (modified DH joints 1-7) * (flange step) * T_tool_to_flange; every output is in
-the world frame, quaternions are wxyz with w >= 0. ``ArmIkSettings`` and ``ArmIkResult`` are plain data classes
-shared with the NumPy reference ``dsr.reference.arm`` (which implements the same algorithm).
+the world frame, quaternions are wxyz with w >= 0. ``ArmGeometry`` (the constants), ``ArmIkSettings`` and
+``ArmIkResult`` are plain data classes, shared with the NumPy reference of the same algorithm used by the tests
+(``dsr.reference.arm``).
 
 Example::
 
@@ -14,15 +15,84 @@ Example::
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 
 from dsr import _core
 from dsr.kernels._common import as_batch, prepare_out
-from dsr.reference.arm import NUM_JOINTS, ArmGeometry, ArmIkResult, ArmIkSettings
-from dsr.reference.rotation import matrix_to_quat
+from dsr.kernels.pose import as_pose, matrix_to_quat
 
-__all__ = ["ArmKinematics", "ArmIkSettings", "ArmIkResult"]
+__all__ = ["ArmKinematics", "ArmGeometry", "ArmIkSettings", "ArmIkResult"]
+
+NUM_JOINTS = 7
+
+
+@dataclass(frozen=True)
+class ArmIkSettings:
+    """Settings of the damped-least-squares IK; the defaults equal the C++ ``dsr::ArmIkSettings`` defaults.
+
+    Each iteration solves (J J^T + lambda^2 I) y = e, dq = J^T y, with the adaptive damping
+    lambda^2 = damping^2 + error_damping * 0.5 |e|^2 (Levenberg-Marquardt style, after Sugihara 2011): strong
+    far from the target, vanishing near it so the last steps are Gauss-Newton.
+    """
+
+    damping: float = 1e-3  #: floor of lambda, keeps J J^T + lambda^2 I positive definite at singularities [-]
+    error_damping: float = 1.0  #: weight of the squared error in lambda^2 [1/m^2 or 1/rad^2]
+    max_iterations: int = 50  #: cap on the number of updates per row
+    tol_position: float = 1e-5  #: converged when |p_target - p_tool| < tol_position [m] ...
+    tol_rotation: float = 1e-4  #: ... and |log(R_target R_tool^T)| < tol_rotation [rad]
+    max_step: float = 0.5  #: largest |dq_j| of one update; a longer step is scaled down uniformly [rad]
+
+
+@dataclass(frozen=True)
+class ArmGeometry:
+    """The arm's constants as the kernels use them. Arrays (7,) unless stated."""
+
+    a: np.ndarray
+    d: np.ndarray
+    alpha: np.ndarray
+    cos_alpha: np.ndarray
+    sin_alpha: np.ndarray
+    q_min: np.ndarray
+    q_max: np.ndarray
+    flange_dh: np.ndarray  # (3,) [a, d, alpha]
+    R_base_to_world: np.ndarray  # (3, 3)
+    t_base_to_world: np.ndarray  # (3,)
+    R_tool_to_flange: np.ndarray  # (3, 3)
+    t_tool_to_flange: np.ndarray  # (3,)
+
+    @classmethod
+    def from_arrays(cls, a, d, alpha, q_min, q_max, flange_dh, T_base_to_world=None, T_tool_to_flange=None):
+        R_b, t_b = as_pose(T_base_to_world, "T_base_to_world")
+        R_t, t_t = as_pose(T_tool_to_flange, "T_tool_to_flange")
+        f = lambda x: np.array(x, dtype=np.float64)  # noqa: E731
+        alpha = f(alpha)
+        return cls(a=f(a), d=f(d), alpha=alpha, cos_alpha=np.cos(alpha), sin_alpha=np.sin(alpha), q_min=f(q_min),
+                   q_max=f(q_max), flange_dh=f(flange_dh), R_base_to_world=R_b, t_base_to_world=t_b,
+                   R_tool_to_flange=R_t, t_tool_to_flange=t_t)
+
+    @classmethod
+    def from_description(cls, desc=None, T_base_to_world=None, T_tool_to_flange=None) -> "ArmGeometry":
+        """From a ``RobotDescription`` or its ``.arm`` (None: the shipped default)."""
+        if desc is None:
+            from dsr.robot.description import load_description
+
+            desc = load_description()
+        arm = getattr(desc, "arm", desc)
+        return cls.from_arrays(arm.a, arm.d, arm.alpha, arm.q_min, arm.q_max, arm.flange_dh, T_base_to_world,
+                               T_tool_to_flange)
+
+
+@dataclass(frozen=True)
+class ArmIkResult:
+    """q (N, 7); pos_err (N,) [m]; rot_err (N,) [rad]; iterations (N,) int32; converged (N,) uint8."""
+
+    q: np.ndarray
+    pos_err: np.ndarray
+    rot_err: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
 
 
 def _core_settings(settings: ArmIkSettings) -> "_core.ArmIkSettings":
@@ -36,7 +106,7 @@ class ArmKinematics:
     """The arm's kinematic model (immutable), wrapping ``dsr._core.ArmModel``.
 
     Attributes:
-        geometry: the same constants as a ``dsr.reference.arm.ArmGeometry`` (for the NumPy reference).
+        geometry: the constants (``ArmGeometry``; the NumPy reference used by the tests takes the same).
         q_min, q_max: (7,) joint limits [rad] (read-only arrays).
     """
 

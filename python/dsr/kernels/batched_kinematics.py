@@ -4,7 +4,7 @@
 of every batched call across it; each row runs exactly the single-threaded kernel, so the results are
 bit-identical to ``ArmKinematics`` / ``HandKinematics`` for any thread count. ``task_space_controls`` turns the
 quintic interpolator's S substep targets into joint targets in one call (arm IK per substep warm-started from the
-previous one, hand IK), written into the actuators' control array. NumPy reference:
+previous one, hand IK), written into the actuators' control array. Its NumPy reference, used by the tests, is
 ``dsr.reference.batched_kinematics``.
 
 Example::
@@ -16,6 +16,7 @@ Example::
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
 
@@ -23,11 +24,36 @@ from dsr import _core
 from dsr.kernels._common import as_batch, prepare_out
 from dsr.kernels.arm import ArmIkResult, ArmIkSettings, ArmKinematics, _core_settings
 from dsr.kernels.hand import HandKinematics
-from dsr.reference.batched_kinematics import Proprioception, TaskSpaceControls
 
 __all__ = ["BatchedKinematics", "Proprioception", "TaskSpaceControls", "TASK_POSITION_DIM"]
 
 TASK_POSITION_DIM = 15  #: wrist position (3) + 4 fingertips (12) per substep
+
+
+class Proprioception(NamedTuple):
+    """The robot part of the observations (all in the world frame): q_arm (N, 7), q_hand (N, 16) [rad];
+    wrist_pos (N, 3) [m], wrist_quat (N, 4) wxyz, R_wrist_to_world (N, 3, 3), wrist_rot6d (N, 6); tips_world
+    (N, 4, 3), palm_world (N, 3) [m]; wrist_angle_error (N,) [rad] to the reference (None without one)."""
+
+    q_arm: np.ndarray
+    q_hand: np.ndarray
+    wrist_pos: np.ndarray
+    wrist_quat: np.ndarray
+    R_wrist_to_world: np.ndarray
+    wrist_rot6d: np.ndarray
+    tips_world: np.ndarray
+    palm_world: np.ndarray
+    wrist_angle_error: np.ndarray | None
+
+
+class TaskSpaceControls(NamedTuple):
+    """ctrl (N, S, nu) with the joint targets scattered in; q_last (N, 7) the last substep's arm joints [rad];
+    max_pos_err (N,) [m], max_rot_err (N,) [rad] the largest arm IK errors over the substeps."""
+
+    ctrl: np.ndarray
+    q_last: np.ndarray
+    max_pos_err: np.ndarray
+    max_rot_err: np.ndarray
 
 
 def _columns(cols, name: str, count: int) -> np.ndarray:
@@ -106,7 +132,7 @@ class BatchedKinematics:
             palm_in_wrist: (3,) palm point in the wrist frame [m].
             ref_wrist_quat: optional (N, 4) wxyz reference wrist orientations (world).
         Returns:
-            Proprioception (see dsr.reference.batched_kinematics): joints, wrist pose (the rotation is the matrix
+            Proprioception (above): joints, wrist pose (the rotation is the matrix
             of the FK's quaternion), fingertips (N, 4, 3) and palm (N, 3) in the world, angle error to the
             reference or None.
         """

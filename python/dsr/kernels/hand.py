@@ -9,12 +9,48 @@ import numpy as np
 
 from dsr import _core
 from dsr.kernels._common import as_batch, prepare_out
-from dsr.robot.description import RobotDescription, load_description
+from dsr.kernels.pose import quat_to_matrix
+from dsr.robot.description import HandDescription, RobotDescription, load_description
 
-__all__ = ["HandKinematics"]
+__all__ = ["HandKinematics", "HandConstants"]
 
 NUM_JOINTS = 16
 NUM_FINGERS = 4
+JOINTS_PER_FINGER = 4
+
+
+class HandConstants:
+    """The constants of a :class:`HandDescription`'s hand (default: the shipped description's) in the form the
+    kernels use, NumPy float64: per finger (4, ...) the base rotation ``R_base`` (4, 3, 3) and translation
+    ``t_base`` (4, 3) (the joint-0 offset folded in), joint positions ``pos`` (4, 4, 3) (joint 0 at the origin)
+    and unit axes ``axis`` (4, 4, 3), fingertip points ``tip`` (4, 3), limits ``q_min``, ``q_max`` (16,); the
+    closed-form IK's index/middle/ring constants (rows 1-3 of (4,) arrays) ``d1``, ``L1``, ``L2``, ``L3``,
+    ``coupled_lo``, ``coupled_hi`` (the range of q2 = q3 >= 0), and the thumb's ``o1`` (3,), ``a``, ``b``, ``c``
+    and ``q3_lo``. The torch kernel and the NumPy reference used by the tests build from these."""
+
+    def __init__(self, desc: HandDescription | None = None):
+        desc = load_description().hand if desc is None else desc
+        self.desc = desc
+        R_base = quat_to_matrix(desc.base_quat_wxyz)  # (4, 3, 3)
+        jp = desc.joint_pos.reshape(NUM_FINGERS, JOINTS_PER_FINGER, 3)
+        self.R_base = R_base
+        self.t_base = desc.base_pos + np.einsum("fij,fj->fi", R_base, jp[:, 0])  # joint-0 offset folded in
+        self.pos = jp.copy()
+        self.pos[:, 0] = 0.0
+        self.axis = desc.joint_axis.reshape(NUM_FINGERS, JOINTS_PER_FINGER, 3) / np.linalg.norm(
+            desc.joint_axis.reshape(NUM_FINGERS, JOINTS_PER_FINGER, 3), axis=-1, keepdims=True)
+        self.tip = desc.tip
+        self.q_min, self.q_max = desc.q_min, desc.q_max
+        # index/middle/ring constants (rows 1..3)
+        self.d1 = self.pos[:, 1, 2]
+        self.L1, self.L2, self.L3 = self.pos[:, 2, 2], self.pos[:, 3, 2], self.tip[:, 2]
+        lo, hi = self.q_min.reshape(4, 4), self.q_max.reshape(4, 4)
+        self.coupled_lo = np.maximum(0.0, np.maximum(lo[:, 2], lo[:, 3]))
+        self.coupled_hi = np.minimum(hi[:, 2], hi[:, 3])
+        # thumb constants
+        self.o1 = self.pos[0, 1]
+        self.a, self.b, self.c = self.pos[0, 2, 2], self.pos[0, 3, 2], self.tip[0, 2]
+        self.q3_lo = max(0.0, lo[0, 3])
 
 
 class HandKinematics:

@@ -17,7 +17,8 @@ def _methods(s: str):
 
 
 def _add_training_args(p, out_help: str, epochs_help: str) -> None:
-    """The arguments _config_and_data reads, shared by `train` and `tune-tcvae`."""
+    """The arguments of dsr.prior.training (the profile, its overrides, the data), shared by `train` and
+    `tune-tcvae`."""
     p.add_argument("--data", default="data", help="data root holding augmented/ (default: data)")
     p.add_argument("--out", default="runs/prior", help=out_help)
     p.add_argument("--profile", "--config", dest="config", default="cpu",
@@ -29,53 +30,22 @@ def _add_training_args(p, out_help: str, epochs_help: str) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
-def _config_and_data(args):
-    """The resolved config (profile plus --epochs/--seed/--threads), the augmented data and its text embeddings."""
-    from dsr.prior.config import load_config
-    from dsr.prior.dataset import load_augmented
-    from dsr.prior.text import embed_texts
-
-    cfg = load_config(args.config)
-    if args.epochs is not None:
-        cfg.train.epochs = args.epochs
-    if args.seed is not None:
-        cfg.train.seed = args.seed
-    if args.threads is not None:
-        cfg.train.num_threads = args.threads
-    cfg.validate()
-    data = load_augmented(args.data, cfg.train.max_per_task)
-    texts = sorted(set(data.texts))
-    return cfg, data, dict(zip(texts, embed_texts(texts)))
-
-
 def _train(args) -> int:
-    from dsr.io_utils import atomic_write_json
-    from dsr.prior.train import train_method
+    from dsr.prior.training import train_priors
 
-    t0 = time.perf_counter()
-    cfg, data, table = _config_and_data(args)
-    t_data = time.perf_counter() - t0
-    print(f"data: {len(data)} trajectories, {len(table)} tasks, T={data.x.shape[1]} ({t_data:.1f} s incl. text encoder)")
-    times = {}
-    for m in args.methods:
-        t = time.perf_counter()
-        train_method(m, cfg, data, args.out, table, device=args.device, resume=not args.restart,
-                     progress=not args.no_progress)
-        times[m] = time.perf_counter() - t
-    total = time.perf_counter() - t0
-    atomic_write_json(Path(args.out) / f"train_times_{'_'.join(args.methods)}.json",
-                      {"methods_s": times, "data_and_text_s": t_data, "total_s": total, "profile": cfg.profile,
-                       "num_trajectories": len(data)})
-    print("training times: " + ", ".join(f"{m} {s:.1f} s" for m, s in times.items()) + f"; total {total:.1f} s")
+    train_priors(args.data, args.out, config=args.config, methods=args.methods, epochs=args.epochs, seed=args.seed,
+                 device=args.device, threads=args.threads, restart=args.restart, progress=not args.no_progress)
     return 0
 
 
 def _tune_tcvae(args) -> int:
     from dsr.io_utils import atomic_write_json
+    from dsr.prior.training import training_inputs
     from dsr.prior.tune import tune_tcvae
 
     t0 = time.perf_counter()
-    cfg, data, table = _config_and_data(args)
+    cfg, data, table = training_inputs(args.data, args.config, epochs=args.epochs, seed=args.seed,
+                                       threads=args.threads)
     rec = tune_tcvae(cfg, data, args.out, table, alphas=args.alphas, sweep_epochs=args.sweep_epochs,
                      final=not args.no_final, device=args.device, progress=not args.no_progress)
     total = time.perf_counter() - t0

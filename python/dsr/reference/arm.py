@@ -5,101 +5,20 @@ over iterations only, never over rows.
 
 Kinematics: modified (Craig) DH, T_{i-1,i} = RotX(alpha_i) TransX(a_i) RotZ(q_i) TransZ(d_i), then the fixed
 flange step (q = 0), then T_tool_to_flange. The chain starts at T_base_to_world. Every output is in the world.
+
+The data classes (``ArmGeometry``, ``ArmIkSettings``, ``ArmIkResult``) and ``as_pose`` are the C++ wrapper's
+(``dsr.kernels.arm``, ``dsr.kernels.pose``), so both implementations take the same constants.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from dsr.kernels.arm import NUM_JOINTS, ArmGeometry, ArmIkResult, ArmIkSettings
+from dsr.kernels.pose import as_pose  # noqa: F401
 from dsr.reference.rotation import matrix_to_axis_angle, matrix_to_quat, quat_to_matrix
 
 __all__ = ["NUM_JOINTS", "ArmIkSettings", "ArmGeometry", "ArmIkResult", "as_pose", "forward_kinematics", "fk",
            "jacobian", "ik"]
-
-NUM_JOINTS = 7
-
-
-@dataclass(frozen=True)
-class ArmIkSettings:
-    """Settings of the damped-least-squares IK; the defaults equal the C++ ``dsr::ArmIkSettings`` defaults.
-
-    Each iteration solves (J J^T + lambda^2 I) y = e, dq = J^T y, with the adaptive damping
-    lambda^2 = damping^2 + error_damping * 0.5 |e|^2 (Levenberg-Marquardt style, after Sugihara 2011): strong
-    far from the target, vanishing near it so the last steps are Gauss-Newton.
-    """
-
-    damping: float = 1e-3  #: floor of lambda, keeps J J^T + lambda^2 I positive definite at singularities [-]
-    error_damping: float = 1.0  #: weight of the squared error in lambda^2 [1/m^2 or 1/rad^2]
-    max_iterations: int = 50  #: cap on the number of updates per row
-    tol_position: float = 1e-5  #: converged when |p_target - p_tool| < tol_position [m] ...
-    tol_rotation: float = 1e-4  #: ... and |log(R_target R_tool^T)| < tol_rotation [rad]
-    max_step: float = 0.5  #: largest |dq_j| of one update; a longer step is scaled down uniformly [rad]
-
-
-def as_pose(T, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """A pose given as None (identity), a 4x4 homogeneous matrix, or a pair (pos (3,), quat_wxyz (4,)) ->
-    (R (3, 3), t (3,)).
-
-    Raises:
-        ValueError: naming ``name``, for any other shape or a non-finite value.
-    """
-    if T is None:
-        return np.eye(3), np.zeros(3)
-    if isinstance(T, (tuple, list)) and len(T) == 2:
-        pos = np.asarray(T[0], dtype=np.float64)
-        quat = np.asarray(T[1], dtype=np.float64)
-        if pos.shape != (3,) or quat.shape != (4,):
-            raise ValueError(f"{name}: expected (pos (3,), quat_wxyz (4,)), got shapes {pos.shape} and {quat.shape}")
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))) or np.linalg.norm(quat) < 1e-9:
-            raise ValueError(f"{name}: position and quaternion must be finite, the quaternion nonzero")
-        return quat_to_matrix(quat), pos.copy()
-    M = np.asarray(T, dtype=np.float64)
-    if M.shape != (4, 4):
-        raise ValueError(f"{name}: expected None, a (4, 4) matrix or (pos (3,), quat_wxyz (4,)), got shape {M.shape}")
-    R = M[:3, :3]
-    if not np.all(np.isfinite(M)) or np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
-        raise ValueError(f"{name}: the upper-left 3x3 block must be a finite rotation matrix")
-    return R.copy(), M[:3, 3].copy()
-
-
-@dataclass(frozen=True)
-class ArmGeometry:
-    """The arm's constants as the kernels use them. Arrays (7,) unless stated."""
-
-    a: np.ndarray
-    d: np.ndarray
-    alpha: np.ndarray
-    cos_alpha: np.ndarray
-    sin_alpha: np.ndarray
-    q_min: np.ndarray
-    q_max: np.ndarray
-    flange_dh: np.ndarray  # (3,) [a, d, alpha]
-    R_base_to_world: np.ndarray  # (3, 3)
-    t_base_to_world: np.ndarray  # (3,)
-    R_tool_to_flange: np.ndarray  # (3, 3)
-    t_tool_to_flange: np.ndarray  # (3,)
-
-    @classmethod
-    def from_arrays(cls, a, d, alpha, q_min, q_max, flange_dh, T_base_to_world=None, T_tool_to_flange=None):
-        R_b, t_b = as_pose(T_base_to_world, "T_base_to_world")
-        R_t, t_t = as_pose(T_tool_to_flange, "T_tool_to_flange")
-        f = lambda x: np.array(x, dtype=np.float64)  # noqa: E731
-        alpha = f(alpha)
-        return cls(a=f(a), d=f(d), alpha=alpha, cos_alpha=np.cos(alpha), sin_alpha=np.sin(alpha), q_min=f(q_min),
-                   q_max=f(q_max), flange_dh=f(flange_dh), R_base_to_world=R_b, t_base_to_world=t_b,
-                   R_tool_to_flange=R_t, t_tool_to_flange=t_t)
-
-    @classmethod
-    def from_description(cls, desc=None, T_base_to_world=None, T_tool_to_flange=None) -> "ArmGeometry":
-        """From a ``RobotDescription`` or its ``.arm`` (None: the shipped default)."""
-        if desc is None:
-            from dsr.robot.description import load_description
-
-            desc = load_description()
-        arm = getattr(desc, "arm", desc)
-        return cls.from_arrays(arm.a, arm.d, arm.alpha, arm.q_min, arm.q_max, arm.flange_dh, T_base_to_world,
-                               T_tool_to_flange)
 
 
 def _dh_step(R, p, a, d, ca, sa, cq, sq):
@@ -160,17 +79,6 @@ def jacobian(geom: ArmGeometry, q: np.ndarray) -> np.ndarray:
     """q (N, 7) -> geometric Jacobian (N, 6, 7) of the tool frame in the world, rows [linear; angular]."""
     axes, origins, _, _, _, p_t = forward_kinematics(geom, q)
     return _jacobian_from_frames(axes, origins, p_t)
-
-
-@dataclass(frozen=True)
-class ArmIkResult:
-    """q (N, 7); pos_err (N,) [m]; rot_err (N,) [rad]; iterations (N,) int32; converged (N,) uint8."""
-
-    q: np.ndarray
-    pos_err: np.ndarray
-    rot_err: np.ndarray
-    iterations: np.ndarray
-    converged: np.ndarray
 
 
 def ik(geom: ArmGeometry, target_pos, target_quat, q_init, settings: ArmIkSettings | None = None) -> ArmIkResult:

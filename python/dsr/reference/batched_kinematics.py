@@ -6,46 +6,22 @@ Vectorized over the N instances; the only loop runs over the S substeps (the war
 of the multi-threaded class are the single-threaded kernels split by rows, so their references are
 ``dsr.reference.arm`` and ``dsr.reference.hand``.
 
+The result types (``Proprioception``, ``TaskSpaceControls``) are the C++ wrapper's
+(``dsr.kernels.batched_kinematics``).
+
 Layouts: positions (N, S, 15) = wrist target position in the world [m], then the fingertips thumb, index, middle,
 ring in the wrist frame [m]; quats (N, S, 4) wxyz wrist target orientation in the world; ctrl (N, S, nu).
 """
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
+from dsr.kernels.batched_kinematics import Proprioception, TaskSpaceControls
 from dsr.reference import arm as arm_ref
 from dsr.reference.hand import HandReference
 from dsr.reference.rotation import geodesic_angle, matrix_to_rot6d, quat_to_matrix
 
 __all__ = ["Proprioception", "TaskSpaceControls", "proprioception", "task_space_controls"]
-
-
-class Proprioception(NamedTuple):
-    """The robot part of the observations (all in the world frame): q_arm (N, 7), q_hand (N, 16) [rad];
-    wrist_pos (N, 3) [m], wrist_quat (N, 4) wxyz, R_wrist_to_world (N, 3, 3), wrist_rot6d (N, 6); tips_world
-    (N, 4, 3), palm_world (N, 3) [m]; wrist_angle_error (N,) [rad] to the reference (None without one)."""
-
-    q_arm: np.ndarray
-    q_hand: np.ndarray
-    wrist_pos: np.ndarray
-    wrist_quat: np.ndarray
-    R_wrist_to_world: np.ndarray
-    wrist_rot6d: np.ndarray
-    tips_world: np.ndarray
-    palm_world: np.ndarray
-    wrist_angle_error: np.ndarray | None
-
-
-class TaskSpaceControls(NamedTuple):
-    """ctrl (N, S, nu) with the joint targets scattered in; q_last (N, 7) the last substep's arm joints [rad];
-    max_pos_err (N,) [m], max_rot_err (N,) [rad] the largest arm IK errors over the substeps."""
-
-    ctrl: np.ndarray
-    q_last: np.ndarray
-    max_pos_err: np.ndarray
-    max_rot_err: np.ndarray
 
 
 def task_space_controls(geometry: arm_ref.ArmGeometry, hand: HandReference, positions, quats, q_init,

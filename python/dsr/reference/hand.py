@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from dsr.reference.rotation import axis_angle_to_matrix, quat_to_matrix
-from dsr.robot.description import HandDescription, load_description
+from dsr.kernels.hand import HandConstants
+from dsr.reference.rotation import axis_angle_to_matrix
+from dsr.robot.description import HandDescription
 
 __all__ = ["HandReference", "fk", "ik", "sample_rule_joints"]
 
@@ -56,32 +57,13 @@ def _squared_miss(x, z, q, w_x, w_z):
     return (s * w_z + c * w_x - x) ** 2 + (c * w_z - s * w_x - z) ** 2
 
 
-class HandReference:
-    """The hand model of a :class:`HandDescription` (default: the shipped description's hand)."""
+class HandReference(HandConstants):
+    """The hand model of a :class:`HandDescription` (default: the shipped description's hand): the kernels'
+    constants (``dsr.kernels.hand.HandConstants``) and the thumb rule's polar angle psi0."""
 
     def __init__(self, desc: HandDescription | None = None):
-        desc = load_description().hand if desc is None else desc
-        self.desc = desc
-        R_base = quat_to_matrix(desc.base_quat_wxyz)  # (4, 3, 3)
-        jp = desc.joint_pos.reshape(NUM_FINGERS, JOINTS_PER_FINGER, 3)
-        self.R_base = R_base
-        self.t_base = desc.base_pos + np.einsum("fij,fj->fi", R_base, jp[:, 0])  # joint-0 offset folded in
-        self.pos = jp.copy()
-        self.pos[:, 0] = 0.0
-        self.axis = desc.joint_axis.reshape(NUM_FINGERS, JOINTS_PER_FINGER, 3) / np.linalg.norm(
-            desc.joint_axis.reshape(NUM_FINGERS, JOINTS_PER_FINGER, 3), axis=-1, keepdims=True)
-        self.tip = desc.tip
-        self.q_min, self.q_max = desc.q_min, desc.q_max
-        # index/middle/ring constants (rows 1..3)
-        self.d1 = self.pos[:, 1, 2]
-        self.L1, self.L2, self.L3 = self.pos[:, 2, 2], self.pos[:, 3, 2], self.tip[:, 2]
+        super().__init__(desc)
         lo, hi = self.q_min.reshape(4, 4), self.q_max.reshape(4, 4)
-        self.coupled_lo = np.maximum(0.0, np.maximum(lo[:, 2], lo[:, 3]))
-        self.coupled_hi = np.minimum(hi[:, 2], hi[:, 3])
-        # thumb constants
-        self.o1 = self.pos[0, 1]
-        self.a, self.b, self.c = self.pos[0, 2, 2], self.pos[0, 3, 2], self.tip[0, 2]
-        self.q3_lo = max(0.0, lo[0, 3])
         q_mid = np.array([[0.0, 0.5 * (lo[0, 1] + hi[0, 1]), 0.5 * (lo[0, 2] + hi[0, 2]), 0.5 * (lo[0, 3] + hi[0, 3])]])
         p = self._tip_in_base(0, q_mid)[0]
         self.psi0 = float(np.arctan2(p[2], p[1]))

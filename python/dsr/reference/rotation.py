@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dsr.kernels.pose import matrix_to_quat, quat_to_matrix  # noqa: F401  (shared with the models' set-up)
+
 __all__ = [
     "skew",
     "rot6d_to_matrix",
@@ -44,50 +46,6 @@ def rot6d_to_matrix(rot6d: np.ndarray) -> np.ndarray:
 
 def matrix_to_rot6d(R: np.ndarray) -> np.ndarray:
     return np.concatenate([R[..., :, 0], R[..., :, 1]], axis=-1)
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    R = np.empty(q.shape[:-1] + (3, 3))
-    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    R[..., 0, 1] = 2 * (x * y - w * z)
-    R[..., 0, 2] = 2 * (x * z + w * y)
-    R[..., 1, 0] = 2 * (x * y + w * z)
-    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    R[..., 1, 2] = 2 * (y * z - w * x)
-    R[..., 2, 0] = 2 * (x * z - w * y)
-    R[..., 2, 1] = 2 * (y * z + w * x)
-    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
-
-
-def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Shepperd's method with the same branch order as the C++ kernel."""
-    R = np.asarray(R, dtype=np.float64)
-    tr = np.trace(R, axis1=-2, axis2=-1)
-    d0, d1, d2 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    q = np.empty(R.shape[:-2] + (4,))
-    b0 = (tr >= d0) & (tr >= d1) & (tr >= d2)
-    b1 = ~b0 & (d0 >= d1) & (d0 >= d2)
-    b2 = ~b0 & ~b1 & (d1 >= d2)
-    b3 = ~b0 & ~b1 & ~b2
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = 2.0 * np.sqrt(np.maximum(1.0 + tr, 0.0))
-        cand0 = np.stack([0.25 * s, (R[..., 2, 1] - R[..., 1, 2]) / s, (R[..., 0, 2] - R[..., 2, 0]) / s,
-                          (R[..., 1, 0] - R[..., 0, 1]) / s], -1)
-        s = 2.0 * np.sqrt(np.maximum(1.0 + d0 - d1 - d2, 0.0))
-        cand1 = np.stack([(R[..., 2, 1] - R[..., 1, 2]) / s, 0.25 * s, (R[..., 0, 1] + R[..., 1, 0]) / s,
-                          (R[..., 0, 2] + R[..., 2, 0]) / s], -1)
-        s = 2.0 * np.sqrt(np.maximum(1.0 + d1 - d0 - d2, 0.0))
-        cand2 = np.stack([(R[..., 0, 2] - R[..., 2, 0]) / s, (R[..., 0, 1] + R[..., 1, 0]) / s, 0.25 * s,
-                          (R[..., 1, 2] + R[..., 2, 1]) / s], -1)
-        s = 2.0 * np.sqrt(np.maximum(1.0 + d2 - d0 - d1, 0.0))
-        cand3 = np.stack([(R[..., 1, 0] - R[..., 0, 1]) / s, (R[..., 0, 2] + R[..., 2, 0]) / s,
-                          (R[..., 1, 2] + R[..., 2, 1]) / s, 0.25 * s], -1)
-    q[b0], q[b1], q[b2], q[b3] = cand0[b0], cand1[b1], cand2[b2], cand3[b3]
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., :1] < 0.0, -q, q)
 
 
 def axis_angle_to_matrix(rotvec: np.ndarray) -> np.ndarray:

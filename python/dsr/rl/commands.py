@@ -2,34 +2,19 @@
 tables."""
 from __future__ import annotations
 
-import time
+import argparse
 from pathlib import Path
 
 from dsr.rl.sensitivity import TERM_GROUPS
 from dsr.sim.config import ACTION_REPRESENTATIONS, CONTACT_COMBINE_RULES
-from dsr.tasks.config import TASK_NAMES
+from dsr.tasks.registry import task_names
 
 
-def _reference_overrides(args, *extra) -> dict:
-    """The references section from --references/--bank/--data (--bank alone implies the bank source, --data
-    alone the data source)."""
-    refs = {k: v for k, v in (("source", args.references), ("bank", args.bank), ("data", args.data), *extra)
-            if v is not None}
-    if args.bank is not None:  # like --data: a bank file means the bank source (it used to keep the config's)
-        if args.references not in (None, "bank") or args.data is not None:
-            raise ValueError(f"--bank: a bank file is the 'bank' reference source, not "
-                             f"{'--data' if args.data is not None else '--references ' + args.references}")
-        if not Path(args.bank).is_file() and not refs.get("prior_checkpoint"):
-            raise ValueError(f"--bank: expected a bank .npz file (dsr rl bank), got {args.bank!r}")
-        refs["source"] = "bank"
-    if args.data is not None:
-        if args.references not in (None, "data"):
-            raise ValueError(f"--data: demonstration folders are the 'data' reference source, not --references "
-                             f"{args.references}")
-        if not Path(args.data).is_dir():
-            raise ValueError(f"--data: expected a folder of .npz trajectories or shards, got {args.data!r}")
-        refs["source"] = "data"
-    return refs
+def _reference_overrides(args) -> dict:
+    """The references section from --references/--bank/--data (dsr.rl.config.reference_overrides)."""
+    from dsr.rl.config import reference_overrides
+
+    return reference_overrides(args.references, args.bank, args.data)
 
 
 def _run_checkpoint(target, command: str) -> Path:
@@ -60,27 +45,13 @@ def _evaluation_sim(args) -> dict | None:
 
 
 def _train(args) -> int:
-    from dsr.rl.config import load_rl_config
-    from dsr.rl.train import latest_checkpoint, train
+    from dsr.rl.train import train_teacher
 
-    refs = _reference_overrides(args, ("prior_checkpoint", args.prior))
-    out = Path(args.out or f"runs/rl/{args.task}_{args.action}_{args.profile}_s{args.seed or 0}")
-    if args.resume and (out / "config.yaml").is_file() and latest_checkpoint(out) is not None:
-        cfg = load_rl_config(out / "config.yaml", iterations=args.iterations)
-        print(f"resuming {out} from {latest_checkpoint(out).name}")
-    else:
-        cfg = load_rl_config(args.profile, task=args.task, action=args.action, seed=args.seed,
-                             num_envs=args.num_envs, iterations=args.iterations, threads=args.threads,
-                             device=args.device, backend=args.backend, device_env=args.device_env,
-                             references=refs or None,
-                             init_checkpoint=args.init_from)
-        if latest_checkpoint(out) is not None and not args.resume:
-            raise ValueError(f"--out: {out} already holds checkpoints; pass --resume to continue it or choose "
-                             "another folder")
-    t0 = time.perf_counter()
-    ckpt = train(cfg, out, ablation=args.ablation, progress=not args.no_progress)
-    print(f"trained {cfg.task}/{cfg.action} ({cfg.profile}, seed {cfg.seed}) in {time.perf_counter() - t0:.1f} s: "
-          f"{ckpt}")
+    train_teacher(args.task, args.action, args.profile, out=args.out, iterations=args.iterations,
+                  num_envs=args.num_envs, seed=args.seed, threads=args.threads, device=args.device,
+                  backend=args.backend, device_env=args.device_env, references=args.references, bank=args.bank,
+                  data=args.data, prior=args.prior, ablation=args.ablation, init_from=args.init_from,
+                  resume=args.resume, progress=not args.no_progress)
     return 0
 
 
@@ -163,32 +134,37 @@ def _select(args) -> int:
     return 0
 
 
-def _distill(args) -> int:
-    from dsr.rl.train import latest_checkpoint
-    from dsr.student.config import load_student_config
-    from dsr.student.distill import distill, load_teacher, resolve_teacher_checkpoint
+def _distill_options(args) -> dict:
+    """The keyword arguments of dsr.student.distill.distill_student from ``rl distill``'s options."""
+    return {"teacher": list(args.teacher), "profile": args.profile, "out": args.out, "iterations": args.iterations,
+            "num_envs": args.num_envs, "seed": args.seed, "threads": args.threads, "device": args.device,
+            "ablation": args.ablation, "resume": args.resume, "progress": not args.no_progress}
 
-    teacher = resolve_teacher_checkpoint(args.teacher[0])
-    _, tcfg, tablation = load_teacher(teacher)
-    if args.ablation is not None and args.ablation != tablation:
-        raise ValueError(f"--ablation: the student of a {tablation!r} teacher is {tablation!r}, not "
-                         f"{args.ablation!r}; give the teacher trained with --ablation {args.ablation}")
-    out = Path(args.out or f"runs/student/{tcfg.task}_{tablation}_{args.profile}_s{args.seed or 0}")
-    if args.resume and (out / "config.yaml").is_file() and latest_checkpoint(out) is not None:
-        cfg = load_student_config(out / "config.yaml", iterations=args.iterations)
-        print(f"resuming {out} from {latest_checkpoint(out).name}")
-    else:
-        if latest_checkpoint(out) is not None:
-            raise ValueError(f"--out: {out} already holds checkpoints; pass --resume to continue it or choose "
-                             "another folder")
-        cfg = load_student_config(args.profile, seed=args.seed, num_envs=args.num_envs, iterations=args.iterations,
-                                  threads=args.threads, device=args.device,
-                                  teacher_ensemble=list(args.teacher[1:]) or None)
-    t0 = time.perf_counter()
-    ckpt = distill(cfg, out, teacher=teacher, progress=not args.no_progress)
-    print(f"distilled {tcfg.task} ({tablation}, {cfg.profile}, seed {cfg.seed}) in {time.perf_counter() - t0:.1f} s: "
-          f"{ckpt}")
+
+def _distill(args) -> int:
+    from dsr.student.distill import distill_student
+
+    distill_student(**_distill_options(args))
     return 0
+
+
+class _RaisingParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are ValueErrors (not a usage message and SystemExit)."""
+
+    def error(self, message):
+        raise ValueError(f"{self.prog}: {message}")
+
+
+def distill_options(argv: list) -> dict:
+    """The keyword arguments of dsr.student.distill.distill_student for the options of a ``dsr rl distill``
+    command line (``argv`` without ``dsr rl distill``), parsed as the command line parses them.
+
+    Raises:
+        ValueError: an unknown or malformed option, naming it.
+    """
+    p = _RaisingParser(prog="dsr rl distill", add_help=False)
+    _add_distill_arguments(p)
+    return _distill_options(p.parse_args(list(argv)))
 
 
 def _sensitivity(args) -> int:
@@ -228,9 +204,10 @@ def _table(args) -> int:
 
 
 def _plot(args) -> int:
-    from dsr.rl.plots import plot_training_curves
+    from dsr.rl.plots import plot_training_curves, plot_training_diagnostics
 
-    print(plot_training_curves(args.runs, args.out, labels=args.labels))
+    plot = plot_training_diagnostics if args.diagnostics else plot_training_curves
+    print(plot(args.runs, args.out, labels=args.labels))
     return 0
 
 
@@ -242,13 +219,28 @@ def _play(args) -> int:
 
 
 def _bank(args) -> int:
-    from dsr.rl.references import generate_task_bank
+    from dsr.rl.references import write_task_bank
 
-    t0 = time.perf_counter()
-    path = generate_task_bank(args.prior, args.out, args.task, args.num, seed=args.seed, device=args.device)
-    print(f"wrote {args.num} {args.task} references for initial poses in the task's region to {path} "
-          f"({time.perf_counter() - t0:.1f} s)")
+    write_task_bank(args.prior, args.out, args.task, args.num, seed=args.seed, device=args.device)
     return 0
+
+
+def _add_distill_arguments(d) -> None:
+    """The options of ``rl distill`` (shared with distill_options)."""
+    d.add_argument("--teacher", required=True, nargs="+",
+                   help="teacher run folder (its last model_*.pt) or checkpoint; several: the student imitates "
+                        "their mean action (same task, action and ablation; the first initializes the actor)")
+    d.add_argument("--profile", default="cpu", help="cpu, paper, tiny, or a YAML path (default cpu)")
+    d.add_argument("--out", default=None, help="run folder (default runs/student/<task>_<ablation>_<profile>_s<seed>)")
+    d.add_argument("--iterations", type=int, default=None)
+    d.add_argument("--num-envs", type=int, default=None)
+    d.add_argument("--seed", type=int, default=None)
+    d.add_argument("--threads", type=int, default=None)
+    d.add_argument("--device", default=None)
+    d.add_argument("--ablation", choices=("full", "no_contact", "no_dynamics"), default=None,
+                   help="a check: the student's ablation is its teacher's")
+    d.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    d.add_argument("--no-progress", action="store_true")
 
 
 def register(sub) -> None:
@@ -256,7 +248,7 @@ def register(sub) -> None:
     rs = rl.add_subparsers(dest="rl_command", required=True)
 
     t = rs.add_parser("train", help="train (or --resume) a privileged teacher with PPO")
-    t.add_argument("--task", choices=TASK_NAMES, default="bowl")
+    t.add_argument("--task", choices=task_names(), default="bowl")
     t.add_argument("--action", choices=ACTION_REPRESENTATIONS, default="task_residual")
     t.add_argument("--profile", default="cpu", help="cpu, paper, tiny, or a YAML path (default cpu)")
     t.add_argument("--out", default=None, help="run folder (default runs/rl/<task>_<action>_<profile>_s<seed>)")
@@ -283,20 +275,7 @@ def register(sub) -> None:
     t.set_defaults(func=_train)
 
     d = rs.add_parser("distill", help="distill a teacher into the deployable student (DAgger, or --resume)")
-    d.add_argument("--teacher", required=True, nargs="+",
-                   help="teacher run folder (its last model_*.pt) or checkpoint; several: the student imitates "
-                        "their mean action (same task, action and ablation; the first initializes the actor)")
-    d.add_argument("--profile", default="cpu", help="cpu, paper, tiny, or a YAML path (default cpu)")
-    d.add_argument("--out", default=None, help="run folder (default runs/student/<task>_<ablation>_<profile>_s<seed>)")
-    d.add_argument("--iterations", type=int, default=None)
-    d.add_argument("--num-envs", type=int, default=None)
-    d.add_argument("--seed", type=int, default=None)
-    d.add_argument("--threads", type=int, default=None)
-    d.add_argument("--device", default=None)
-    d.add_argument("--ablation", choices=("full", "no_contact", "no_dynamics"), default=None,
-                   help="a check: the student's ablation is its teacher's")
-    d.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    d.add_argument("--no-progress", action="store_true")
+    _add_distill_arguments(d)
     d.set_defaults(func=_distill)
 
     e = rs.add_parser("eval", help="SR / OTE / OOE over N envs x trials x seeds; Table 2-style md and csv")
@@ -306,7 +285,7 @@ def register(sub) -> None:
                         "contention when other jobs share the cores)")
     e.add_argument("--ensemble", action="store_true",
                    help="evaluate the given teacher runs as one policy: the mean of their actions (one row)")
-    e.add_argument("--task", choices=TASK_NAMES, default=None, help="task of the --baseline methods")
+    e.add_argument("--task", choices=task_names(), default=None, help="task of the --baseline methods")
     e.add_argument("--baseline", action="append", choices=ACTION_REPRESENTATIONS,
                    help="evaluate a representation with zero actions (kinematic_retargeting: no policy)")
     e.add_argument("--profile", default="cpu", help="config profile of the baselines (default cpu)")
@@ -376,6 +355,9 @@ def register(sub) -> None:
     pl.add_argument("runs", nargs="+")
     pl.add_argument("--out", required=True, help="PNG path")
     pl.add_argument("--labels", nargs="*", default=None)
+    pl.add_argument("--diagnostics", action="store_true",
+                    help="PPO's state instead: return, success, value and surrogate losses, learning rate, action "
+                         "std, entropy and the tracking terms against iterations")
     pl.set_defaults(func=_plot)
 
     py = rs.add_parser("play", help="render one rollout of a run's policy to mp4 (where rendering works)")
@@ -387,7 +369,7 @@ def register(sub) -> None:
 
     b = rs.add_parser("bank", help="prior references for initial poses drawn from the task's initial region")
     b.add_argument("--prior", required=True, help="prior checkpoint (e.g. runs/prior/mmfp/checkpoint.pt)")
-    b.add_argument("--task", choices=TASK_NAMES, required=True)
+    b.add_argument("--task", choices=task_names(), required=True)
     b.add_argument("--num", type=int, default=1024)
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--device", default="cpu")

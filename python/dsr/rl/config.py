@@ -17,9 +17,13 @@ from dsr.config_loader import build_dataclass, deep_merge, merge_overrides, plai
 from dsr.sim.config import ACTION_REPRESENTATIONS, SimConfig, load_sim_config
 
 __all__ = ["RlConfig", "NetworkConfig", "PPOConfig", "ReferenceConfig", "RlConfigError", "load_rl_config",
-           "rl_config_from_dict", "rl_config_to_dict", "save_rl_config", "make_sim_config", "REFERENCE_SOURCES"]
+           "rl_config_from_dict", "rl_config_to_dict", "save_rl_config", "make_sim_config", "reference_overrides",
+           "REFERENCE_SOURCES"]
 
 REFERENCE_SOURCES = ("bank", "prior", "data")
+#: the learning-rate schedules: rsl-rl's KL-adaptive one, a constant, and a linear decay from ``learning_rate``
+#: at iteration 0 to 0 at ``iterations`` (set by the runner each iteration)
+PPO_SCHEDULES = ("adaptive", "fixed", "linear")
 
 
 class RlConfigError(ValueError):
@@ -148,13 +152,13 @@ class RlConfig:
 
 
 def _check(cfg: RlConfig, where: str) -> RlConfig:
-    from dsr.tasks.config import TASK_NAMES
+    from dsr.tasks.registry import TASKS
 
     def bad(key, expected, got):
         raise RlConfigError(f"{where}: {key}: expected {expected}, got {got!r}")
 
-    if cfg.task not in TASK_NAMES:
-        bad("task", f"one of {list(TASK_NAMES)}", cfg.task)
+    if cfg.task not in TASKS:
+        bad("task", f"a registered task, one of {list(TASKS)} (docs/tasks.md)", cfg.task)
     if cfg.action not in ACTION_REPRESENTATIONS:
         bad("action", f"one of {list(ACTION_REPRESENTATIONS)}", cfg.action)
     for key in ("num_envs", "iterations", "num_steps_per_env", "save_interval", "threads", "torch_threads"):
@@ -203,8 +207,8 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
         bad("ppo.entropy_coef", ">= 0", p.entropy_coef)
     if p.num_learning_epochs < 1 or p.num_mini_batches < 1:
         bad("ppo.num_learning_epochs/num_mini_batches", ">= 1", (p.num_learning_epochs, p.num_mini_batches))
-    if p.schedule not in ("adaptive", "fixed"):
-        bad("ppo.schedule", "'adaptive' or 'fixed'", p.schedule)
+    if p.schedule not in PPO_SCHEDULES:
+        bad("ppo.schedule", " or ".join(repr(x) for x in PPO_SCHEDULES), p.schedule)
     r = cfg.references
     if r.source not in REFERENCE_SOURCES:
         bad("references.source", f"one of {list(REFERENCE_SOURCES)}", r.source)
@@ -241,6 +245,35 @@ def load_rl_config(profile_or_path: str | Path = "cpu", **overrides) -> RlConfig
     values are ignored, nested sections merge: ``references={"source": "data"}``)."""
     d, p = read_yaml_profile("rl", profile_or_path, RlConfigError)
     return rl_config_from_dict(merge_overrides(d, overrides), str(p))
+
+
+def reference_overrides(references: str | None = None, bank: str | None = None, data: str | None = None,
+                        **extra) -> dict:
+    """The ``references`` section overrides of the options ``--references`` (a source), ``--bank`` (a bank file:
+    implies the bank source) and ``--data`` (a folder of demonstrations: implies the data source), plus ``extra``
+    keys (e.g. ``prior_checkpoint``); None values are left out.
+
+    Raises:
+        ValueError: a bank file with another source or with data, data with another source, a bank that is not a
+            file (unless a prior checkpoint is given to generate it), data that is not a folder.
+    """
+    refs = {k: v for k, v in (("source", references), ("bank", bank), ("data", data), *extra.items())
+            if v is not None}
+    if bank is not None:  # like --data: a bank file means the bank source, whatever the config's
+        if references not in (None, "bank") or data is not None:
+            raise ValueError(f"--bank: a bank file is the 'bank' reference source, not "
+                             f"{'--data' if data is not None else '--references ' + references}")
+        if not Path(bank).is_file() and not refs.get("prior_checkpoint"):
+            raise ValueError(f"--bank: expected a bank .npz file (dsr rl bank), got {bank!r}")
+        refs["source"] = "bank"
+    if data is not None:
+        if references not in (None, "data"):
+            raise ValueError(f"--data: demonstration folders are the 'data' reference source, not --references "
+                             f"{references}")
+        if not Path(data).is_dir():
+            raise ValueError(f"--data: expected a folder of .npz trajectories or shards, got {data!r}")
+        refs["source"] = "data"
+    return refs
 
 
 def make_sim_config(cfg: RlConfig, where: str = "rl") -> SimConfig:

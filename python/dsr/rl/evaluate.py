@@ -313,11 +313,19 @@ def load_results(paths) -> list[EvalResult]:
     return out
 
 
+def _table_tasks(results) -> list[str]:
+    """The tasks of the results, as table columns: the benchmark's five in their order, then any other (a task
+    of the registry without a benchmark index, e.g. the example mug) by name."""
+    five = ("bottle", "hammer", "watering_can", "book", "bowl")
+    present = {r.task for r in results}
+    return [t for t in five if t in present] + sorted(t for t in present - set(five) if t)
+
+
 def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "") -> str:
     """A Table 2-style markdown (rows: methods, columns: per task SR / OTE / OOE) and a long-format CSV."""
     from dsr.io_utils import atomic_write_text
 
-    tasks = [t for t in ("bottle", "hammer", "watering_can", "book", "bowl") if any(r.task == t for r in results)]
+    tasks = _table_tasks(results)
     labels = sorted({r.label for r in results},
                     key=lambda m: (METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER), m))
     by = _one_per(results, lambda r: (r.label, r.task), "write_tables: method and task")
@@ -386,7 +394,7 @@ def write_table3(results: list[EvalResult], out_md, out_csv=None, title: str = "
     rs = [r for r in results if r.stage in ("teacher", "student")]
     if not rs:
         raise ValueError("write_table3: no teacher or student results")
-    tasks = [t for t in ("bottle", "hammer", "watering_can", "book", "bowl") if any(r.task == t for r in rs)]
+    tasks = _table_tasks(rs)
     by = _one_per(rs, lambda r: (r.stage, r.ablation, r.task), "write_table3: stage, adaptation and task")
     head = "| stage | adaptation | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |"
     lines = ([title, ""] if title else []) + [head, "|---|---|" + "---:|" * (3 * len(tasks))]

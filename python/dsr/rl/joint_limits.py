@@ -499,13 +499,13 @@ def _command(args) -> int:
 
 def register(sub) -> None:
     """Adds ``joint-limits`` to the ``dsr rl`` subcommands."""
-    from dsr.tasks.config import TASK_NAMES
+    from dsr.tasks.registry import task_names
 
     p = sub.add_parser("joint-limits", help="App. F: the arm's joints against the Franka limits, kinematic "
                                             "retargeting vs the policy on the same references (PNG, JSON, md)",
                        description=CLI_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", help="teacher run folder (its last model_*.pt) or checkpoint")
-    p.add_argument("--task", choices=TASK_NAMES, default=None, help="a check: the checkpoint's task (default: it)")
+    p.add_argument("--task", choices=task_names(), default=None, help="a check: the checkpoint's task (default: it)")
     p.add_argument("--data", default=None, metavar="FOLDER",
                    help="references from this folder's demonstrations (default: the run's own reference source)")
     p.add_argument("--episodes", type=int, default=10, help="episodes per method, one per environment (default 10)")

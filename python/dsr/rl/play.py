@@ -40,11 +40,12 @@ def write_mp4(frames: list[np.ndarray], path, fps: float) -> Path:
     """(H, W, 3) uint8 frames -> H.264 mp4, written to a temporary file and renamed."""
     import av
 
+    from dsr.io_utils import atomic_path
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.mp4")
     h, w = frames[0].shape[:2]
-    with av.open(str(tmp), mode="w") as c:
+    with atomic_path(path, suffix=".tmp.mp4") as tmp, av.open(str(tmp), mode="w") as c:
         s = c.add_stream("libx264", rate=int(round(fps)))
         s.width, s.height, s.pix_fmt = w - w % 2, h - h % 2, "yuv420p"
         for f in frames:
@@ -53,7 +54,6 @@ def write_mp4(frames: list[np.ndarray], path, fps: float) -> Path:
                 c.mux(pkt)
         for pkt in s.encode():
             c.mux(pkt)
-    os.replace(tmp, path)
     return path
 
 

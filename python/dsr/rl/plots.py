@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["read_progress", "plot_training_curves"]
+__all__ = ["read_progress", "plot_training_curves", "plot_training_diagnostics", "DIAGNOSTIC_PANELS"]
 
 
 def read_progress(run_dir) -> dict[str, np.ndarray]:
@@ -56,5 +56,54 @@ def plot_training_curves(runs, out, labels=None, smooth: int = 10) -> Path:
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return atomic_write_bytes(out, buf.getvalue())
+
+
+#: (progress.csv column(s), panel title, log scale) of the diagnostics figure: the return and success beside
+#: PPO's own state, so that a fall in the return can be read against the critic, the step size and the noise
+DIAGNOSTIC_PANELS = (
+    (("mean_return",), "episode return", False),
+    (("success_rate",), "training success (episodes ended)", False),
+    (("value_loss",), "value loss", True),
+    (("surrogate_loss",), "surrogate loss", False),
+    (("learning_rate",), "learning rate", True),
+    (("action_std",), "action std", False),
+    (("entropy",), "entropy", False),
+    (("r_obj", "r_hand", "r_wrist"), "tracking terms per step", False),
+)
+
+
+def plot_training_diagnostics(runs, out, labels=None, smooth: int = 5) -> Path:
+    """One PNG of :data:`DIAGNOSTIC_PANELS` (2 x 4) against iterations, one line per run (a column a run's
+    progress.csv lacks is skipped for that run)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dsr.io_utils import atomic_write_bytes
+
+    labels = labels or [Path(r).name for r in runs]
+    if len(labels) != len(runs):
+        raise ValueError(f"labels: expected {len(runs)}, got {len(labels)}")
+    fig, axes = plt.subplots(2, 4, figsize=(18, 7))
+    styles = ("-", "--", ":")
+    for k, (run, label) in enumerate(zip(runs, labels)):
+        p = read_progress(run)
+        color = f"C{k}"
+        for ax, (cols, title, log) in zip(axes.flat, DIAGNOSTIC_PANELS):
+            for j, c in enumerate(col for col in cols if col in p):
+                ax.plot(p["iteration"], _smooth(p[c], smooth), color=color, ls=styles[j % 3],
+                        label=label if len(cols) == 1 else f"{label}: {c}")
+            ax.set(title=title, xlabel="iteration", yscale="log" if log else "linear")
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
     return atomic_write_bytes(out, buf.getvalue())

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["to_policy_rate", "ReferenceRefiner", "BankSampler", "PriorSampler", "DataSampler", "make_reference_sampler",
-           "generate_task_bank", "initial_o0", "anchor_to_rest", "task_object_radius"]
+           "generate_task_bank", "write_task_bank", "initial_o0", "anchor_to_rest", "task_object_radius"]
 
 
 def to_policy_rate(features: np.ndarray, fps: float, policy_dt: float) -> np.ndarray:
@@ -55,6 +55,18 @@ def generate_task_bank(checkpoint, out, task: str, num: int, seed: int = 0, devi
 
     return generate_bank(checkpoint, out, num, task, seed=seed, device=device,
                          o0=initial_o0(task, np.random.default_rng(seed), num))
+
+
+def write_task_bank(prior, out, task: str, num: int = 1024, seed: int = 0, device: str = "cpu", log=print) -> Path:
+    """``dsr rl bank``: ``generate_task_bank`` from the prior checkpoint ``prior`` into ``out``, timed and logged
+    in one line. Returns the bank's path."""
+    import time
+
+    t0 = time.perf_counter()
+    path = generate_task_bank(prior, out, task, num, seed=seed, device=device)
+    log(f"wrote {num} {task} references for initial poses in the task's region to {path} "
+        f"({time.perf_counter() - t0:.1f} s)")
+    return path
 
 
 def _start_at_o0(features: np.ndarray, o0: np.ndarray) -> np.ndarray:

@@ -26,12 +26,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from dsr.io_utils import atomic_torch_save
 from dsr.kernels.reward import RewardParams
-from dsr.rl.config import RlConfig, load_rl_config, make_sim_config, rl_config_to_dict, save_rl_config
+from dsr.rl.config import (RlConfig, load_rl_config, make_sim_config, reference_overrides, rl_config_to_dict,
+                           save_rl_config)
 from dsr.sim.randomization import intrinsics_of
 
-__all__ = ["ppo_train_cfg", "make_env", "uses_device_env", "TeacherRunner", "train", "latest_checkpoint",
-           "ACTOR_GROUPS", "CRITIC_GROUPS", "PROGRESS_COLUMNS", "ablation_groups"]
+__all__ = ["ppo_train_cfg", "make_env", "uses_device_env", "TeacherRunner", "train", "train_teacher",
+           "latest_checkpoint", "ACTOR_GROUPS", "CRITIC_GROUPS", "PROGRESS_COLUMNS", "ablation_groups"]
 
 ACTOR_GROUPS = ("e", "p_hand", "p_arm", "b", "f", "tau_hat")
 CRITIC_GROUPS = ("priv", "p_hand", "p_arm", "b", "f", "tau_hat", "e")
@@ -68,7 +70,8 @@ def ppo_train_cfg(cfg: RlConfig, ablation: str = "full") -> dict:
                       "use_clipped_value_loss": p.use_clipped_value_loss, "clip_param": p.clip_param,
                       "entropy_coef": p.entropy_coef, "num_learning_epochs": p.num_learning_epochs,
                       "num_mini_batches": p.num_mini_batches, "learning_rate": p.learning_rate,
-                      "schedule": p.schedule, "gamma": p.gamma, "lam": p.lam, "desired_kl": p.desired_kl,
+                      "schedule": "fixed" if p.schedule == "linear" else p.schedule,  # linear: set per iteration
+                      "gamma": p.gamma, "lam": p.lam, "desired_kl": p.desired_kl,
                       "max_grad_norm": p.max_grad_norm},
         "logger": "tensorboard",
         "check_for_nan": True,
@@ -154,9 +157,7 @@ class TeacherRunner:
                 saved["infos"] = infos
                 saved["dsr_config"] = rl_config_to_dict(outer.cfg)
                 saved["dsr_ablation"] = outer.ablation
-                tmp = f"{path}.tmp{os.getpid()}"
-                torch.save(saved, tmp)
-                os.replace(tmp, path)
+                atomic_torch_save(saved, path)
 
         with contextlib.redirect_stdout(io.StringIO()):
             self.runner = _Runner(vec_env, ppo_train_cfg(cfg, ablation), log_dir=str(self.run_dir), device=cfg.device)
@@ -191,6 +192,8 @@ class TeacherRunner:
         warming_up = starts_from_behaviour and iteration < self.cfg.critic_warmup_iterations
         if warming_up != self._actor_frozen:
             self._set_actor_frozen(warming_up)
+        if self.cfg.ppo.schedule == "linear":
+            self.set_learning_rate(self.learning_rate_at(iteration))
         self.env.randomizer.strength = self.randomization_strength(iteration)
         w = self.penalty_weight(iteration)
         if w != self.env.reward_fn.params.w_penalty:
@@ -288,6 +291,16 @@ class TeacherRunner:
             out["critic_state_dict"] = fold_intrinsics(ck["critic_state_dict"], e, cols(CRITIC_GROUPS))
         return out
 
+    def learning_rate_at(self, iteration: int) -> float:
+        """The ``linear`` schedule's rate for the update of ``iteration``: ppo.learning_rate x (1 - it / iterations)."""
+        return self.cfg.ppo.learning_rate * max(0.0, 1.0 - iteration / max(self.cfg.iterations, 1))
+
+    def set_learning_rate(self, lr: float) -> None:
+        alg = self.runner.alg
+        alg.learning_rate = lr
+        for group in alg.optimizer.param_groups:
+            group["lr"] = lr
+
     def _set_actor_frozen(self, frozen: bool) -> None:
         """Freezes (or thaws) the actor's parameters for the critic warm-up.
 
@@ -298,9 +311,7 @@ class TeacherRunner:
         for prm in alg.get_policy().parameters():
             prm.requires_grad_(not frozen)
         if not frozen and self._actor_frozen:
-            alg.learning_rate = self.cfg.ppo.learning_rate
-            for group in alg.optimizer.param_groups:
-                group["lr"] = self.cfg.ppo.learning_rate
+            self.set_learning_rate(self.cfg.ppo.learning_rate)
         self._actor_frozen = frozen
 
     def _record(self, kw: dict) -> None:
@@ -425,3 +436,38 @@ def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True,
     if out is None:
         raise RuntimeError(f"train: no checkpoint was written in {run_dir}")
     return out
+
+
+def train_teacher(task: str = "bowl", action: str = "task_residual", profile="cpu", out=None,
+                  iterations: int | None = None, num_envs: int | None = None, seed: int | None = None,
+                  threads: int | None = None, device: str | None = None, backend: str | None = None,
+                  device_env: str | None = None, references: str | None = None, bank=None, data=None, prior=None,
+                  ablation: str = "full", init_from=None, resume: bool = False, progress: bool = True,
+                  log=print) -> Path:
+    """``dsr rl train``: a teacher run from the options (each None: the profile's value), trained by ``train``;
+    returns the last checkpoint.
+
+    The config is the profile (a name or a YAML path) with the task, action and overrides; ``references`` /
+    ``bank`` / ``data`` / ``prior`` set the references (``dsr.rl.config.reference_overrides``, ``prior`` its
+    ``prior_checkpoint``), ``init_from`` a teacher checkpoint to start from. ``out`` defaults to
+    ``runs/rl/<task>_<action>_<profile>_s<seed>``. With ``resume``, a run folder holding a config and
+    checkpoints continues with its saved config (``iterations`` may be raised); without it, a folder that holds
+    checkpoints is refused (ValueError).
+    """
+    refs = reference_overrides(references, bank, data, prior_checkpoint=prior)
+    out = Path(out or f"runs/rl/{task}_{action}_{profile}_s{seed or 0}")
+    if resume and (out / "config.yaml").is_file() and latest_checkpoint(out) is not None:
+        cfg = load_rl_config(out / "config.yaml", iterations=iterations)
+        log(f"resuming {out} from {latest_checkpoint(out).name}")
+    else:
+        cfg = load_rl_config(profile, task=task, action=action, seed=seed, num_envs=num_envs, iterations=iterations,
+                             threads=threads, device=device, backend=backend, device_env=device_env,
+                             references=refs or None, init_checkpoint=init_from)
+        if latest_checkpoint(out) is not None and not resume:
+            raise ValueError(f"--out: {out} already holds checkpoints; pass --resume to continue it or choose "
+                             "another folder")
+    t0 = time.perf_counter()
+    ckpt = train(cfg, out, ablation=ablation, progress=progress)
+    log(f"trained {cfg.task}/{cfg.action} ({cfg.profile}, seed {cfg.seed}) in {time.perf_counter() - t0:.1f} s: "
+        f"{ckpt}")
+    return ckpt

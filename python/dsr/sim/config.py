@@ -23,7 +23,8 @@ __all__ = [
 ACTION_REPRESENTATIONS = (
     "task_residual", "task_absolute", "joint_residual", "joint_absolute", "object_centric", "kinematic_retargeting",
 )
-#: Task names of the five scenes (dsr.data.demos.TASKS and dsr.tasks use the same names).
+#: The benchmark's five task scenes (dsr.tasks.TASK_NAMES); ``task`` may name any task of the registry
+#: (dsr.tasks.registry: configs/tasks/*.yaml and the DSR_TASKS_DIR folders).
 KNOWN_TASKS = ("bottle", "hammer", "watering_can", "book", "bowl")
 
 Range = tuple  # (low, high) pair of floats, low <= high
@@ -160,8 +161,10 @@ def _positive(where, v, allow_zero=False):
 
 def validate(cfg: SimConfig, where: str = "sim") -> None:
     """Range checks; raises ValueError naming the key."""
-    if cfg.task not in KNOWN_TASKS:
-        _fail(f"{where}.task", f"unknown task {cfg.task!r}; known: {list(KNOWN_TASKS)}")
+    from dsr.tasks.registry import TASKS
+
+    if cfg.task not in TASKS:
+        _fail(f"{where}.task", f"unknown task {cfg.task!r}; known: {list(TASKS)}")
     if not (isinstance(cfg.num_envs, int) and cfg.num_envs >= 1):
         _fail(f"{where}.num_envs", f"must be an integer >= 1, got {cfg.num_envs!r}")
     if not (isinstance(cfg.max_episode_steps, int) and cfg.max_episode_steps >= 0):

@@ -14,7 +14,8 @@ Mapping onto MuJoCo (whose contact model has one Coulomb coefficient and no rest
   about its middle;
 - robot mass -> every robot body's mass and inertia; object mass -> the object body (inertia scaled alike);
 - COM offset -> ``body_ipos`` of the object; uniform scale -> size, position and bounding radius of the object's
-  primitive geoms (mesh geoms keep their size);
+  primitive geoms, and the vertices of its mesh geoms (a mesh task's object; the Warp backend shares one set of
+  mesh vertices among its worlds, so there a mesh keeps its size);
 - gravity perturbation -> added to ``opt.gravity[2]``.
 
 Combining a contact's two sides (``contact_combine``): MuJoCo gives a contact the larger sliding friction of its
@@ -218,6 +219,12 @@ class DomainRandomizer:
         m.geom_pos[og] = nom.geom_pos[og] * scale
         m.geom_rbound[og] = nom.geom_rbound[og] * scale
         m.geom_aabb[og] = nom.geom_aabb[og] * scale  # the broadphase boxes (centre, half sizes) in the geom frame
+        for g in og[nom.geom_type[og] == mujoco.mjtGeom.mjGEOM_MESH]:
+            # a mesh object: its vertices (drawn, and their hull collides) scale about the mesh's own centre, which
+            # sits at the scaled geom_pos, so the whole object scales about its frame origin
+            mesh = nom.geom_dataid[g]
+            a, n = nom.mesh_vertadr[mesh], nom.mesh_vertnum[mesh]
+            m.mesh_vert[a:a + n] = nom.mesh_vert[a:a + n] * scale
         m.opt.gravity[2] = nom.opt.gravity[2] + p["gravity_z_offset"]
         # the constraint solver's impedance uses the compile-time inverse weights (body/dof_invweight0): with new
         # masses and inertias they must be recomputed, or contacts on a heavier/lighter object are mis-scaled and

@@ -1,4 +1,5 @@
-"""Task scenes: the robot + a table (+ a partition where the task has one) + the task object on a free joint.
+"""Task scenes: the robot + a table (+ a partition where the task has one) + the task object on a free joint
+(a built-in primitive shape, or mesh geoms whose meshes are assets of the scene: dsr.tasks.objects).
 
 ``build_scene(task)`` returns the compiled ``mujoco.MjModel`` and a :class:`SceneIndex` of integer index
 arrays, so that the batched environment reads and writes MuJoCo state by fancy indexing (no name look-ups on
@@ -16,7 +17,7 @@ from dsr.robot.description import RobotDescription, load_description
 from dsr.robot.mjcf import (CONTACT_ZONES, FINGER_LABELS, ActuatorGains, build_robot_mjcf, robot_defaults_xml,
                             site_names)
 from dsr.tasks.config import TaskConfig, TaskConfigError, load_task_config
-from dsr.tasks.objects import object_shape
+from dsr.tasks.objects import task_object
 
 __all__ = ["ContactSettings", "contact_settings_from_dict", "SceneIndex", "build_scene", "scene_xml", "read_contacts", "ROBOT_BASE_POS",
            "ROBOT_BASE_QUAT", "TABLE_HALF", "CONTACT_FORCE_SCALE", "CONTACT_THRESHOLD"]
@@ -147,7 +148,7 @@ def scene_xml(task: str | TaskConfig, desc: RobotDescription | None = None, cont
     cfg = task if isinstance(task, TaskConfig) else load_task_config(task)
     desc = load_description() if desc is None else desc
     robot = build_robot_mjcf(desc, gains, (ROBOT_BASE_POS, ROBOT_BASE_QUAT), menagerie_dir)
-    shape = object_shape(cfg.name, cfg.object.scale)
+    shape = task_object(cfg)
     obj_fr = _f([cfg.object.friction, 0.005, 0.0001])
     geoms = "".join(
         f'<geom name="object_g{k}" class="object" {g} mass="{float(cfg.object.mass * w)!r}"/>'
@@ -179,7 +180,7 @@ def scene_xml(task: str | TaskConfig, desc: RobotDescription | None = None, cont
 <default>{robot_defaults_xml(gains, contact.condim, contact.friction, contact.self_collision)}
 <default class="object"><geom contype="1" conaffinity="3" condim="{contact.condim}" friction="{obj_fr}" rgba="0.8 0.4 0.1 1"/></default>
 </default>
-<asset>{robot.assets}</asset>
+<asset>{robot.assets}{"".join(shape.assets)}</asset>
 <worldbody>
 <light name="top" pos="0.4 0 2.0" dir="0 0 -1" directional="true"/>
 <geom name="table" type="plane" contype="1" conaffinity="3" pos="0 0 0" size="{_f([TABLE_HALF[0], TABLE_HALF[1], 0.01])}" condim="{contact.condim}"
@@ -274,7 +275,7 @@ def _make_index(model, desc: RobotDescription, cfg: TaskConfig) -> SceneIndex:
     # bounding sphere about the object frame origin: |geom centre| + the geom's own bounding radius
     radius = float(np.max(np.linalg.norm(model.geom_pos[obj_geoms], axis=1) + model.geom_rbound[obj_geoms]))
     partition = mujoco.mj_name2id(model, T.mjOBJ_GEOM, "partition")
-    shape = object_shape(cfg.name, cfg.object.scale)
+    shape = task_object(cfg)
 
     def ro(a):
         a = np.asarray(a)

@@ -21,7 +21,6 @@ self-contained: the student, the optimizer, the teacher's actor and config, ``ds
 """
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -30,11 +29,12 @@ import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
 
+from dsr.io_utils import atomic_torch_save
 from dsr.student.config import StudentConfig, load_student_config, save_student_config, student_config_from_dict, \
     student_config_to_dict
 from dsr.student.models import GROUP_WIDTHS, STUDENT_DIM, ZONE_GROUPS, StudentPolicy
 
-__all__ = ["load_teacher", "load_student", "env_config", "distillation_loss", "beta_at", "distill",
+__all__ = ["load_teacher", "load_student", "env_config", "distillation_loss", "beta_at", "distill", "distill_student",
            "resolve_teacher_checkpoint", "PROGRESS_COLUMNS", "contact_counts", "f1_from_counts"]
 
 PROGRESS_COLUMNS = ("iteration", "env_steps", "wall_s", "beta", "episodes", "success_rate", "mean_return",
@@ -233,9 +233,7 @@ class StudentRunner:
                  "teacher_checkpoint": str(self.teacher_checkpoint),
                  "teacher_ensemble": list(self.cfg.teacher_ensemble),
                  "rng_state": self._gen.get_state()}
-        tmp = f"{path}.tmp{os.getpid()}"
-        torch.save(saved, tmp)
-        os.replace(tmp, path)  # a crash mid-write leaves the previous checkpoint intact
+        atomic_torch_save(saved, path)  # a crash mid-write leaves the previous checkpoint intact
 
     def resume(self, checkpoint: Path) -> int:
         ck = torch.load(checkpoint, map_location=self.cfg.device, weights_only=False)
@@ -402,3 +400,42 @@ def distill(cfg: StudentConfig, run_dir, teacher=None, progress: bool = True) ->
     if out is None:
         raise RuntimeError(f"distill: no checkpoint was written in {run_dir}")
     return out
+
+
+def distill_student(teacher, profile="cpu", out=None, iterations: int | None = None, num_envs: int | None = None,
+                    seed: int | None = None, threads: int | None = None, device: str | None = None,
+                    ablation: str | None = None, resume: bool = False, progress: bool = True, log=print) -> Path:
+    """``dsr rl distill``: a student run from the options (each None: the profile's value), distilled by
+    ``distill``; returns the last checkpoint.
+
+    ``teacher``: a teacher run folder or checkpoint, or several (the student imitates their mean action; the
+    first initializes it). ``ablation``, when given, must be the teacher's (a check). ``out`` defaults to
+    ``runs/student/<task>_<ablation>_<profile>_s<seed>``. With ``resume``, a run folder holding a config and
+    checkpoints continues with its saved config; without it, a folder that holds checkpoints is refused
+    (ValueError).
+    """
+    from dsr.rl.train import latest_checkpoint
+
+    teachers = [teacher] if isinstance(teacher, (str, Path)) else list(teacher)
+    if not teachers:
+        raise ValueError("teacher: give the teacher run folder or checkpoint (--teacher)")
+    first = resolve_teacher_checkpoint(teachers[0])
+    _, tcfg, tablation = load_teacher(first)
+    if ablation is not None and ablation != tablation:
+        raise ValueError(f"--ablation: the student of a {tablation!r} teacher is {tablation!r}, not "
+                         f"{ablation!r}; give the teacher trained with --ablation {ablation}")
+    out = Path(out or f"runs/student/{tcfg.task}_{tablation}_{profile}_s{seed or 0}")
+    if resume and (out / "config.yaml").is_file() and latest_checkpoint(out) is not None:
+        cfg = load_student_config(out / "config.yaml", iterations=iterations)
+        log(f"resuming {out} from {latest_checkpoint(out).name}")
+    else:
+        if latest_checkpoint(out) is not None:
+            raise ValueError(f"--out: {out} already holds checkpoints; pass --resume to continue it or choose "
+                             "another folder")
+        cfg = load_student_config(profile, seed=seed, num_envs=num_envs, iterations=iterations, threads=threads,
+                                  device=device, teacher_ensemble=[str(t) for t in teachers[1:]] or None)
+    t0 = time.perf_counter()
+    ckpt = distill(cfg, out, teacher=first, progress=progress)
+    log(f"distilled {tcfg.task} ({tablation}, {cfg.profile}, seed {cfg.seed}) in {time.perf_counter() - t0:.1f} s: "
+        f"{ckpt}")
+    return ckpt

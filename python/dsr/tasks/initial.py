@@ -5,7 +5,7 @@ import numpy as np
 
 from dsr import kernels
 from dsr.tasks.config import TaskConfig
-from dsr.tasks.objects import object_shape
+from dsr.tasks.objects import task_object
 
 __all__ = ["initial_object_pose", "sample_initial_poses"]
 
@@ -15,12 +15,13 @@ def initial_object_pose(cfg: TaskConfig, x, y, yaw) -> tuple[np.ndarray, np.ndar
 
     Returns:
         pos (N, 3) world [m] (z = the rest height of the scaled object) and quat (N, 4) wxyz =
-        RotZ(yaw) * rest orientation (the bottle lies on its side, the others stand as in dsr.tasks.objects).
+        RotZ(yaw) * rest orientation (the bottle lies on its side, the others stand as in dsr.tasks.objects;
+        a mesh object stands as its file has it, z up).
     """
     x, y, yaw = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in (x, y, yaw)))
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y)) and np.all(np.isfinite(yaw))):
         raise ValueError("x, y, yaw: expected finite values")
-    shape = object_shape(cfg.name, cfg.object.scale)
+    shape = task_object(cfg)
     n = x.shape[0]
     pos = np.empty((n, 3))
     pos[:, 0], pos[:, 1], pos[:, 2] = x, y, shape.rest_pos[2]

@@ -1,8 +1,9 @@
-"""The five task objects as MuJoCo primitives, in the object frame [m] (the shapes of dsr.data.demos / plot).
+"""Task objects in the object frame [m]: the five built-in primitive shapes, and objects from mesh files.
 
 Each object is a list of geoms on one free body; the body frame is the object frame of the HOI data (the
 reference's object poses are poses of this frame). ``rest_pose`` gives the pose it lies in on the table (z = 0)
-before the task's yaw is applied. Shapes:
+before the task's yaw is applied. ``task_object(cfg)`` gives a task's object: the primitive shape its YAML names
+(``object.shape``) or its mesh (``object.mesh``). The primitive shapes (``SHAPES``):
 
 - bottle (Pringles can): a cylinder r 3.75 cm, 23 cm tall, axis = object z; it starts lying on its side, the
   axis along world y (across the robot's reach, so that the hand grasps it from above with the fingers forward).
@@ -14,16 +15,32 @@ before the task's yaw is applied. Shapes:
 - book: a 24 x 17 x 3 cm box.
 - bowl (concave): a bottom disc r 4.5 cm and a ring of 16 slanted wall boxes from r 4.5 cm at z -3 cm to the rim
   r 8 cm at z +3 cm.
+
+A mesh object (``mesh_object``): one ``mesh`` geom per file (OBJ or STL; several files are the convex parts of
+one object), in the file's own frame times ``scale``, z up; it rests upright on its lowest point (rest height =
+minus the lowest vertex's z, no rotation). MuJoCo draws the mesh as it is and collides with its convex hull
+(docs/tasks.md, "Collision geometry"). MuJoCo computes each part's inertia from its mesh with the part's mass
+(``inertia="convex"``: the mass fills the part's convex hull uniformly, the body that collides), and the object's
+mass is shared among the parts by their hull volumes.
 """
 from __future__ import annotations
 
+import functools
+import os
 from dataclasses import dataclass
+from html import escape
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ObjectShape", "object_shape", "BOWL_WALL_SEGMENTS"]
+__all__ = ["ObjectShape", "object_shape", "mesh_object", "task_object", "object_bounds", "SHAPES", "MESH_SUFFIXES",
+           "BOWL_WALL_SEGMENTS"]
 
 BOWL_WALL_SEGMENTS = 16
+#: The built-in primitive shapes (``object.shape`` of a task YAML).
+SHAPES = ("bottle", "hammer", "watering_can", "book", "bowl")
+#: The mesh files an object may come from (``object.mesh``): the formats MuJoCo reads that this project supports.
+MESH_SUFFIXES = (".obj", ".stl")
 
 
 @dataclass(frozen=True)
@@ -34,6 +51,8 @@ class ObjectShape:
     rest_quat: np.ndarray  #: (4,) wxyz
     head_point: np.ndarray | None = None  #: hammer: the head's striking point (object frame)
     spout_point: np.ndarray | None = None  #: watering can: the spout tip (object frame)
+    assets: tuple = ()  #: MJCF ``<asset>`` elements the geoms use (the meshes of a mesh object)
+    bounds: np.ndarray | None = None  #: (2, 3) object-frame box [low, high] of a mesh object's vertices [m]
 
 
 def _f(x) -> str:
@@ -53,7 +72,8 @@ def _capsule(p0, p1, r):
 
 
 def object_shape(task: str, scale: float = 1.0) -> ObjectShape:
-    """The object of ``task``, uniformly scaled by ``scale``."""
+    """The built-in primitive shape ``task`` (one of ``SHAPES``, named after the task that uses it), uniformly
+    scaled by ``scale``."""
     s = float(scale)
     I = np.array([1.0, 0.0, 0.0, 0.0])
     if task == "bottle":
@@ -96,4 +116,97 @@ def object_shape(task: str, scale: float = 1.0) -> ObjectShape:
             geoms.append(_box([wall, half_width, 0.5 * slant], (rm * np.cos(a), rm * np.sin(a), 0.5 * (z0 + z1)), q))
         n = len(geoms)
         return ObjectShape(tuple(geoms), (0.2,) + (0.8 / (n - 1),) * (n - 1), np.array([0.0, 0.0, -foot_z]), I)
-    raise ValueError(f"task: unknown task {task!r}")
+    raise ValueError(f"object.shape: expected one of {list(SHAPES)}, got {task!r}")
+
+
+def task_object(cfg) -> ObjectShape:
+    """The object of a task config (dsr.tasks.config.TaskConfig): its mesh (``object.mesh``) or its primitive
+    shape (``object.shape``), scaled by ``object.scale``."""
+    o = cfg.object
+    if o.mesh:
+        try:
+            return mesh_object(o.mesh, o.scale)
+        except ValueError as e:
+            raise ValueError(f"{cfg.path or cfg.name}: {e}") from None
+    return object_shape(o.shape, o.scale)
+
+
+def _mesh_xml(paths, scale: float, density: str = "") -> tuple[tuple, tuple]:
+    """The ``<mesh>`` assets and the geom attributes of the parts (mesh files) at ``scale``."""
+    s = _f([scale] * 3)
+    # inertia="convex": the mass fills the convex hull uniformly (MuJoCo's default for a mesh is "legacy")
+    assets = tuple(f'<mesh name="object_mesh{k}" file={_attr(p)} scale="{s}" inertia="convex"/>'
+                   for k, p in enumerate(paths))
+    geoms = tuple(f'type="mesh" mesh="object_mesh{k}"{density}' for k in range(len(paths)))
+    return assets, geoms
+
+
+def _attr(v: str) -> str:
+    return '"' + escape(str(v), quote=True) + '"'
+
+
+def mesh_object(paths, scale: float = 1.0) -> ObjectShape:
+    """The object made of the mesh files ``paths`` (a path or a list: the convex parts of one object), uniformly
+    scaled by ``scale`` (see the module docstring). Raises ValueError naming the file MuJoCo could not load."""
+    paths = (paths,) if isinstance(paths, (str, Path)) else tuple(paths)
+    if not paths:
+        raise ValueError("object.mesh: expected a mesh file or a non-empty list of them, got none")
+    files = tuple(str(Path(p).resolve()) for p in paths)
+    stamps = tuple(os.stat(p).st_mtime_ns if os.path.isfile(p) else -1 for p in files)
+    return _mesh_object(files, float(scale), stamps)
+
+
+@functools.lru_cache(maxsize=32)
+def _mesh_object(files: tuple, scale: float, stamps: tuple) -> ObjectShape:
+    """mesh_object, cached per file set, scale and the files' modification times."""
+    import mujoco
+
+    for f in files:
+        if Path(f).suffix.lower() not in MESH_SUFFIXES:
+            raise ValueError(f"object.mesh: {f}: expected an OBJ or STL file ({', '.join(MESH_SUFFIXES)})")
+        if not os.path.isfile(f):
+            raise ValueError(f"object.mesh: {f}: no such file")
+    # every part in a body of its own at density 1: each body's mass is the part's volume [m^3]
+    assets, geoms = _mesh_xml(files, scale, density=' density="1"')
+    bodies = "".join(f'<body name="part{k}"><freejoint/><geom {g}/></body>' for k, g in enumerate(geoms))
+    xml = f'<mujoco><asset>{"".join(assets)}</asset><worldbody>{bodies}</worldbody></mujoco>'
+    try:
+        m = mujoco.MjModel.from_xml_string(xml)
+    except ValueError as e:
+        raise ValueError(f"object.mesh: MuJoCo could not load {', '.join(files)}: {e}") from None
+    volumes = np.array([m.body_mass[k + 1] for k in range(len(files))], dtype=np.float64)
+    verts = []
+    for g in range(m.ngeom):  # the vertices in the object (body) frame: MuJoCo centres each mesh on its CoM
+        mid = m.geom_dataid[g]
+        v = m.mesh_vert[m.mesh_vertadr[mid]:m.mesh_vertadr[mid] + m.mesh_vertnum[mid]].astype(np.float64)
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, m.geom_quat[g])
+        verts.append(v @ R.reshape(3, 3).T + m.geom_pos[g])
+    verts = np.concatenate(verts)
+    bounds = np.stack([verts.min(axis=0), verts.max(axis=0)])
+    assets, geoms = _mesh_xml(files, scale)
+    ro = lambda a: (a.setflags(write=False), a)[1]  # noqa: E731  (a cached shape: read-only arrays)
+    return ObjectShape(geoms, tuple(float(v) for v in volumes / volumes.sum()),
+                       ro(np.array([0.0, 0.0, -bounds[0, 2]])), ro(np.array([1.0, 0.0, 0.0, 0.0])),
+                       assets=assets, bounds=ro(bounds))
+
+
+def object_bounds(shape: ObjectShape) -> np.ndarray:
+    """(2, 3) an object-frame box [low, high] [m] that contains the object: a mesh object's vertex bounds, or
+    for a primitive shape the bounds of its geoms' boxes (MuJoCo's geom_aabb)."""
+    if shape.bounds is not None:
+        return np.array(shape.bounds)
+    import mujoco
+
+    geoms = "".join(f'<geom {g} mass="1"/>' for g in shape.geoms)
+    m = mujoco.MjModel.from_xml_string(f'<mujoco><asset>{"".join(shape.assets)}</asset><worldbody><body>'
+                                       f'<freejoint/>{geoms}</body></worldbody></mujoco>')
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+    pts = []
+    for g in range(m.ngeom):
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, m.geom_quat[g])
+        c, h = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+        pts.append((c + corners * h) @ R.reshape(3, 3).T + m.geom_pos[g])
+    pts = np.concatenate(pts)
+    return np.stack([pts.min(axis=0), pts.max(axis=0)])

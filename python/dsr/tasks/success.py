@@ -8,8 +8,8 @@ pose. Conditions (each a (N,) bool in :meth:`conditions`; success = all that app
 - ``pos``: |p_obj - p_ref_final| <= success.pos_tol.
 - ``angle``: the geodesic angle to the reference's final orientation <= success.angle_tol_deg; for an object
   with a symmetry axis (bottle, bowl) the angle between the two poses' symmetry axes.
-- ``upright``: the object's up axis within success.upright_tol_deg of world +z (the bottle: either end up);
-  not checked when the tolerance is 180.
+- ``upright``: the object's up axis within success.upright_tol_deg of world +z (either end up with
+  success.upright_either_end: the bottle); not checked when the tolerance is 180.
 - ``region``: the object's x, y inside the target region (tasks with one: book, bowl).
 - ``rest``: |v_obj| <= success.max_speed.
 - ``poured`` (watering_can): at some step while lifted, the spout pointed down by at least pour_tilt_deg
@@ -24,7 +24,7 @@ import numpy as np
 
 from dsr import kernels
 from dsr.tasks.config import TaskConfig
-from dsr.tasks.objects import object_shape
+from dsr.tasks.objects import task_object
 
 __all__ = ["SuccessTracker"]
 
@@ -49,7 +49,7 @@ class SuccessTracker:
     def __init__(self, cfg: TaskConfig, num_envs: int):
         self.cfg = cfg
         self.n = int(num_envs)
-        shape = object_shape(cfg.name, cfg.object.scale)
+        shape = task_object(cfg)
         self._nominal_rest_z = float(shape.rest_pos[2])
         self._head = shape.head_point
         self._axis = None if cfg.symmetry_axis is None else np.asarray(cfg.symmetry_axis, float)
@@ -106,7 +106,7 @@ class SuccessTracker:
         out["angle"] = angle <= np.deg2rad(s.angle_tol_deg)
         if s.upright_tol_deg < 180.0:
             up_z = R[:, 2, 2]  # world z of the object's +z axis
-            if self.cfg.name == "bottle":
+            if s.upright_either_end:
                 up_z = np.abs(up_z)  # a can is upright on either end
             out["upright"] = up_z >= np.cos(np.deg2rad(s.upright_tol_deg))
         half = np.asarray(self.cfg.target.region_half)

@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import torch
 
-from dsr.reference.arm import NUM_JOINTS, ArmGeometry, ArmIkSettings
+from dsr.kernels.arm import NUM_JOINTS, ArmGeometry, ArmIkSettings
 from dsr.torch_kernels._common import check
 from dsr.torch_kernels.rotation import matrix_to_axis_angle, matrix_to_quat, quat_to_matrix
 
@@ -48,7 +48,7 @@ class _Frames(NamedTuple):
 class TorchArmKinematics:
     """The arm's kinematic model for torch tensors on any device.
 
-    Build it from an ``ArmGeometry`` (``dsr.reference.arm``), from a C++ ``dsr.kernels.ArmKinematics``
+    Build it from an ``ArmGeometry`` (``dsr.kernels.arm``), from a C++ ``dsr.kernels.ArmKinematics``
     (:meth:`from_kinematics`, the same constants), or like ``ArmKinematics`` with :meth:`from_description` and
     :meth:`wrist` (the IK frame is the hand's wrist frame).
     """

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from dsr.reference.hand import HandReference
+from dsr.kernels.hand import HandConstants
 from dsr.torch_kernels._common import check
 
 __all__ = ["TorchHandKinematics"]
@@ -122,8 +122,8 @@ class TorchHandKinematics:
             if desc.hand is None:
                 raise ValueError(f"desc: {getattr(desc, 'path', 'description')} has no 'hand' section")
             desc = desc.hand
-        self.reference = HandReference(desc)
-        r = self.reference
+        self.constants = HandConstants(desc)
+        r = self.constants
         self.q_min = torch.as_tensor(np.asarray(r.q_min, dtype=np.float64))
         self.q_max = torch.as_tensor(np.asarray(r.q_max, dtype=np.float64))
         # psi0 as the C++ model computes it: Rodrigues tip-to-base FK at thj1..thj3 mid-range, thj0 = 0.
@@ -138,7 +138,7 @@ class TorchHandKinematics:
     def _constants(self, like: torch.Tensor) -> dict:
         key = (like.device, like.dtype)
         if key not in self._cache:
-            r = self.reference
+            r = self.constants
             t = lambda x: torch.as_tensor(np.asarray(x, dtype=np.float64), dtype=like.dtype, device=like.device)  # noqa: E731
             lo, hi = t(r.q_min).reshape(4, 4), t(r.q_max).reshape(4, 4)
             cs = lambda x: (torch.cos(x), torch.sin(x))  # noqa: E731

@@ -1,4 +1,6 @@
-"""Kinematic reachability of HOI wrist trajectories for a given arm base placement.
+"""Kinematic reachability of HOI wrist trajectories for a given arm base placement: an offline analysis tool
+(the base-placement search, scripts/base_placement_search.py, and tests/test_reachability.py import it from this
+folder; it is not part of the installed package).
 
 Each trajectory's wrist poses (world frame, the hand's wrist frame: docs/conventions.md) are retargeted through
 the arm's damped-least-squares IK frame by frame, warm-started from the previous frame's solution, the way a
@@ -8,7 +10,9 @@ spends the redundancy blindly, so a branch that runs into a joint limit stays st
 of every trajectory is one batched IK call (shorter trajectories hold their last frame; padded frames are not
 counted).
 
-Typical use (the base-placement search of docs/sim_model.md)::
+Typical use (the base-placement search of docs/sim_model.md; ``scripts/`` on the import path)::
+
+    from reachability import base_pose, summarize, wrist_reachability
 
     stats = wrist_reachability(trajs, base_pose(x=-0.05, y=-0.3, yaw_deg=20))
     print(summarize(stats, by=[t.meta.extra["task"] for t in trajs]))
