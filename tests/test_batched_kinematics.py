@@ -168,8 +168,9 @@ def test_env_controls_are_the_reference_glue_of_its_interpolated_targets(represe
     (the hybrid representation solves the arm only; its hand columns come from the joint-space path)."""
     env = _env(3, 0, representation)
     samples = []
-    step = env.interp.step
-    env.interp.step = lambda *a: samples.append(step(*a)) or samples[-1]
+    k = env.kernels  # the host kernel set: its interpolator and actuator columns
+    step = k.interp.step
+    k.interp.step = lambda *a: samples.append(step(*a)) or samples[-1]
     rng = np.random.default_rng(0)
     for _ in range(4):
         warm = env.arm_warm.copy()
@@ -179,16 +180,16 @@ def test_env_controls_are_the_reference_glue_of_its_interpolated_targets(represe
         expected = ref.task_space_controls(
             env.arm.geometry, hand_ref, smp.positions.pos, smp.rotations.quat_wxyz, warm,
             ArmIkSettings(max_iterations=env.cfg.physics.ik_max_iterations), representation == "task_residual",
-            env._arm_cols, env._hand_cols, ctrl_before)
-        np.testing.assert_allclose(env.ctrl[:, :, env._arm_cols], expected.ctrl[:, :, env._arm_cols], atol=1e-9)
+            k.arm_cols, k.hand_cols, ctrl_before)
+        np.testing.assert_allclose(env.ctrl[:, :, k.arm_cols], expected.ctrl[:, :, k.arm_cols], atol=1e-9)
         if representation == "task_residual":
-            np.testing.assert_allclose(env.ctrl[:, :, env._hand_cols], expected.ctrl[:, :, env._hand_cols], atol=1e-9)
-        np.testing.assert_allclose(env.joint_target, env.ctrl[:, -1, np.concatenate([env._arm_cols, env._hand_cols])])
+            np.testing.assert_allclose(env.ctrl[:, :, k.hand_cols], expected.ctrl[:, :, k.hand_cols], atol=1e-9)
+        np.testing.assert_allclose(env.joint_target, env.ctrl[:, -1, np.concatenate([k.arm_cols, k.hand_cols])])
 
 
 def test_env_observations_do_not_depend_on_the_kinematics_thread_count():
     envs = [_env(6, t) for t in (0, 2)]
-    assert [e.kin.num_threads for e in envs] == [1, 2]
+    assert [e.kernels.kin.num_threads for e in envs] == [1, 2]
     rng = np.random.default_rng(1)
     for _ in range(15):
         a = rng.uniform(-1, 1, (6, envs[0].num_actions))

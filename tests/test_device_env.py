@@ -1,4 +1,5 @@
-"""The device-resident environment (dsr.sim.device_env.DeviceDexEnv) against the CPU DexEnv.
+"""The device kernel set (dsr.sim.device_env.DeviceDexEnv: DexEnv on TorchKernels) against the host kernel set
+(DexEnv on HostKernels).
 
 Parity on the same physics: both environments on RolloutBackend (float64), built from the same SimConfig (the
 ``tiny`` RL profile, bowl, 2 instances, no randomization) with the same references and reference sampler (the
@@ -202,6 +203,32 @@ def test_bad_actions(setup):
     assert torch.isfinite(b.ctrl).all()
 
 
+def test_one_environment_on_two_kernel_sets(setup):
+    """DeviceDexEnv is DexEnv on TorchKernels: DexEnv's own step, episode starts, state and info, over the same
+    public host side; DexEnv built with the torch kernel set directly is the same environment."""
+    import dataclasses
+    import functools
+
+    from dsr.sim.device_env import TorchKernels
+    from dsr.sim.kernel_set import HostKernels
+
+    sim, model, index, sampler, refs = setup
+    a, b = make_pair(setup)
+    assert isinstance(a.kernels, HostKernels) and isinstance(b.kernels, TorchKernels)
+    assert isinstance(b, DexEnv) and not hasattr(b, "host")
+    for name in ("step", "reset", "_start", "_observe_state", "_success", "history", "observe"):
+        assert getattr(type(b), name) is getattr(DexEnv, name), name
+    c = DexEnv(sim, refs, model=model, index=index, reference_sampler=sampler,
+               kernels=functools.partial(TorchKernels, dtype=torch.float64))
+    u = np.random.default_rng(9).uniform(-1, 1, (N, 18))
+    ia, ib, ic = a.step(u)[3], b.step(torch.as_tensor(u))[3], c.step(torch.as_tensor(u))[3]
+    assert set(ia) == set(ib) == set(ic)
+    assert all(torch.equal(b.observe()[k], c.observe()[k]) for k in OBS_DIMS)
+    other = dataclasses.replace(sim, action=dataclasses.replace(sim.action, representation="joint_residual"))
+    with pytest.raises(ValueError, match="representation"):
+        DexEnv(other, refs, model=model, index=index, kernels=TorchKernels)
+
+
 def test_only_task_residual(setup):
     sim, model, index, sampler, refs = setup
     import dataclasses
@@ -212,11 +239,13 @@ def test_only_task_residual(setup):
 
 
 def test_rslrl_wrapper_matches_the_numpy_one(setup):
-    from dsr.sim.device_rslrl import DeviceRslRlVecEnv
+    """The one adapter on both kernel sets: host arrays converted at its boundary, device tensors passed
+    through, the same groups, rewards, dones and statistics."""
     from dsr.sim.rslrl import GROUP_DIMS, RslRlVecEnv
 
     a, b = make_pair(setup)
-    va, vb = RslRlVecEnv(a), DeviceRslRlVecEnv(b)
+    va, vb = RslRlVecEnv(a), RslRlVecEnv(b)
+    assert not va.native and vb.native and vb.device == b.device
     ga, gb = va.get_observations(), vb.get_observations()
     for k in va.groups:
         assert gb[k].shape == (N, GROUP_DIMS[k]) and gb[k].dtype == torch.float32

@@ -21,9 +21,8 @@ __all__ = ["RlConfig", "NetworkConfig", "PPOConfig", "ReferenceConfig", "RlConfi
            "REFERENCE_SOURCES"]
 
 REFERENCE_SOURCES = ("bank", "prior", "data")
-#: the learning-rate schedules: rsl-rl's KL-adaptive one, a constant, and a linear decay from ``learning_rate``
-#: at iteration 0 to 0 at ``iterations`` (set by the runner each iteration)
-PPO_SCHEDULES = ("adaptive", "fixed", "linear")
+#: rsl-rl's learning-rate schedules: KL-adaptive, or constant
+PPO_SCHEDULES = ("adaptive", "fixed")
 
 
 class RlConfigError(ValueError):

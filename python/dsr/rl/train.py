@@ -70,8 +70,7 @@ def ppo_train_cfg(cfg: RlConfig, ablation: str = "full") -> dict:
                       "use_clipped_value_loss": p.use_clipped_value_loss, "clip_param": p.clip_param,
                       "entropy_coef": p.entropy_coef, "num_learning_epochs": p.num_learning_epochs,
                       "num_mini_batches": p.num_mini_batches, "learning_rate": p.learning_rate,
-                      "schedule": "fixed" if p.schedule == "linear" else p.schedule,  # linear: set per iteration
-                      "gamma": p.gamma, "lam": p.lam, "desired_kl": p.desired_kl,
+                      "schedule": p.schedule, "gamma": p.gamma, "lam": p.lam, "desired_kl": p.desired_kl,
                       "max_grad_norm": p.max_grad_norm},
         "logger": "tensorboard",
         "check_for_nan": True,
@@ -88,7 +87,7 @@ def uses_device_env(cfg: RlConfig) -> bool:
 def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", reference_sampler=None,
              groups=ACTOR_GROUPS + ("priv",), device_env: bool = False):
     """(env, vec_env) for the config: DexEnv and RslRlVecEnv, or (``device_env``, training passes
-    ``uses_device_env(cfg)``) DeviceDexEnv on ``device`` and DeviceRslRlVecEnv; the action representation's sim
+    ``uses_device_env(cfg)``) DeviceDexEnv on ``device`` and RslRlVecEnv on its device; the action representation's sim
     config, references from the config's source (or ``reference_sampler``) drawn for the first episodes and at
     every reset. Evaluation, play and distillation use DexEnv (NumPy results), on either backend."""
     from dsr.rl.references import make_reference_sampler
@@ -110,11 +109,10 @@ def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", re
     groups = tuple(dict.fromkeys(groups))
     if device_env:
         from dsr.sim.device_env import DeviceDexEnv
-        from dsr.sim.device_rslrl import DeviceRslRlVecEnv
 
         env = DeviceDexEnv(sim, first, model=model, index=index, reference_sampler=sampler, backend=backend,
                            device=device)
-        return env, DeviceRslRlVecEnv(env, groups=groups, reward_scale=cfg.reward_scale)
+        return env, RslRlVecEnv(env, groups=groups, reward_scale=cfg.reward_scale)
     env = DexEnv(sim, first, model=model, index=index, reference_sampler=sampler, backend=backend)
     return env, RslRlVecEnv(env, device=device, groups=groups, reward_scale=cfg.reward_scale)
 
@@ -192,8 +190,6 @@ class TeacherRunner:
         warming_up = starts_from_behaviour and iteration < self.cfg.critic_warmup_iterations
         if warming_up != self._actor_frozen:
             self._set_actor_frozen(warming_up)
-        if self.cfg.ppo.schedule == "linear":
-            self.set_learning_rate(self.learning_rate_at(iteration))
         self.env.randomizer.strength = self.randomization_strength(iteration)
         w = self.penalty_weight(iteration)
         if w != self.env.reward_fn.params.w_penalty:
@@ -290,10 +286,6 @@ class TeacherRunner:
         if "critic_state_dict" in ck:
             out["critic_state_dict"] = fold_intrinsics(ck["critic_state_dict"], e, cols(CRITIC_GROUPS))
         return out
-
-    def learning_rate_at(self, iteration: int) -> float:
-        """The ``linear`` schedule's rate for the update of ``iteration``: ppo.learning_rate x (1 - it / iterations)."""
-        return self.cfg.ppo.learning_rate * max(0.0, 1.0 - iteration / max(self.cfg.iterations, 1))
 
     def set_learning_rate(self, lr: float) -> None:
         alg = self.runner.alg

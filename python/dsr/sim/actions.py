@@ -27,7 +27,7 @@ from dsr import kernels
 from dsr.kernels.residual import ResidualIntegrator, ResidualParams
 from dsr.sim.config import ActionConfig
 
-__all__ = ["ReferenceFrame", "ActionTargets", "ActionRepresentation", "make_action", "ACTION_DIMS"]
+__all__ = ["ReferenceFrame", "ActionTargets", "ActionRepresentation", "make_action", "residual_params", "ACTION_DIMS"]
 
 ACTION_DIMS = {"task_residual": 18, "task_absolute": 18, "joint_residual": 23, "joint_absolute": 23,
                "object_centric": 22, "kinematic_retargeting": 0}
@@ -102,13 +102,21 @@ class ActionRepresentation:
         raise NotImplementedError
 
     def _residual_params(self) -> ResidualParams:
-        c, deg = self.cfg, math.pi / 180.0
-        blocks = lambda a, b, f: (a,) * 3 + (b,) * 3 + (f,) * 12  # noqa: E731
-        return ResidualParams(
-            alpha=c.alpha, dt=self.dt,
-            scale=blocks(c.wrist_pos_scale, c.wrist_rot_scale_deg * deg, c.fingertip_scale),
-            lower=blocks(-c.wrist_pos_limit, -c.wrist_rot_limit_deg * deg, -c.fingertip_limit),
-            upper=blocks(c.wrist_pos_limit, c.wrist_rot_limit_deg * deg, c.fingertip_limit))
+        return residual_params(self.cfg, self.dt)
+
+
+def residual_params(cfg: ActionConfig, dt: float) -> ResidualParams:
+    """The residual integrator's parameters (Table 6) of an action config: EMA alpha, policy dt [s], and per
+    component (wrist position 3 [m], wrist rotation 3 [rad], fingertips 12 [m, wrist frame]) the scale and the
+    bounds. The host representations (TaskResidual, ObjectCentric) and the torch integrator of the device
+    kernel set use the same numbers."""
+    c, deg = cfg, math.pi / 180.0
+    blocks = lambda a, b, f: (a,) * 3 + (b,) * 3 + (f,) * 12  # noqa: E731
+    return ResidualParams(
+        alpha=c.alpha, dt=float(dt),
+        scale=blocks(c.wrist_pos_scale, c.wrist_rot_scale_deg * deg, c.fingertip_scale),
+        lower=blocks(-c.wrist_pos_limit, -c.wrist_rot_limit_deg * deg, -c.fingertip_limit),
+        upper=blocks(c.wrist_pos_limit, c.wrist_rot_limit_deg * deg, c.fingertip_limit))
 
 
 class TaskResidual(ActionRepresentation):

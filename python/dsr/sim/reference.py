@@ -59,6 +59,17 @@ class ReferenceBank:
             setattr(self, name, view)
         self.max_len = t
 
+    @property
+    def packed(self) -> np.ndarray:
+        """(N, T, 50) every decoded field side by side, in ``columns`` order (the bank's own buffer: do not
+        write; a longer reference replaces it with a larger one)."""
+        return self._packed
+
+    @property
+    def columns(self) -> dict:
+        """Field name -> the slice of its columns in ``packed`` (and in a ``frame()`` row)."""
+        return dict(self._columns)
+
     def assign(self, env_ids, refs) -> None:
         """refs: (M, T, 93) array or a list of M (T_i, 93) arrays for instances env_ids (M,)."""
         ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)

@@ -57,6 +57,16 @@ class SuccessTracker:
         self.poured = np.zeros(self.n, dtype=bool)
         self.struck = np.zeros(self.n, dtype=bool)
 
+    @property
+    def symmetry_axis(self) -> np.ndarray | None:
+        """(3,) the object's symmetry axis in its own frame (bottle, bowl), or None."""
+        return self._axis
+
+    @property
+    def head_point(self) -> np.ndarray | None:
+        """(3,) the point whose downward speed is a strike (the hammer head), object frame [m], or None."""
+        return self._head
+
     def reset(self, mask=None, rest_z=None) -> None:
         """Clear the events of the instances in ``mask`` ((N,) bool; None: all). ``rest_z`` (N,) or scalar: the
         object's height at reset [m] (default: the nominal rest height)."""
