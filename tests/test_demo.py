@@ -245,6 +245,8 @@ def test_demo_on_tiny_assets_writes_table_plots_config_and_video_or_reason(tiny_
     cfg = yaml.safe_load((out / "config.yaml").read_text())
     assert cfg["demo"]["num_envs"] == 2 and cfg["assets"]["policies"]["bowl"]["kind"] == "teacher"
     assert cfg["evaluated_rl_configs"]["bowl"]["teacher"]["references"]["bank"] == str(out / "references" / "bowl.npz")
+    for method in ("teacher", "kinematic_retargeting"):  # randomization off by default, for both methods
+        assert cfg["evaluated_rl_configs"]["bowl"][method]["sim"]["randomization"]["enabled"] is False
     if res["videos"]:
         import av
 
@@ -262,6 +264,23 @@ def test_demo_on_tiny_assets_writes_table_plots_config_and_video_or_reason(tiny_
     else:
         assert res["video_note"].startswith("no video: no offscreen OpenGL context works")
         pytest.skip(f"rendering unavailable: {res['video_note']}")
+
+
+def test_demo_randomization_on_applies_to_both_methods(tiny_shipped, tmp_path):
+    import yaml
+
+    out = tmp_path / "demo_rand"
+    assert main(["demo", "--assets", str(tiny_shipped / "assets"), "--out", str(out), "--tasks", "bowl",
+                 "--num-envs", "2", "--max-episode-steps", "4", "--no-video", "--no-progress",
+                 "--randomization", "on"]) == 0
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg["demo"]["randomization"] == "on"
+    for method in ("teacher", "kinematic_retargeting"):
+        assert cfg["evaluated_rl_configs"]["bowl"][method]["sim"]["randomization"]["enabled"] is True
+    with pytest.raises(ValueError, match="randomization: expected off or on"):
+        from dsr.demo import run_demo
+
+        run_demo(out=str(tmp_path / "x"), randomization="sometimes")
 
 
 def _md_row(md: str, section: str, first_cell: str) -> list:

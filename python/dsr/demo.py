@@ -47,6 +47,9 @@ class DemoRunConfig:
     width: int = 320
     height: int = 240
     max_episode_steps: int = 0  #: 0: the task's episode length
+    #: Table 9 domain randomization of every rollout, kinematic retargeting and policy alike: "off" (the
+    #: nominal object and robot) or "on" (the sim config's Table 9 ranges)
+    randomization: str = "off"
     progress: bool = True
 
 
@@ -321,12 +324,14 @@ def _print_table(rows, log) -> str:
 
 
 def _policy_sim(checkpoint, sim: dict | None) -> dict | None:
-    """The sim overrides a shipped policy was trained (and is evaluated) with, so that kinematic retargeting is
-    scored in the same simulator settings (randomization on or off, the same per-section values)."""
+    """The sim overrides a shipped policy was trained with, under the demo's own ``sim`` (its randomization
+    switch wins), so that kinematic retargeting is scored in the same simulator settings as the policy."""
     import torch
 
+    from dsr.config_loader import deep_merge
+
     trained = torch.load(checkpoint, map_location="cpu", weights_only=False)["dsr_config"].get("sim", {}) or {}
-    return {**trained, **(sim or {})} or None
+    return deep_merge(trained, sim or {}) or None
 
 
 def run_demo(cfg: DemoRunConfig | None = None, log=print, **overrides) -> dict:
@@ -341,6 +346,8 @@ def run_demo(cfg: DemoRunConfig | None = None, log=print, **overrides) -> dict:
         raise ValueError(f"num_envs, trials: expected >= 1, got {cfg.num_envs}, {cfg.trials}")
     if cfg.policy not in ("auto", "teacher", "student"):
         raise ValueError(f"policy: expected auto, teacher or student, got {cfg.policy!r}")
+    if cfg.randomization not in ("off", "on"):
+        raise ValueError(f"randomization: expected off or on, got {cfg.randomization!r}")
     tasks = tuple(cfg.tasks) or TASK_NAMES
     bad = [t for t in tasks if t not in TASK_NAMES]
     if bad:
@@ -409,14 +416,16 @@ def run_demo(cfg: DemoRunConfig | None = None, log=print, **overrides) -> dict:
     from dsr.rl.evaluate import evaluate, write_tables
 
     rows, results = [], []
-    sim = {"max_episode_steps": cfg.max_episode_steps} if cfg.max_episode_steps else None
+    sim = {"randomization": {"enabled": cfg.randomization == "on"}}
+    if cfg.max_episode_steps:
+        sim["max_episode_steps"] = cfg.max_episode_steps
     kr = {}
+    sims = {task: _policy_sim(policies[task][1], sim) if task in policies else sim for task in tasks}
     stages.start("kinematic retargeting")
     for task in _bar(tasks, "kinematic retargeting", cfg.progress):
         refs = {"source": "bank", "bank": str(banks[task])}
         kr[task] = evaluate(task, "kinematic_retargeting", num_envs=cfg.num_envs, trials=cfg.trials, seeds=[cfg.seed],
-                            references=refs, profile=cfg.profile, progress=False,
-                            sim=_policy_sim(policies[task][1], sim) if task in policies else sim)
+                            references=refs, profile=cfg.profile, progress=False, sim=sims[task])
     stages.end(f"{sum(r.episodes for r in kr.values())} episodes")
 
     stages.start("policy")
@@ -425,7 +434,7 @@ def run_demo(cfg: DemoRunConfig | None = None, log=print, **overrides) -> dict:
         kind, path, entry = policies[task]
         refs = {"source": "bank", "bank": str(banks[task])}
         pol[task] = evaluate(None, None, checkpoint=path, num_envs=cfg.num_envs, trials=cfg.trials, seeds=[cfg.seed],
-                             references=refs, progress=False, label=f"DexSynRefine {kind}", sim=sim)
+                             references=refs, progress=False, label=f"DexSynRefine {kind}", sim=sims[task])
     stages.end(f"{sum(r.episodes for r in pol.values())} episodes" if pol else "no shipped policy for these tasks")
     for task in tasks:
         rows.append({"task": task, "method": "kinematic retargeting", "result": kr[task]})
@@ -480,7 +489,7 @@ def run_demo(cfg: DemoRunConfig | None = None, log=print, **overrides) -> dict:
         "tasks_without_policy": [t for t in tasks if t not in pol]})
     extra = {"assets": {"root": str(manifest.root), "prior": dataclasses.asdict(priors[0]),
                         "policies": {t: dataclasses.asdict(e) for t, (_, _, e) in policies.items()}},
-             "evaluated_rl_configs": _eval_configs(tasks, banks, policies, cfg)}
+             "evaluated_rl_configs": _eval_configs(tasks, banks, policies, cfg, sims)}
     _write_config(cfg, out / "config.yaml", extra)
     log(f"{video_note}")
     log(f"wrote {out}/: results.md|json|csv, plots/ ({len(plots)} PNGs), "
@@ -492,10 +501,12 @@ def run_demo(cfg: DemoRunConfig | None = None, log=print, **overrides) -> dict:
             "video_note": video_note, "plots": plots}
 
 
-def _eval_configs(tasks, banks, policies, cfg) -> dict:
-    """The resolved RL configs the evaluations ran with (the references section pointing at the demo's banks)."""
+def _eval_configs(tasks, banks, policies, cfg, sims: dict) -> dict:
+    """The RL configs the evaluations ran with: the references section pointing at the demo's banks, and the
+    ``sim`` section with the demo's overrides (``sims``: task -> the overrides both methods ran with) laid on."""
     import torch
 
+    from dsr.config_loader import deep_merge
     from dsr.rl.config import load_rl_config, rl_config_to_dict
 
     out = {}
@@ -511,6 +522,8 @@ def _eval_configs(tasks, banks, policies, cfg) -> dict:
             p.update(num_envs=cfg.num_envs, seed=cfg.seed)
             p["references"] = {**p["references"], **refs}
             d[policies[task][0]] = p
+        for c in d.values():
+            c["sim"] = deep_merge(c.get("sim") or {}, sims[task] or {})
         out[task] = d
     return out
 

@@ -21,7 +21,8 @@ def _demo(args) -> int:
     cfg = DemoRunConfig(out=args.out, seed=args.seed, num_envs=args.num_envs, tasks=tuple(args.tasks or ()),
                      trials=args.trials, profile="tiny" if args.profile == "tiny" else "cpu",
                      assets=args.assets or "", policy=args.policy, video=not args.no_video,
-                     max_episode_steps=args.max_episode_steps, progress=not args.no_progress)
+                     max_episode_steps=args.max_episode_steps, randomization=args.randomization,
+                     progress=not args.no_progress)
     try:
         run_demo(cfg)
     except AssetError as e:
@@ -61,6 +62,9 @@ def register(sub) -> None:
     d.add_argument("--retrain-only", action="store_true", help="with --retrain: stop after shipping")
     d.add_argument("--profile", choices=("cpu", "tiny"), default="cpu", help="profile of --retrain (default cpu)")
     d.add_argument("--max-episode-steps", type=int, default=0, help="shorter episodes (tests; default: the task's)")
+    d.add_argument("--randomization", choices=("off", "on"), default="off",
+                   help="Table 9 domain randomization of every rollout, kinematic retargeting and policy alike "
+                        "(default off)")
     d.set_defaults(func=_demo)
 
     r = sub.add_parser("reproduce", help="regenerate the paper's simulation tables (1-3, jerk) into docs/results.md")
