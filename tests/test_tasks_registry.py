@@ -17,10 +17,11 @@ mujoco = pytest.importorskip("mujoco")
 from dsr import kernels  # noqa: E402
 from dsr.sim.scene import build_scene  # noqa: E402
 from dsr.tasks import TASK_NAMES, TASKS, TaskConfigError, load_task_config, registry  # noqa: E402
+from dsr.paths import config_dir  # noqa: E402
 from dsr.tasks.success import SuccessTracker  # noqa: E402
 from tests.conftest import REPO_ROOT  # noqa: E402
 
-TASKS_DIR = REPO_ROOT / "configs" / "tasks"
+TASKS_DIR = config_dir("tasks")  # the installed package's copy, or the checkout's in an editable install
 FIVE = ("bottle", "hammer", "watering_can", "book", "bowl")
 
 
