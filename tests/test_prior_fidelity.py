@@ -189,12 +189,14 @@ def test_fidelity_cli_end_to_end_on_a_tiny_prior(tiny_prior, two_demo_sets, tmp_
     assert "smoothness" in rec and rec["smoothness"]["mmfp"]["overall"]["trans_ratio"] > 0
     md = (out / "fidelity.md").read_text()
     assert "## Reconstruction" in md and "fingerprint match" in md
+    assert f"--teacher hammer={teacher}" in md  # the regenerate line names the teachers it ran
     assert (out / "prior_fig3_trajectories.png").is_file() and (out / "prior_fig8_latent.png").is_file()
     # held-out data from other demonstrations is flagged in the report
     other = tmp_path / "fid_other"
     assert main(["prior", "fidelity", str(tiny_prior), "--data", str(two_demo_sets[1]), "--out", str(other),
                  "--no-feasibility", "--grid-xy-step-cm", "20", "--grid-yaw-step-deg", "30"]) == 0
     assert "other demonstrations" in (other / "fidelity.md").read_text()
+    assert "--no-feasibility --out DIR" in (other / "fidelity.md").read_text()
     assert "WARNING" in capsys.readouterr().out
 
 

@@ -1,6 +1,7 @@
 """The shipped prior keeps a floor of fidelity on fresh held-out initial poses: smooth (wrist jerk at most twice
-the data's) and spatially grounded (first-frame wrist error at most 3 cm), and it was trained on the
-demonstrations that `dsr data demos` makes today."""
+the data's), spatially grounded (first-frame wrist error at most 3 cm) and task-valid (its references meet their
+task's success criterion on their own), and it was trained on the demonstrations that `dsr data demos` makes
+today."""
 import numpy as np
 import pytest
 
@@ -40,6 +41,10 @@ def test_shipped_prior_is_smooth_grounded_and_trained_on_todays_demonstrations(h
     assert js["trans_rms"] <= 2.0 * jd["trans_rms"] and js["rot_rms"] <= 2.0 * jd["rot_rms"], (js, jd)
     pos, rot = first_frame_wrist_error(x)
     assert pos.mean() <= 0.03, pos
+    from dsr.prior.fidelity import task_groups, task_validity
+
+    validity = task_validity(x, task_groups(heldout), lambda i: prior.fps(heldout.texts[i]))
+    assert validity["overall"] >= 0.85, validity
 
 
 def test_shipped_prior_manifest_entry_says_how_it_was_made():

@@ -35,7 +35,8 @@ import numpy as np
 from dsr.data.features import FEATURE_SLICES as FS
 
 __all__ = ["demo_signatures", "demo_fingerprint", "compare_fingerprints", "physical_errors", "PCABaseline",
-           "nearest_distances", "extrapolation_offsets", "run_fidelity", "format_fidelity", "goals"]
+           "nearest_distances", "extrapolation_offsets", "task_groups", "task_validity", "run_fidelity",
+           "format_fidelity", "goals"]
 
 #: keypoint resolution of a demonstration's signature [m]: far below the data's noise, far above float error
 _SIGNATURE_RESOLUTION_M = 1e-5
@@ -166,7 +167,8 @@ def _recon(prior, xn: np.ndarray, u: np.ndarray, o0n: np.ndarray) -> np.ndarray 
     return out.float().cpu().numpy().astype(np.float64)
 
 
-def _task_groups(data) -> dict:
+def task_groups(data) -> dict:
+    """{task: (n_task,) indices of its trajectories in ``data``}, tasks sorted by name."""
     groups: dict = {}
     for i, t in enumerate(data.tasks):
         groups.setdefault(t, []).append(i)
@@ -242,7 +244,11 @@ def _feasibility(prior, checkpoint, data, data_root: Path, groups, samples, out:
     return res
 
 
-def _validity(x: np.ndarray, groups: dict, fps_of, policy_dt: float = 0.05) -> dict:
+def task_validity(x: np.ndarray, groups: dict, fps_of, policy_dt: float = 0.05) -> dict:
+    """The fraction of references (N, T, 93) that meet their task's success criterion on their own.
+
+    ``groups``: :func:`task_groups`; ``fps_of(i)``: the frame rate of reference i [Hz]. Returns {"per_task":
+    {task: fraction}, "overall": fraction over all N}."""
     from dsr.rl.reference_filters import screen_references
     from dsr.rl.references import to_policy_rate
 
@@ -283,7 +289,7 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
     unknown = sorted(set(data.tasks) - known)
     if unknown:
         raise ValueError(f"{data_dir}: task(s) {unknown} are not training tasks of {checkpoint} ({sorted(known)})")
-    groups = _task_groups(data)
+    groups = task_groups(data)
     fp = compare_fingerprints(prior.ckpt.get("demo_fingerprint"), demo_signatures(data.x, data.tasks))
     if not fp["same_demonstrations"]:
         log(f"WARNING: {data_dir} " + ("cannot be matched to the checkpoint's training demonstrations (it records "
@@ -343,7 +349,7 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
     if train is not None:  # on the spline projections: the data's sensor noise would otherwise set every distance
         train_s = _bspline_projection(norm.norm_x(train.x), k_basis)
         val_ref = nearest_distances(_bspline_projection(xn, k_basis), train_s)
-    rec["validity"]["data"] = _validity(data.x, groups, fps_data)
+    rec["validity"]["data"] = task_validity(data.x, groups, fps_data)
     for key, p in priors.items():
         t0 = time.perf_counter()
         s = _sample_for(p, data, groups, seed)
@@ -361,7 +367,7 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
         rec["table1"][key] = _first_frame(p, tasks_text, grid_off, seed)
         rec["extrapolation"][key] = _first_frame(p, tasks_text, extra_off, seed)
         fps_p = lambda i, p=p: p.fps(data.texts[i])  # noqa: E731
-        rec["validity"][key] = _validity(s, groups, fps_p)
+        rec["validity"][key] = task_validity(s, groups, fps_p)
         if train is not None:
             d = nearest_distances(_bspline_projection(norm.norm_x(s), k_basis), train_s)
             rec["memorization"][key] = {"sample_to_train_median": float(np.median(d)), "sample_to_train_mean": float(d.mean()),
@@ -531,7 +537,13 @@ def format_fidelity(rec: dict) -> str:
             for name, c in row.items():
                 L.append(f"| {t} | {name} | {c['prior']['sr']:.3f} | {c['data']['sr']:.3f} | {_f(c['ratio'], '{:.2f}')} | "
                          f"{c['prior']['episodes']} |")
+    teachers = {t: row["teacher"]["checkpoint"] for t, row in (rec.get("feasibility") or {}).items()
+                if "checkpoint" in row.get("teacher", {})}
+    if teachers:
+        L += ["", "Teachers: " + "; ".join(f"{t}: `{ck}`" for t, ck in teachers.items()) + "."]
     L += ["", f"Regenerate: `dsr prior fidelity {rec['checkpoint']} --data {rec['data']}"
           + (f" --train-data {rec['train_data']['path']}" if rec.get("train_data") else "")
-          + (f" --baselines {' '.join(rec['baselines'])}" if rec.get("baselines") else "") + " --out DIR`.", ""]
+          + (f" --baselines {' '.join(rec['baselines'])}" if rec.get("baselines") else "")
+          + (f" --teacher {','.join(f'{t}={ck}' for t, ck in teachers.items())}" if teachers else "")
+          + ("" if rec.get("feasibility") else " --no-feasibility") + " --out DIR`.", ""]
     return "\n".join(L)
