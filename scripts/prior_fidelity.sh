@@ -4,14 +4,13 @@
 #
 #   bash scripts/prior_fidelity.sh OUT                 # the shipped prior (python/dsr/assets/prior_mmfp.pt)
 #   bash scripts/prior_fidelity.sh OUT --train         # retrain all three priors (cpu profile, about 30 min on 2
-#                                                      # cores, HOI-MMFP beside TC-VAE + DiT-Full), train the
-#                                                      # hammer teacher of the feasibility section (about 15 min),
-#                                                      # and report on HOI-MMFP with the other two as baselines
+#                                                      # cores, HOI-MMFP beside TC-VAE + DiT-Full) and report on
+#                                                      # HOI-MMFP with the other two as baselines
+#
+# The feasibility section's teachers are the shipped ones (python/dsr/assets, their commands in its manifest).
 #
 # The data commands are deterministic in their seeds: demonstrations seed 0; training augmentation seed 0 (300 per
-# task), held-out augmentation seed 1 (200 per task). The feasibility teachers: the hammer teacher of the
-# cpu_nodr_zero_warm recipe (seed 0, 200 iterations, its last checkpoint) on the hammer's augmented
-# demonstrations (augment_5cm, seed 0), and the shipped bowl teacher.
+# task), held-out augmentation seed 1 (200 per task).
 set -euo pipefail
 OUT=${1:?usage: prior_fidelity.sh OUT [--train]}
 MODE=${2:-}
@@ -34,17 +33,8 @@ if [ "$MODE" = "--train" ]; then
   wait
   CKPT="$OUT/prior/mmfp/checkpoint.pt"
   BASELINES=(--baselines "$OUT/prior/tcvae/checkpoint.pt" "$OUT/prior/ditfull/checkpoint.pt")
-  if [ ! -f "$OUT/teacher_hammer/model_199.pt" ]; then
-    dsr data demos --out "$OUT/hammer" --task hammer --seed 0
-    dsr data augment --out "$OUT/hammer" --task hammer --num-per-task 300 --seed 0 --config configs/data/augment_5cm.yaml
-    dsr rl train --task hammer --profile cpu_nodr_zero_warm --data "$OUT/hammer/augmented" --iterations 200 \
-      --threads 1 --no-progress --out "$OUT/teacher_hammer"
-  fi
-  BOWL=$(python -c "from dsr.assets import find; print(find('teacher', task='bowl'))")
-  EXTRA=(--teacher "hammer=$OUT/teacher_hammer/model_199.pt,bowl=$BOWL")
 else
   CKPT=$(python -c "from dsr.assets import find; print(find('prior'))")
   BASELINES=()
-  EXTRA=()
 fi
-dsr prior fidelity "$CKPT" --data "$OUT/heldout" --train-data "$OUT/data" --out "$OUT/fidelity" "${BASELINES[@]}" "${EXTRA[@]}"
+dsr prior fidelity "$CKPT" --data "$OUT/heldout" --train-data "$OUT/data" --out "$OUT/fidelity" "${BASELINES[@]}"
