@@ -183,10 +183,18 @@ def test_retrain_ships_stripped_checkpoints_with_their_commands(tiny_shipped):
     from dsr.assets import ship_checkpoints
 
     before = (tiny_shipped / "assets" / "manifest.json").read_text()
+    files_before = sorted(p.name for p in (tiny_shipped / "assets").iterdir())
     with pytest.raises(ValueError, match="over the"):
         ship_checkpoints([{"kind": "teacher", "source": teacher.source, "task": "book"}], tiny_shipped / "assets",
                          max_total_bytes=1000, log=lambda *_: None)
     assert (tiny_shipped / "assets" / "manifest.json").read_text() == before
+    # a bad second spec: the first one's staged file is removed too, nothing is shipped
+    with pytest.raises(FileNotFoundError, match="no such checkpoint"):
+        ship_checkpoints([{"kind": "teacher", "source": teacher.source, "task": "book"},
+                          {"kind": "teacher", "source": str(tiny_shipped / "missing.pt"), "task": "hammer"}],
+                         tiny_shipped / "assets", log=lambda *_: None)
+    assert (tiny_shipped / "assets" / "manifest.json").read_text() == before
+    assert sorted(p.name for p in (tiny_shipped / "assets").iterdir()) == files_before
 
 
 def test_shipping_drops_the_paths_of_the_training_machine(tmp_path):

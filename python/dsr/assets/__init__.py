@@ -23,6 +23,7 @@ policy drops the optimizer, the critic and the training state, keeping what
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -257,30 +258,31 @@ def ship_checkpoints(specs: list, root=None, max_total_bytes: int = MAX_TOTAL_BY
     old = []
     if not replace and (root / "manifest.json").is_file():
         old = load_manifest(root).files
+    from dsr.io_utils import atomic_path
+
     new = []
     commit = git_commit()
-    for s in specs:
-        s = dict(s)
-        kind, src = s.pop("kind"), Path(s.pop("source"))
-        if not src.is_file():
-            raise FileNotFoundError(f"ship: {src}: no such checkpoint")
-        name = s.pop("file", None) or (f"prior_{s.get('method') or 'mmfp'}.pt" if kind == "prior"
-                                       else f"{kind}_{s['task']}.pt")
-        tmp = root / f".{name}.shipping"
-        strip_checkpoint(src, tmp, kind)
-        e = AssetEntry(file=name, kind=kind, source=str(src), git_commit=s.pop("git_commit", None) or commit,
-                       sha256=sha256_file(tmp), size=tmp.stat().st_size, **s).check(f"ship {src}")
-        new.append((e, tmp))
-    names = {e.file for e, _ in new}
-    entries = [e for e in old if e.file not in names] + [e for e, _ in new]
-    total = sum(e.size for e in entries)
-    if total > max_total_bytes:
-        for _, tmp in new:
-            tmp.unlink(missing_ok=True)
-        raise ValueError(f"ship: the shipped files would total {total / 2**20:.1f} MB, over the "
-                         f"{max_total_bytes / 2**20:.0f} MB limit ({', '.join(f'{e.file} {e.size / 2**20:.1f} MB' for e in entries)})")
-    for e, tmp in new:
-        os.replace(tmp, root / e.file)
+    # every file is staged beside its target and renamed only when all of them passed their checks and the size
+    # limit: a failure on any spec leaves the shipped files and the manifest as they were, and no staged file
+    with contextlib.ExitStack() as staged:
+        for s in specs:
+            s = dict(s)
+            kind, src = s.pop("kind"), Path(s.pop("source"))
+            if not src.is_file():
+                raise FileNotFoundError(f"ship: {src}: no such checkpoint")
+            name = s.pop("file", None) or (f"prior_{s.get('method') or 'mmfp'}.pt" if kind == "prior"
+                                           else f"{kind}_{s['task']}.pt")
+            tmp = staged.enter_context(atomic_path(root / name))
+            strip_checkpoint(src, tmp, kind)
+            new.append(AssetEntry(file=name, kind=kind, source=str(src), git_commit=s.pop("git_commit", None) or commit,
+                                  sha256=sha256_file(tmp), size=tmp.stat().st_size, **s).check(f"ship {src}"))
+        names = {e.file for e in new}
+        entries = [e for e in old if e.file not in names] + new
+        total = sum(e.size for e in entries)
+        if total > max_total_bytes:
+            raise ValueError(f"ship: the shipped files would total {total / 2**20:.1f} MB, over the "
+                             f"{max_total_bytes / 2**20:.0f} MB limit ({', '.join(f'{e.file} {e.size / 2**20:.1f} MB' for e in entries)})")
+    for e in new:
         log(f"shipped {e.kind:<8} {e.file:<24} {e.size / 2**20:6.2f} MB  <- {e.source}")
     write_manifest(root, entries)
     log(f"{root / 'manifest.json'}: {len(entries)} files, {total / 2**20:.2f} MB of {max_total_bytes / 2**20:.0f} MB")
