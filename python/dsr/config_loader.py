@@ -30,7 +30,7 @@ from typing import Any
 from dsr.paths import config_dir
 
 __all__ = ["read_yaml_profile", "profile_path", "known_profiles", "deep_merge", "merge_overrides",
-           "build_dataclass", "build_kwargs", "field_default", "split_where", "plain"]
+           "build_dataclass", "build_kwargs", "field_default", "split_where", "plain", "config_diff"]
 
 
 # ---------------------------------------------------------------------------------------------- messages
@@ -298,3 +298,15 @@ def plain(x: Any) -> Any:
     if isinstance(x, (tuple, list)):
         return [plain(v) for v in x]
     return x
+
+
+def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ between two config dicts, as 'key: a != b'."""
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k, "<missing>"), b.get(k, "<missing>")
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += config_diff(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            out.append(f"{prefix}{k}: {va!r} != {vb!r}")
+    return out

@@ -40,7 +40,8 @@ def load_checkpoint(path: str | os.PathLike, method: str | None = None, config=N
     import torch
 
     from dsr.prior import METHODS
-    from dsr.prior.config import config_diff, config_from_dict
+    from dsr.config_loader import config_diff
+    from dsr.prior.config import config_from_dict
 
     where = str(path)
     if not Path(path).is_file():

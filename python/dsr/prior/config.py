@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from dsr.config_loader import build_dataclass, read_yaml_profile
+from dsr.config_loader import build_dataclass, config_diff, read_yaml_profile
 from dsr.paths import config_dir
 
 __all__ = ["ModelConfig", "AEConfig", "TCVAEConfig", "TrainConfig", "SampleConfig", "PriorConfig", "load_config",
@@ -142,14 +142,3 @@ def load_config(profile_or_path: str | Path = "cpu") -> PriorConfig:
     d, p = read_yaml_profile("prior", profile_or_path, not_found=FileNotFoundError)
     return config_from_dict(d, str(p))
 
-
-def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
-    """Dotted keys whose values differ between two config dicts, as 'key: a != b'."""
-    out = []
-    for k in sorted(set(a) | set(b)):
-        va, vb = a.get(k, "<missing>"), b.get(k, "<missing>")
-        if isinstance(va, dict) and isinstance(vb, dict):
-            out += config_diff(va, vb, f"{prefix}{k}.")
-        elif va != vb:
-            out.append(f"{prefix}{k}: {va!r} != {vb!r}")
-    return out

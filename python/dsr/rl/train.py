@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from dsr.config_loader import config_diff
 from dsr.io_utils import atomic_torch_save
 from dsr.kernels.reward import RewardParams
 from dsr.rl.config import (RlConfig, load_rl_config, make_sim_config, reference_overrides, rl_config_to_dict,
@@ -381,12 +382,6 @@ class TeacherRunner:
                 self._bar = None
 
 
-def _config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
-    from dsr.prior.config import config_diff
-
-    return config_diff(a, b, prefix)
-
-
 def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True, reference_sampler=None) -> Path:
     """Trains (or resumes) a teacher in ``run_dir`` up to ``cfg.iterations``; returns the last checkpoint."""
     from dsr.sim.config import save_sim_config
@@ -396,7 +391,7 @@ def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True,
     last = latest_checkpoint(run_dir)
     if last is not None:
         saved = load_rl_config(run_dir / "config.yaml")
-        diff = _config_diff(rl_config_to_dict(saved), rl_config_to_dict(cfg))
+        diff = config_diff(rl_config_to_dict(saved), rl_config_to_dict(cfg))
         # only the iteration budget may change on resume
         diff = [d for d in diff if not d.startswith("iterations")]
         if diff:

@@ -360,7 +360,7 @@ def distill(cfg: StudentConfig, run_dir, teacher=None, progress: bool = True) ->
     ``teacher``: a teacher run folder or checkpoint (default: ``cfg.teacher``); it is resolved to a checkpoint
     file and recorded in the config. A run folder that holds checkpoints is resumed with its saved config (only
     the iteration budget may differ; another config is refused, naming the keys that differ)."""
-    from dsr.prior.config import config_diff
+    from dsr.config_loader import config_diff
     from dsr.rl.train import latest_checkpoint
     from dsr.sim.config import save_sim_config
 

@@ -22,7 +22,7 @@ from dsr.paths import config_dir
 from dsr.tasks.objects import MESH_SUFFIXES, SHAPES
 
 __all__ = ["TaskConfigError", "ObjectConfig", "InitRegion", "TargetConfig", "SuccessConfig", "PartitionConfig",
-           "DemoConfig", "TaskConfig", "CONFIG_DIR", "DEMO_SCRIPTS", "PATH_KEYS", "load_task_config",
+           "DemoScriptConfig", "TaskConfig", "CONFIG_DIR", "DEMO_SCRIPTS", "PATH_KEYS", "load_task_config",
            "task_config_from_dict", "read_task_file"]
 
 CONFIG_DIR = config_dir("tasks")
@@ -95,7 +95,7 @@ class PartitionConfig:
 
 
 @dataclass(frozen=True)
-class DemoConfig:
+class DemoScriptConfig:
     """The scripted demonstration of ``dsr data demos`` (dsr.data.demos). ``script``: one of DEMO_SCRIPTS, or
     None for a task without one (its demonstrations come from ``dsr data import``). The other keys parametrize
     ``pick_place``: a pinch across the object from above, a lift, a move and a placement (docs/tasks.md)."""
@@ -119,7 +119,7 @@ class TaskConfig:
     target: TargetConfig = field(default_factory=TargetConfig)
     success: SuccessConfig = field(default_factory=SuccessConfig)
     partition: PartitionConfig = field(default_factory=PartitionConfig)
-    demo: DemoConfig = field(default_factory=DemoConfig)
+    demo: DemoScriptConfig = field(default_factory=DemoScriptConfig)
     episode_s: float = 10.0  #: episode length [s]
     #: the task's place among the benchmark's tasks (TASK_NAMES, ``--task all``), None for any other task
     benchmark_index: int | None = None
@@ -158,7 +158,7 @@ class _TaskFile:
     target: TargetConfig = field(default_factory=TargetConfig)
     success: SuccessConfig = field(default_factory=SuccessConfig)
     partition: PartitionConfig = field(default_factory=PartitionConfig)
-    demo: DemoConfig = field(default_factory=DemoConfig)
+    demo: DemoScriptConfig = field(default_factory=DemoScriptConfig)
 
 
 _SECTIONS = ("object", "init", "target", "success", "partition", "demo")
@@ -253,7 +253,7 @@ def task_config_from_dict(name: str, d: dict, where: str = "<dict>", base_dir: s
     if obj.symmetry_axis is not None:
         obj = dataclasses.replace(obj, symmetry_axis=tuple(float(x) for x in obj.symmetry_axis))
     kw["object"] = obj
-    demo = kw.get("demo", DemoConfig())
+    demo = kw.get("demo", DemoScriptConfig())
     if demo.script is not None and demo.script not in DEMO_SCRIPTS:
         raise TaskConfigError(f"{where}: demo.script: expected one of {list(DEMO_SCRIPTS)} or null (no scripted "
                               f"demonstrations), got {demo.script!r}")
