@@ -106,6 +106,21 @@ WATERING_CAN_GRASP = dict(axis_x=0.035, axis_z=0.11, radius=0.011, finger_deg=45
                           finger_spread=0.028)
 
 
+#: The book's grasp from above, a span pinch across its 17 cm width: the hand pitched down by ``pitch_deg`` (the
+#: fingers' angle below the horizontal), index, middle and ring on the far side face and the thumb on the near one,
+#: the pinch line along the book's short axis, both at the faces' mid-height (the book's mid-plane, ``axis_x``,
+#: ``axis_z`` in the wrist frame; ``radius``: its half width). The hand's span sets the pitch: the widest
+#: thumb-to-middle-finger opening along a line at 0 / 15 / 25 deg below the palm's plane is 18.9 / 23.1 / 26.6 cm
+#: (fingertip FK over the joint limits), and the pre-shape needs 22.4 cm. ``heading_deg``: the fingers' direction
+#: about world z in the script's frame, the book lying across it. The arm IK, started from its home configuration
+#: at the canonical start pose, reaches the pitched hand with the fingers 10-70 deg to the right of forward and
+#: loses it toward the left (kinematic retargeting lifts the book at headings -70 ... -10 deg and at none of
+#: 0 ... 10), so the script's heading is that range's middle and its demonstrations spread +/-30 deg about it.
+#: ``finger_deg`` = -``pitch_deg`` and ``thumb_deg`` = 180 - ``pitch_deg``: the pinch line horizontal.
+BOOK_GRASP = dict(pitch_deg=25.0, heading_deg=-40.0, axis_x=0.07, axis_z=0.135, radius=0.085, finger_deg=-25.0,
+                  thumb_deg=155.0, thumb_y=0.04, finger_spread=0.045)
+
+
 def _planned_tips(grasp: dict) -> np.ndarray:
     """(2, 4, 3) the pre-shape (GRASP_CLEARANCE off the surface) and the contacts of a pinch grasp dict (the
     ``cylinder_pinch_tips`` keys; others are ignored)."""
@@ -228,7 +243,9 @@ def _script(task, rng: np.random.Generator):
         R0 = rot_z(np.pi / 2)[0]  # the handle along world y, the spout toward +y (dsr.tasks.objects)
         o = (np.array([x0, y0, 0.08]), R0)
         closure = np.array([0.6, 0.7, 0.72, 0.74, 0.75])
-        lift = o[0] + [-0.03 + j(0.01), j(0.01), 0.13 + j(0.01)]
+        # lifted 22 cm before the pour: lower, the tilted can's wrist poses leave the arm's reach (a 13 cm lift: 87 % of
+        # the frames within 1 cm and 5 deg, 22 cm: 94 %; tests/sim/test_reachability.py, docs/data.md)
+        lift = o[0] + [-0.03 + j(0.01), j(0.01), 0.22 + j(0.01)]
         handle = np.array([0, 0, 0.12])
         tilt = _axis_rot([1, 0, 0], -np.deg2rad(38 + j(4)))  # the spout (+y) down: about world x, thumb down
         pour = lift + handle - tilt @ handle
@@ -240,13 +257,23 @@ def _script(task, rng: np.random.Generator):
         w = (o[0] + handle - R_w @ np.array([g["axis_x"], 0.0, g["axis_z"]]), R_w)
         return o, w, closure, keys, np.array([0, 0, 0.10]), _planned_tips(g)
     if task == "book":
-        o = (np.array([x0, y0, 0.015]), I)
-        w = (np.array([x0 - 0.175, y0 + 0.01, 0.06]), _frame([1, 0, -0.55], [0.35, 0, -1]))
+        g = BOOK_GRASP
+        h, a = np.deg2rad(g["heading_deg"]), np.deg2rad(g["pitch_deg"])
+        # lying flat, its short axis along the fingers' heading (the task's initial yaw range is set to match)
+        R0 = rot_z(h + np.pi / 2)[0]
+        o = (np.array([x0, y0, 0.015]), R0)
+        # the palm over the book, the fingers along its short axis and pitched down onto the far side face
+        R_w = _frame([np.cos(h) * np.cos(a), np.sin(h) * np.cos(a), -np.sin(a)],
+                     [-np.cos(h) * np.sin(a), -np.sin(h) * np.sin(a), -np.cos(a)])
+        w = (o[0] - R_w @ np.array([g["axis_x"], 0.0, g["axis_z"]]), R_w)
         closure = np.array([0.75, 0.45, 0.45, 0.47, 0.5])
-        yaw = rot_z(np.deg2rad(25 + j(5)))[0]
-        place = o[0] + [-0.05 + j(0.01), 0.26 + j(0.01), 0]
-        keys = [(0.9, o[0] + [-0.03, 0.05, 0.15 + j(0.01)], I), (1.1, place + [0, 0, 0.08], yaw), (0.6, place, yaw)]
-        return o, w, closure, keys, np.array([-0.05, 0, 0.10]), None
+        lift = o[0] + [-0.03 + j(0.01), 0.05 + j(0.01), 0.15 + j(0.01)]
+        place = o[0] + [-0.05 + j(0.01), 0.23 + j(0.01), 0]  # the target region's centre (docs/tasks.md)
+        R_place = rot_z(np.deg2rad(j(5)))[0] @ R0
+        keys = [(0.9, lift, R0), (1.1, place + [0, 0, 0.08], R_place), (0.6, place, R_place)]
+        # the pre-grasp above and behind the grasp, along the fingers' heading
+        approach = rot_z(h)[0] @ np.array([-0.03, 0.0, 0.10])
+        return o, w, closure, keys, approach, _planned_tips(g)
     if task == "bowl":
         o = (np.array([x0, y0, 0.03]), I)
         # fingertips hooked just inside the rim (r 8 cm, top z 6 cm), the thumb against the outer wall
