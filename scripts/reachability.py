@@ -1,5 +1,5 @@
 """Kinematic reachability of HOI wrist trajectories for a given arm base placement: an offline analysis tool
-(the base-placement search, scripts/base_placement_search.py, and tests/test_reachability.py import it from this
+(the base-placement search, scripts/base_placement_search.py, and tests/sim/test_reachability.py import it from this
 folder; it is not part of the installed package).
 
 Each trajectory's wrist poses (world frame, the hand's wrist frame: docs/conventions.md) are retargeted through

@@ -58,3 +58,20 @@ def fake_text_cache(tmp_path, monkeypatch):
         np.save(p, e / np.linalg.norm(e))
     monkeypatch.setattr(text, "_DEFAULT", enc)
     return enc
+
+
+def tiny_rl_config(**kw):
+    """The tiny RL profile on the bowl with 4 environments and randomization off, ``kw`` overriding."""
+    from dsr.rl.config import load_rl_config
+
+    base = dict(task="bowl", num_envs=4, sim={"randomization": {"enabled": False}})
+    base.update(kw)
+    return load_rl_config("tiny", **base)
+
+
+@pytest.fixture(scope="module")
+def tiny_full_teacher(tmp_path_factory):
+    """A 2-iteration Full teacher without randomization (the source of the fold, blind and sensitivity tests)."""
+    from dsr.rl.train import train
+
+    return train(tiny_rl_config(iterations=2), tmp_path_factory.mktemp("full") / "src", progress=False)

@@ -211,7 +211,9 @@ def _load_prior(path: Path):
 def _load_data(path: Path):
     from dsr.data.config import load_config
 
-    return load_config(path)
+    cfg = load_config(path.stem)
+    assert cfg == load_config(path)
+    return cfg
 
 
 def _load_sim(path: Path):
@@ -241,3 +243,30 @@ def test_every_shipped_config_loads_through_its_stage_loader(rel):
     assert section in LOADERS, f"configs/{rel}: no stage loader known for configs/{section}/ (add it to LOADERS)"
     cfg = LOADERS[section](CONFIGS / rel)
     assert dataclasses.is_dataclass(cfg)
+
+
+#: the stages trained with settings, each shipping the three profiles `--profile` names everywhere
+PROFILED_STAGES = ("data", "prior", "rl", "student")
+
+
+@pytest.mark.parametrize("section", PROFILED_STAGES)
+def test_tiny_cpu_and_paper_ship_for_every_trained_stage(section):
+    from dsr.config_loader import known_profiles
+
+    assert {"tiny", "cpu", "paper"} <= set(known_profiles(section)), f"configs/{section}/"
+    for name in ("tiny", "cpu", "paper"):  # each loads and validates through the stage loader
+        assert dataclasses.is_dataclass(LOADERS[section](CONFIGS / section / f"{name}.yaml"))
+
+
+def test_the_pipeline_profiles_name_a_profile_of_every_stage():
+    """`dsr demo --profile` and `dsr reproduce --profile` take tiny, cpu and paper, each mapped onto shipped
+    profiles of the data, prior and teacher stages (dsr.retrain.PROFILES) and of the student (the same name)."""
+    from dsr.config_loader import known_profiles
+    from dsr.demo_commands import PIPELINE_PROFILES
+    from dsr.retrain import PROFILES
+
+    assert set(PIPELINE_PROFILES) == set(PROFILES) == {"tiny", "cpu", "paper"}
+    for name, stages in PROFILES.items():
+        assert stages["data"] in known_profiles("data") and stages["prior"] in known_profiles("prior")
+        assert stages["teacher"] in known_profiles("rl") and name in known_profiles("rl")
+        assert name in known_profiles("student")

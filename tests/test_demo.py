@@ -328,3 +328,17 @@ def test_reproduce_on_tiny_runs_writes_the_json_numbers(tiny_shipped, tmp_path, 
     assert _md_row(md, "Table 3", "student")[2].startswith("- / ")
     assert any(p.endswith("prior_fig3_trajectories.png") for p in res["plots"])
     assert "dsr rl eval" in md and "dsr prior eval" in md
+
+
+def test_a_profile_whose_teacher_needs_cuda_is_refused_before_any_stage_runs(tmp_path, monkeypatch):
+    import torch
+
+    from dsr.retrain import check_teacher_device, retrain
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    check_teacher_device("cpu_nodr", "cpu")
+    check_teacher_device("tiny", "tiny")
+    with pytest.raises(ValueError, match=r"--profile paper: its teacher profile .*paper\.yaml trains on cuda "
+                                         r"\(8192 environments\) and this machine has no CUDA device"):
+        retrain(tmp_path / "R", ["bowl"], "paper", assets_root=tmp_path / "assets", students={}, ship=False)
+    assert not (tmp_path / "R").exists()

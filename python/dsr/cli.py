@@ -21,11 +21,18 @@ def build_parser() -> argparse.ArgumentParser:
     commands.register(data_sub)
     calibrate_commands.register(data_sub)
 
+    from dsr.evaluation import commands as evaluation_commands
     from dsr.prior import commands as prior_commands
-    prior_commands.register(sub)
-
     from dsr.rl import commands as rl_commands
-    rl_commands.register(sub)
+    from dsr.student import commands as student_commands
+
+    # a group's commands come from the packages they belong to: `rl distill` from the student, `rl eval` and
+    # `prior fidelity` from the evaluation, so that no package imports one above it (tests/test_package_layers.py)
+    prior_sub = prior_commands.register(sub)
+    evaluation_commands.register_prior(prior_sub)
+    rl_sub = rl_commands.register(sub)
+    student_commands.register(rl_sub)
+    evaluation_commands.register_rl(rl_sub)
     from dsr.deploy import commands as deploy_commands
     deploy_commands.register(sub)
     return parser

@@ -3,16 +3,17 @@
 Stages (each with a progress bar and its wall time):
 1. assets: the shipped prior and per-task policies (``dsr.assets``: manifest, sha256 checked);
 2. references: the prior synthesizes N references per task for initial object poses drawn uniformly from the
-   task's initial region (``dsr.rl.references.generate_task_bank``, written to ``<out>/references/<task>.npz``);
+   task's initial region (``dsr.references.banks.generate_task_bank``, written to
+   ``<out>/references/<task>.npz``);
 3. plots: the references' wrist/object paths (``dsr.data.plot.plot_trajectories``) and their wrist jerk over time
    against the scripted demonstrations' (``dsr.prior.metrics.wrist_jerk``);
 4. kinematic retargeting: the references executed in MuJoCo through IK, no policy
-   (``dsr.rl.evaluate.evaluate(task, "kinematic_retargeting")``);
+   (``dsr.evaluation.harness.evaluate(task, "kinematic_retargeting")``);
 5. policy: the task's shipped student (or teacher) refining the same references
    (``evaluate(checkpoint=...)``; tasks without a shipped policy show kinematic retargeting only);
 6. videos: per task, one rollout side by side with its reference played back kinematically (arm IK of the
    reference wrist, hand IK of the reference fingertips, the object at the reference pose), where an offscreen
-   OpenGL context works (``dsr.rl.play.render_available``: EGL or OSMesa).
+   OpenGL context works (``dsr.evaluation.play.render_available``: EGL or OSMesa).
 
 The run folder gets ``results.json|md|csv``, ``references/``, ``plots/*.png``, ``videos/*.mp4``, ``config.yaml``
 (the resolved demo config and the evaluated RL configs) and ``timings.json``.
@@ -136,7 +137,7 @@ def plot_reference_jerk(per_task: dict, path) -> dict:
 
 
 def _camera():
-    """The camera of dsr.rl.play.rollout_frames, so both halves of a video share the view."""
+    """The camera of dsr.evaluation.play.rollout_frames, so both halves of a video share the view."""
     import mujoco
 
     cam = mujoco.MjvCamera()
@@ -200,8 +201,8 @@ def render_side_by_side(task: str, bank: str, checkpoint, path, seed: int, width
     the reference played back kinematically; writes ``path`` (mp4). Returns {frames, success, route, policy}."""
     import torch
 
+    from dsr.evaluation.play import rollout_frames, write_mp4
     from dsr.rl.config import load_rl_config, rl_config_from_dict, rl_config_to_dict
-    from dsr.rl.play import rollout_frames, write_mp4
     from dsr.rl.train import make_env
 
     refs = {"source": "bank", "bank": str(bank)}
@@ -222,7 +223,7 @@ def render_side_by_side(task: str, bank: str, checkpoint, path, seed: int, width
     student = checkpoint is not None and ck.get("dsr_kind") == "student"  # a student reads the 'student' group
     env, vec = make_env(cfg, groups=ACTOR_GROUPS + ("priv",) + (("student",) if student else ()))
     if checkpoint is not None:
-        from dsr.rl.evaluate import load_policy
+        from dsr.evaluation.harness import load_policy
 
         try:
             policy = load_policy(checkpoint, vec)
@@ -374,7 +375,7 @@ def run_demo(cfg: DemoRunConfig | None = None, log=print, **overrides) -> dict:
 
     stages.start("references")
     from dsr.prior.api import Prior
-    from dsr.rl.references import generate_task_bank
+    from dsr.references.banks import generate_task_bank
 
     prior = Prior.load(used["prior"])
     known = set(prior.task_names.values())
@@ -413,7 +414,7 @@ def run_demo(cfg: DemoRunConfig | None = None, log=print, **overrides) -> dict:
     plots.append(str(out / "plots" / "reference_jerk.png"))
     stages.end(f"{len(plots)} PNGs in {out / 'plots'}")
 
-    from dsr.rl.evaluate import evaluate, write_tables
+    from dsr.evaluation.harness import evaluate, write_tables
 
     rows, results = [], []
     sim = {"randomization": {"enabled": cfg.randomization == "on"}}
@@ -449,7 +450,7 @@ def run_demo(cfg: DemoRunConfig | None = None, log=print, **overrides) -> dict:
     stages.start("videos")
     videos, video_note = {}, ""
     if cfg.video:
-        from dsr.rl.play import render_available
+        from dsr.evaluation.play import render_available
 
         ok, route = render_available()
         if ok:

@@ -5,6 +5,10 @@ import sys
 
 from dsr.tasks.registry import TASK_NAMES
 
+#: the pipeline profiles of ``dsr demo`` and ``dsr reproduce``: a name each stage ships a profile of
+#: (dsr.retrain.PROFILES maps it to the stages' own)
+PIPELINE_PROFILES = ("tiny", "cpu", "paper")
+
 
 def _demo(args) -> int:
     from dsr.assets import AssetError
@@ -60,7 +64,12 @@ def register(sub) -> None:
                    help="first reproduce the shipped checkpoints with the project's commands, then ship and run them")
     d.add_argument("--retrain-out", default="runs/retrain", help="run folder of --retrain (default runs/retrain)")
     d.add_argument("--retrain-only", action="store_true", help="with --retrain: stop after shipping")
-    d.add_argument("--profile", choices=("cpu", "tiny"), default="cpu", help="profile of --retrain (default cpu)")
+    d.add_argument("--profile", choices=PIPELINE_PROFILES, default="cpu",
+                   help="pipeline profile: each stage's profile of that name (configs/data, configs/prior; the "
+                        "teacher's: tiny, cpu_nodr, paper) for --retrain, and the kinematic-retargeting baseline's "
+                        "settings (tiny: the tiny rl profile, else cpu). tiny: seconds (tests); cpu (default): the "
+                        "shipped checkpoints, hours on a CPU; paper: the paper's sizes, the teacher on CUDA with "
+                        "8192 environments (an error without a CUDA device) and App. B's priors (many CPU hours)")
     d.add_argument("--max-episode-steps", type=int, default=0, help="shorter episodes (tests; default: the task's)")
     d.add_argument("--randomization", choices=("off", "on"), default="off",
                    help="Table 9 domain randomization of every rollout, kinematic retargeting and policy alike "
@@ -68,7 +77,11 @@ def register(sub) -> None:
     d.set_defaults(func=_demo)
 
     r = sub.add_parser("reproduce", help="regenerate the paper's simulation tables (1-3, jerk) into docs/results.md")
-    r.add_argument("--profile", choices=("cpu", "paper", "tiny"), default="cpu")
+    r.add_argument("--profile", choices=PIPELINE_PROFILES, default="cpu",
+                   help="pipeline profile: the profile of that name of every stage that --train runs (data, prior, "
+                        "teacher), and of the kinematic-retargeting baseline's evaluation; tiny also shrinks the "
+                        "budget to 2 environments and 8-step episodes (tests). Existing runs are evaluated with "
+                        "their own configs. paper's teachers need a CUDA device (default cpu)")
     r.add_argument("--budget", choices=("small", "full"), default="small",
                    help="evaluation budget: small (16 envs x 1 trial x 2 seeds, coarse prior sweep) or full (the "
                         "paper's 100 x 10 x 10, 1 cm / 5 deg sweep)")

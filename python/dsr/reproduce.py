@@ -8,7 +8,7 @@ Runs root layout (what ``--train`` writes, and what the project's commands write
     <runs>/banks/<task>[_<method>].npz   dsr rl bank                                   (the mmfp bank: no suffix)
     <runs>/rl/<name>/model_*.pt          dsr rl train --out <runs>/rl/<name>           (any name: the run's config
                                          gives task and action, its checkpoint the ablation, its bank the prior)
-    <runs>/student/<name>/*.pt           student runs (evaluated through dsr.rl.evaluate.evaluate(checkpoint=))
+    <runs>/student/<name>/*.pt           student runs (evaluated through dsr.evaluation.harness.evaluate(checkpoint=))
 
 Tables: Table 1 left (``dsr.prior.report.run_evaluation``: first-frame wrist error under the pose sweep) and the
 jerk comparison; Table 1 right (task-space residual teachers on hammer trained on HOI-MMFP vs DiT-Full
@@ -142,8 +142,8 @@ def training_plan(cfg: ReproduceConfig, tasks) -> list:
     R, s, prof = Path(cfg.runs), cfg.seed, cfg.profile
     p = PROFILES[prof]
     data, prior = R / "data", R / "prior"
-    plan = [(demos_step(data, s), data / "demos"),
-            (augment_step(data, s, p["augment"]), data / "augmented" / "dataset.json")]
+    plan = [(demos_step(data, s, p["data"]), data / "demos"),
+            (augment_step(data, s, p["data"]), data / "augmented" / "dataset.json")]
     for m in ("mmfp", "tcvae", "ditfull"):
         plan.append((prior_step(data, prior, p["prior"], m, s, cfg.progress), prior / m / "checkpoint.pt"))
 
@@ -170,12 +170,14 @@ def training_plan(cfg: ReproduceConfig, tasks) -> list:
     return plan
 
 
-def _run_missing(plan, log) -> list:
+def _run_missing(plan, log, profile: str = "cpu") -> list:
     """Runs the plan's steps whose output is missing (a teacher run without checkpoints, an incomplete prior);
-    a failing step raises its own exception, with a note naming its command."""
+    a failing step raises its own exception, with a note naming its command. A missing teacher whose profile needs
+    a CUDA device this machine lacks is an error before any step runs (dsr.retrain.check_teacher_device)."""
+    from dsr.retrain import check_teacher_device
     from dsr.rl.train import latest_checkpoint
 
-    ran = []
+    missing = []
     for step, produces in plan:
         p = Path(produces)
         done = (latest_checkpoint(p) is not None) if step.stage == "teacher" else p.exists()
@@ -183,8 +185,12 @@ def _run_missing(plan, log) -> list:
             from dsr.prior.checkpoint import load_checkpoint
 
             done = bool(load_checkpoint(p).get("complete"))
-        if done:
-            continue
+        if not done:
+            missing.append(step)
+    for rl_profile in dict.fromkeys(st.kwargs["profile"] for st in missing if st.stage == "teacher"):
+        check_teacher_device(rl_profile, profile)
+    ran = []
+    for step in missing:
         log(f"[train] {step.command}")
         t0 = time.perf_counter()
         try:
@@ -204,7 +210,7 @@ def reproduce(cfg: ReproduceConfig | None = None, log=print, **overrides) -> dic
 
     from dsr.io_utils import atomic_write_json, atomic_write_text
     from dsr.paths import config_dir
-    from dsr.rl.evaluate import evaluate
+    from dsr.evaluation.harness import evaluate
 
     cfg = dataclasses.replace(cfg or ReproduceConfig(), **overrides)
     if cfg.budget not in ("small", "full"):
@@ -221,7 +227,7 @@ def reproduce(cfg: ReproduceConfig | None = None, log=print, **overrides) -> dic
     t_all = time.perf_counter()
     notes, commands = [], [cfg.command()]
 
-    trained = _run_missing(training_plan(cfg, tasks), log) if cfg.train else []
+    trained = _run_missing(training_plan(cfg, tasks), log, cfg.profile) if cfg.train else []
 
     # Table 1 (left) and the jerk comparison
     prior_root = Path(cfg.prior_runs) if cfg.prior_runs else R / "prior"

@@ -1,18 +1,19 @@
 """``dsr demo --retrain``: reproduce the shipped checkpoints by running the project's own stages in order (the
 commands below, as calls of the functions behind them), then ship them (``dsr.assets.ship_checkpoints``).
 
-The commands, for a profile (``cpu``: the shipped checkpoints; ``tiny``: tests and smoke runs), a seed and a run
-folder ``R``::
+The commands, for a profile (``cpu``: the shipped checkpoints; ``tiny``: tests and smoke runs; ``paper``: the
+paper's sizes, whose teacher needs a CUDA device), a seed and a run folder ``R``::
 
-    dsr data demos   --out R/data --seed S
-    dsr data augment --out R/data --seed S [--num-per-task K]
+    dsr data demos   --out R/data --seed S --profile P
+    dsr data augment --out R/data --seed S --profile P
     dsr prior train  --data R/data --out R/prior --config P --methods mmfp --seed S
     dsr rl bank      --prior R/prior/mmfp/checkpoint.pt --task T --num M --seed S --out R/banks/T.npz     (per task)
     dsr rl train     --task T --action task_residual --profile P' --seed S --references bank
                      --bank R/banks/T.npz --out R/rl/T                                                  (per task)
     <the student command of the manifest>                                                        (per task, if any)
 
-P' is the profile's teacher profile (``PROFILES``: cpu -> cpu_nodr).
+P is the profile's name in configs/data/ and configs/prior/, P' its teacher profile (``PROFILES``: cpu ->
+cpu_nodr).
 
 The student's distillation is not part of this code base's fixed pipeline; its command string is taken from the
 existing manifest's student entries, with ``{teacher}`` (the new teacher run folder), ``{bank}``, ``{task}``,
@@ -32,15 +33,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 __all__ = ["RetrainStep", "retrain_steps", "retrain", "PROFILES", "demos_step", "augment_step", "prior_step",
-           "bank_step", "teacher_step"]
+           "bank_step", "teacher_step", "check_teacher_device"]
 
-#: per profile: the prior config, the augmented trajectories per task (None: the data config's), the bank size and
-#: the teacher's RL profile (cpu: ``cpu_nodr``, randomization off, as the shipped teachers: from scratch with Table 9
-#: randomization on, the cpu budget does not learn the bowl; docs/experiments.md, "Randomization and sensitivity
-#: (Table 9)")
-PROFILES = {"cpu": {"prior": "cpu", "augment": None, "bank": 1024, "teacher": "cpu_nodr"},
-            "paper": {"prior": "paper", "augment": None, "bank": 1024, "teacher": "paper"},
-            "tiny": {"prior": "tiny", "augment": 4, "bank": 16, "teacher": "tiny"}}
+#: per profile: the data profile (configs/data/), the prior profile, the bank size and the teacher's RL profile
+#: (cpu: ``cpu_nodr``, randomization off, as the shipped teachers: from scratch with Table 9 randomization on, the
+#: cpu budget does not learn the bowl; docs/experiments.md, "Randomization and sensitivity (Table 9)")
+PROFILES = {"cpu": {"data": "cpu", "prior": "cpu", "bank": 1024, "teacher": "cpu_nodr"},
+            "paper": {"data": "paper", "prior": "paper", "bank": 1024, "teacher": "paper"},
+            "tiny": {"data": "tiny", "prior": "tiny", "bank": 16, "teacher": "tiny"}}
 
 
 @dataclass
@@ -86,15 +86,16 @@ def _step(stage: str, words: list, target: str, kwargs: dict, task=None, produce
     return RetrainStep(stage, list(words) + _options(kwargs), task, produces or {}, target, kwargs)
 
 
-def demos_step(out, seed: int) -> RetrainStep:
+def demos_step(out, seed: int, profile: str = "cpu") -> RetrainStep:
     """``dsr data demos``: dsr.data.generate.write_demos."""
-    return _step("data", ["data", "demos"], "dsr.data.generate:write_demos", {"out": str(out), "seed": seed})
+    return _step("data", ["data", "demos"], "dsr.data.generate:write_demos",
+                 {"out": str(out), "seed": seed, "profile": profile})
 
 
-def augment_step(out, seed: int, num_per_task: int | None = None) -> RetrainStep:
+def augment_step(out, seed: int, profile: str = "cpu", num_per_task: int | None = None) -> RetrainStep:
     """``dsr data augment``: dsr.data.generate.write_augmented."""
     return _step("data", ["data", "augment"], "dsr.data.generate:write_augmented",
-                 {"out": str(out), "seed": seed, "num_per_task": num_per_task})
+                 {"out": str(out), "seed": seed, "profile": profile, "num_per_task": num_per_task})
 
 
 def prior_step(data, out, config: str, method: str, seed: int, progress: bool = True) -> RetrainStep:
@@ -106,8 +107,8 @@ def prior_step(data, out, config: str, method: str, seed: int, progress: bool = 
 
 
 def bank_step(prior, task: str, num: int, seed: int, out) -> RetrainStep:
-    """``dsr rl bank``: dsr.rl.references.write_task_bank."""
-    return _step("bank", ["rl", "bank"], "dsr.rl.references:write_task_bank",
+    """``dsr rl bank``: dsr.references.banks.write_task_bank."""
+    return _step("bank", ["rl", "bank"], "dsr.references.banks:write_task_bank",
                  {"prior": str(prior), "task": task, "num": num, "seed": seed, "out": str(out)}, task)
 
 
@@ -126,13 +127,29 @@ def teacher_step(task: str, action: str, profile: str, seed: int, bank, out, abl
 def run_student_command(argv: list, log=print):
     """Runs a student step's command (``argv`` without ``dsr``): a ``rl distill`` command line, through
     dsr.student.distill.distill_student with its options."""
-    from dsr.rl.commands import distill_options
+    from dsr.student.commands import distill_options
     from dsr.student.distill import distill_student
 
     if list(argv[:2]) != ["rl", "distill"]:
         raise ValueError(f"retrain: the student command `dsr {shlex.join(argv)}` is not a `dsr rl distill` command "
                          "(the student stage of this code base)")
     return distill_student(**distill_options(argv[2:]), log=log)
+
+
+def check_teacher_device(rl_profile: str, profile: str) -> None:
+    """Raises ValueError when the teacher profile ``rl_profile`` (of the pipeline profile ``profile``) trains on a
+    CUDA device and this machine has none (``paper``: 8192 environments on cuda), before any stage has run."""
+    from dsr.config_loader import read_yaml_profile
+
+    d, path = read_yaml_profile("rl", rl_profile)
+    device = str(d.get("device", "cpu"))
+    if device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ValueError(f"--profile {profile}: its teacher profile {path} trains on {device} "
+                             f"({d.get('num_envs', '?')} environments) and this machine has no CUDA device; run it "
+                             "on a GPU machine, or use --profile cpu (the shipped checkpoints' profile)")
 
 
 def _student_template(assets_root, task):
@@ -154,7 +171,7 @@ def retrain_steps(root, tasks, profile: str = "cpu", seed: int = 0, assets_root=
     p, R = PROFILES[profile], Path(root)
     data = R / "data"
     prior = prior_step(data, R / "prior", p["prior"], "mmfp", seed, progress)
-    steps = [demos_step(data, seed), augment_step(data, seed, p["augment"]), prior]
+    steps = [demos_step(data, seed, p["data"]), augment_step(data, seed, p["data"]), prior]
     for task in tasks:
         steps.append(bank_step(prior.produces["path"], task, p["bank"], seed, R / "banks" / f"{task}.npz"))
     for task in tasks:
@@ -188,6 +205,7 @@ def retrain(root="runs/retrain", tasks=None, profile: str = "cpu", seed: int = 0
 
     tasks = list(tasks or TASK_NAMES)
     steps = retrain_steps(root, tasks, profile, seed, assets_root, progress, students)
+    check_teacher_device(PROFILES[profile]["teacher"], profile)
     Path(root).mkdir(parents=True, exist_ok=True)
     times = []
     for i, st in enumerate(steps, 1):

@@ -19,7 +19,7 @@ Shipping (``ship_checkpoints``, also ``scripts/ship_checkpoints.py``) strips wha
 keeps what ``dsr.prior.api.Prior.load`` and ``dsr prior fidelity`` read (format, config, normalizer, text
 embeddings, weights in float16, task names and rates, the training demonstrations' fingerprint, o0 range and split); a
 policy drops the optimizer, the critic and the training state, keeping what
-``dsr.rl.evaluate.evaluate``/``load_policy`` read (``actor_state_dict``, ``dsr_config``, ``dsr_ablation``).
+``dsr.evaluation.harness.evaluate``/``load_policy`` read (``actor_state_dict``, ``dsr_config``, ``dsr_ablation``).
 """
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ from pathlib import Path
 def _demos(args) -> int:
     from dsr.data.generate import write_demos
 
-    write_demos(args.out, task=args.task, seed=args.seed, config=args.config)
+    write_demos(args.out, task=args.task, seed=args.seed, profile=args.profile)
     return 0
 
 
@@ -61,7 +61,7 @@ def _augment(args) -> int:
 
     try:
         write_augmented(args.out, task=args.task, seed=args.seed, num_per_task=args.num_per_task,
-                        config=args.config)
+                        profile=args.profile)
     except MissingDemonstrations as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -118,6 +118,15 @@ def _plot(args) -> int:
     return 0
 
 
+def _add_profile_argument(p) -> None:
+    """``--profile`` (alias ``--config``) of ``demos`` and ``augment``: a data profile (dsr.data.config)."""
+    p.add_argument("--profile", "--config", dest="profile", default="cpu", metavar="NAME_OR_YAML",
+                   help="data profile: a name of configs/data/ (tiny: 4 augmented per task, for tests; cpu: the "
+                        "defaults, the shipped prior's data; paper: App. A as written; recipes such as "
+                        "augment_5cm) or a YAML path with demos:/augment: sections (base: inheritance, unknown "
+                        "keys rejected); default cpu. --seed and --num-per-task override it")
+
+
 def register(data_subparsers) -> None:
     """Add the data subcommands to the ``dsr data`` subparser group."""
     from dsr.tasks.registry import task_names
@@ -127,8 +136,8 @@ def register(data_subparsers) -> None:
     p = data_subparsers.add_parser("demos", help="write the SYNTHETIC scripted demonstrations (7 per task)")
     p.add_argument("--out", default="data", help="output folder (default data/); files go to OUT/demos/TASK/")
     p.add_argument("--task", choices=tasks, default="all")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--config", default=None, help="YAML with demos:/augment: sections (unknown keys rejected)")
+    p.add_argument("--seed", type=int, default=None, help="override demos.seed")
+    _add_profile_argument(p)
     p.set_defaults(func=_demos)
     p = data_subparsers.add_parser(
         "import", help="recordings of real hands (world keypoints + object pose) into demonstrations",
@@ -157,9 +166,9 @@ def register(data_subparsers) -> None:
     p = data_subparsers.add_parser("augment", help="object-centric augmentation (App. A) into npz shards")
     p.add_argument("--out", default="data", help="folder holding demos/ (default data/); writes OUT/augmented/")
     p.add_argument("--task", choices=tasks, default="all")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--num-per-task", type=int, default=None)
-    p.add_argument("--config", default=None)
+    p.add_argument("--seed", type=int, default=None, help="override augment.seed")
+    p.add_argument("--num-per-task", type=int, default=None, help="override augment.num_per_task")
+    _add_profile_argument(p)
     p.set_defaults(func=_augment)
     p = data_subparsers.add_parser("validate", help="validate trajectory files and shards (files or folders)")
     p.add_argument("paths", nargs="+")

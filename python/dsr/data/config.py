@@ -1,12 +1,22 @@
-"""Typed configuration of the data pipeline; YAML files may set any field, unknown keys are rejected."""
+"""Typed configuration of the data pipeline (``dsr data demos`` and ``dsr data augment``).
+
+Profiles: ``configs/data/<name>.yaml`` (``tiny``, ``cpu``, ``paper`` and recipes such as ``augment_5cm``), read by
+dsr.config_loader with ``base:`` inheritance; a file has a ``demos:`` and an ``augment:`` section, every key
+optional (the dataclass defaults, which are the ``cpu`` profile's values, fill in), unknown keys and wrong types
+rejected with the dotted key named (``augment.d_range``). A data profile has no ``profile:`` key: nothing
+compares it; the resolved config a command ran with is saved next to its outputs (``save_data_config``).
+"""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from dsr.config_loader import build_dataclass, read_yaml_profile
+from dsr.config_loader import build_dataclass, plain, read_yaml_profile
 
-__all__ = ["AugmentConfig", "DemoConfig", "load_config"]
+__all__ = ["AugmentConfig", "DemoConfig", "DataConfig", "load_config", "save_data_config", "DATA_CONFIG_FILE"]
+
+#: the resolved data config's file name, in ``<out>/demos/`` and ``<out>/augmented/``
+DATA_CONFIG_FILE = "data_config.yaml"
 
 
 @dataclass
@@ -45,10 +55,24 @@ class DataConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
 
-def load_config(path: str | Path | None = None) -> DataConfig:
-    """The defaults, overridden by a YAML file's ``demos:`` and ``augment:`` sections (a path, or a profile name
-    of configs/data/; ``base:`` inheritance as in dsr.config_loader)."""
-    if path is None:
+def load_config(profile_or_path: str | Path | None = "cpu") -> DataConfig:
+    """A shipped profile name (``tiny``, ``cpu``, ``paper``, ...: configs/data/<name>.yaml) or a YAML path ->
+    DataConfig (None: the dataclass defaults, the same as ``cpu``). An unknown name raises FileNotFoundError
+    listing the shipped profiles; an unknown key or a wrong type ValueError naming the dotted key."""
+    if profile_or_path is None:
         return DataConfig()
-    d, p = read_yaml_profile("data", path, not_found=FileNotFoundError)
+    d, p = read_yaml_profile("data", profile_or_path, not_found=FileNotFoundError)
     return build_dataclass(DataConfig, d, str(p))
+
+
+def save_data_config(section: str, cfg: DemoConfig | AugmentConfig, path: str | Path, profile) -> Path:
+    """Writes the resolved ``section`` (``demos`` or ``augment``, with the command line's overrides applied) as
+    YAML, atomically; it loads back with ``load_config(path)`` (the other section: the defaults). ``profile``:
+    the profile name or path it was resolved from, named in the header."""
+    import yaml
+
+    from dsr.io_utils import atomic_write_text
+
+    return atomic_write_text(path, f"# resolved dsr.data.config.DataConfig, section {section}: (profile {profile}, "
+                                   "command-line overrides applied)\n"
+                             + yaml.safe_dump({section: plain(asdict(cfg))}, sort_keys=False))

@@ -6,8 +6,10 @@ and the pipelines, ``dsr reproduce --train`` and ``dsr demo --retrain``, call th
   ``<out>/augmented/<task>_<k>.npz``, with ``norm_stats.npz`` and ``dataset.json`` (what
   ``dsr.prior.dataset.load_augmented`` reads).
 
-Both take the data config (``--config``: a YAML with demos:/augment: sections; None: the defaults) and log one
-line per result through ``log``.
+Both take the data profile (``--profile``: a shipped name of configs/data/, default ``cpu``, or a YAML path with
+demos:/augment: sections; dsr.data.config), apply the command line's overrides (``seed``, ``num_per_task``),
+save the section they ran with as ``data_config.yaml`` next to their outputs, and log one line per result
+through ``log``.
 """
 from __future__ import annotations
 
@@ -21,38 +23,45 @@ class MissingDemonstrations(FileNotFoundError):
     """A task's demonstrations folder holds no .npz files (``write_augmented`` before ``write_demos``)."""
 
 
-def write_demos(out="data", task: str = "all", seed: int | None = None, config=None, log=print) -> Path:
-    """Writes the config's ``demos.num_per_task`` scripted demonstrations of ``task`` (or of every task, "all")
-    to ``<out>/demos/<task>/``, seeded with ``seed`` (None: the config's). Returns ``<out>/demos``."""
-    from dsr.data.config import load_config
+def write_demos(out="data", task: str = "all", seed: int | None = None, profile="cpu", log=print) -> Path:
+    """Writes the profile's ``demos.num_per_task`` scripted demonstrations of ``task`` (or of every task, "all")
+    to ``<out>/demos/<task>/``, seeded with ``seed`` (None: the profile's), and the resolved ``demos:`` section to
+    ``<out>/demos/data_config.yaml``. Returns ``<out>/demos``."""
+    from dataclasses import replace
+
+    from dsr.data.config import DATA_CONFIG_FILE, load_config, save_data_config
     from dsr.data.demos import TASK_NAMES, make_task_demos
     from dsr.data.io import save_trajectory
 
-    cfg = load_config(config).demos
+    cfg = load_config(profile).demos
     seed = cfg.seed if seed is None else seed
     t0 = time.perf_counter()
     tasks = TASK_NAMES if task == "all" else (task,)
     for name in tasks:
         for i, tr in enumerate(make_task_demos(name, cfg.num_per_task, seed, cfg.yaw_range_deg)):
             save_trajectory(Path(out) / "demos" / name / f"demo_{i:02d}.npz", tr)
+    save_data_config("demos", replace(cfg, seed=seed), Path(out) / "demos" / DATA_CONFIG_FILE, profile)
     log(f"wrote {cfg.num_per_task} synthetic demonstrations x {len(tasks)} tasks to {Path(out) / 'demos'} "
         f"in {time.perf_counter() - t0:.2f} s")
     return Path(out) / "demos"
 
 
 def write_augmented(out="data", task: str = "all", seed: int | None = None, num_per_task: int | None = None,
-                    config=None, log=print) -> Path:
+                    profile="cpu", log=print) -> Path:
     """Augments the demonstrations in ``<out>/demos/<task>/`` (every task for "all") into ``<out>/augmented/``:
-    ``num_per_task`` trajectories per task (None: the config's ``augment.num_per_task``), seeded with ``seed``
-    (None: the config's), shards of an earlier, larger run of a task removed. Returns ``<out>/augmented``.
+    ``num_per_task`` trajectories per task (None: the profile's ``augment.num_per_task``), seeded with ``seed``
+    (None: the profile's), shards of an earlier, larger run of a task removed; the resolved ``augment:`` section
+    goes to ``<out>/augmented/data_config.yaml``. Returns ``<out>/augmented``.
 
     Raises:
         MissingDemonstrations: a task has no demonstrations (the tasks before it are written).
     """
+    from dataclasses import replace
+
     import numpy as np
 
     from dsr.data.augment import augment_demos
-    from dsr.data.config import load_config
+    from dsr.data.config import DATA_CONFIG_FILE, load_config, save_data_config
     from dsr.data.demos import TASK_NAMES
     from dsr.data.features import compute_norm_stats, to_features
     from dsr.data.io import load_trajectory, save_shard
@@ -60,7 +69,7 @@ def write_augmented(out="data", task: str = "all", seed: int | None = None, num_
     from dsr.tasks.config import load_task_config
     from dsr.tasks.registry import task_spec
 
-    cfg = load_config(config).augment
+    cfg = load_config(profile).augment
     if num_per_task is not None:
         cfg.num_per_task = num_per_task
     seed = cfg.seed if seed is None else seed
@@ -96,6 +105,7 @@ def write_augmented(out="data", task: str = "all", seed: int | None = None, num_
     compute_norm_stats(np.concatenate(feats)).save(root / "norm_stats.npz")
     atomic_write_json(root / "dataset.json", {"tasks": list(tasks), "augmentation": cfg.to_dict(), "seed": seed,
                                               "synthetic": True, "norm_stats": "norm_stats.npz"})
+    save_data_config("augment", replace(cfg, seed=seed), root / DATA_CONFIG_FILE, profile)
     log(f"wrote {cfg.num_per_task} augmented trajectories x {len(tasks)} tasks to {root} in "
         f"{time.perf_counter() - t0:.2f} s")
     return root

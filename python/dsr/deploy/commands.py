@@ -3,9 +3,10 @@
 References (offline): ``--bank PATH`` (a dsr.prior.bank .npz: row i is episode i's reference, its o0 the
 object's initial pose) or, by default, the task's shipped scripted demonstrations (dsr.data.demos:
 ``make_task_demos(task, episodes, seed)``, one per episode), both resampled to the policy rate as the training
-environment's reference samplers do (dsr.rl.references: a bank's first frame set to its o0). The object starts at the reference's first object pose, the arm at q_home perturbed by
-up to +/- ``--start-noise`` rad per joint, the hand at the hand IK of the reference's first fingertips perturbed
-by half that, so every episode begins with a move-to-start. Success: the task's criterion
+environment's reference samplers do (dsr.references.samplers: a bank's first frame set to its o0). The object
+starts at the reference's first object pose, the arm at q_home perturbed by up to +/- ``--start-noise`` rad per
+joint, the hand at the hand IK of the reference's first fingertips perturbed by half that, so every episode
+begins with a move-to-start. Success: the task's criterion
 (dsr.tasks.success.SuccessTracker) at the episode's end. With ``--compare-env`` the same policy (``zero``:
 kinematic retargeting) runs in the training environment (DexEnv, no randomization) on the same references, through
 the same deployable inputs, for the reference SR.
@@ -25,7 +26,7 @@ def episode_references(task: str, episodes: int, seed: int, bank: str | None = N
                        policy_dt: float = 0.05) -> list[np.ndarray]:
     """``episodes`` (T, 93) references at the policy rate: the bank's first rows, or the task's demonstrations."""
     if bank:
-        from dsr.rl.references import BankSampler
+        from dsr.references.samplers import BankSampler
 
         feats = BankSampler(bank, policy_dt).features
         if feats.shape[0] < episodes:
@@ -200,7 +201,11 @@ def register(subparsers) -> None:
     """Add the ``deploy`` command group to ``dsr``'s subparsers."""
     p = subparsers.add_parser("deploy", help="deployment runtime: 20 Hz policy, 1 kHz safe streaming (simulated robot)")
     sub = p.add_subparsers(dest="deploy_command", required=True)
-    s = sub.add_parser("sim", help="the whole loop end to end against the simulated robot; reports SR")
+    s = sub.add_parser("sim", help="the whole loop end to end against the simulated robot; reports SR",
+                       description="The whole deployment loop end to end against the simulated robot; reports SR. "
+                                   "No --profile: the deployment runtime's own rates and limits (dsr.deploy), the "
+                                   "exported policy, and for --compare-env the default sim config "
+                                   "(configs/sim/default.yaml) without randomization.")
     s.add_argument("--task", required=True, help="bottle, hammer, watering_can, book or bowl")
     s.add_argument("--policy", default="zero", help="'zero' (zero residual = kinematic retargeting, default), an "
                    "exported student .onnx, or a TorchScript .pt")

@@ -1,4 +1,4 @@
-"""``dsr prior train|tune-tcvae|sample|eval|bank``."""
+"""``dsr prior train|tune-tcvae|sample|eval|bank`` (``dsr prior fidelity``: dsr.evaluation.commands)."""
 from __future__ import annotations
 
 import argparse
@@ -21,8 +21,9 @@ def _add_training_args(p, out_help: str, epochs_help: str) -> None:
     `tune-tcvae`."""
     p.add_argument("--data", default="data", help="data root holding augmented/ (default: data)")
     p.add_argument("--out", default="runs/prior", help=out_help)
-    p.add_argument("--profile", "--config", dest="config", default="cpu",
-                   help="profile name (tiny, cpu, paper) or YAML path (default cpu)")
+    p.add_argument("--profile", "--config", dest="config", default="cpu", metavar="NAME_OR_YAML",
+                   help="prior profile: a name of configs/prior/ (tiny: seconds, for tests; cpu: all three priors "
+                        "in 30 min on 2 cores; paper: App. B as written) or a YAML path (default cpu)")
     p.add_argument("--epochs", type=int, default=None, help=epochs_help)
     p.add_argument("--seed", type=int, default=None, help="override train.seed")
     p.add_argument("--device", default="cpu")
@@ -102,41 +103,9 @@ def _eval(args) -> int:
     return 0
 
 
-def _teachers(s: str) -> dict:
-    out = {}
-    for item in filter(None, s.split(",")):
-        task, sep, path = item.partition("=")
-        if not sep or not task or not path:
-            raise argparse.ArgumentTypeError(f"--teacher: expected TASK=CHECKPOINT[,TASK=CHECKPOINT], got {item!r}")
-        out[task] = path
-    return out
-
-
-def _fidelity(args) -> int:
-    from dsr.prior.fidelity import format_fidelity, run_fidelity
-
-    if args.trials < 1:
-        raise ValueError(f"--trials: expected >= 1, got {args.trials}")
-    for flag, v in (("--grid-xy-step-cm", args.grid_xy_step_cm), ("--grid-yaw-step-deg", args.grid_yaw_step_deg)):
-        if not v > 0:
-            raise ValueError(f"{flag}: expected > 0, got {v}")
-
-    teachers = args.teacher
-    if teachers is None:  # the shipped teachers, when the package has them
-        from dsr.assets import find
-        from dsr.data.demos import TASK_NAMES
-
-        teachers = {t: str(p) for t in TASK_NAMES if (p := find("teacher", t, required=False)) is not None}
-    rec = run_fidelity(args.checkpoint, args.data, args.out, train_data_dir=args.train_data, baselines=args.baselines,
-                       teachers=teachers, num_envs=args.num_envs, trials=args.trials,
-                       grid_xy_step_cm=args.grid_xy_step_cm, grid_yaw_step_deg=args.grid_yaw_step_deg,
-                       feasibility=not args.no_feasibility, seed=args.seed, device=args.device)
-    print(format_fidelity(rec))
-    return 0
-
-
-def register(subparsers) -> None:
-    """Add the ``prior`` command group to ``dsr``'s subparsers."""
+def register(subparsers):
+    """Add the ``prior`` command group to ``dsr``'s subparsers; returns the group's subparsers (``dsr prior
+    fidelity`` is registered into them by dsr.evaluation.commands)."""
     p = subparsers.add_parser("prior", help="motion priors: HOI-MMFP, TC-VAE, DiT-Full (train, sample, eval, bank)")
     sub = p.add_subparsers(dest="prior_command", required=True)
 
@@ -155,7 +124,9 @@ def register(subparsers) -> None:
     v.add_argument("--no-final", action="store_true", help="only sweep and record; do not train <out>/tcvae")
     v.set_defaults(func=_tune_tcvae)
 
-    s = sub.add_parser("sample", help="sample N trajectories for a task at its nominal object pose")
+    s = sub.add_parser("sample", help="sample N trajectories for a task at its nominal object pose",
+                       description="Sample N trajectories for a task at its nominal object pose. No --profile: the "
+                                   "checkpoint's config; --steps and --solver override its sample section.")
     s.add_argument("checkpoint")
     s.add_argument("--task", required=True, help="task name (bottle, hammer, ...) or task text")
     s.add_argument("--num", type=int, default=8)
@@ -166,7 +137,9 @@ def register(subparsers) -> None:
     s.add_argument("--device", default="cpu")
     s.set_defaults(func=_sample)
 
-    b = sub.add_parser("bank", help="write M references with their o0 (random object x, y, yaw) for the RL stage")
+    b = sub.add_parser("bank", help="write M references with their o0 (random object x, y, yaw) for the RL stage",
+                       description="Write M references with their o0 (random object x, y, yaw) for the RL stage. "
+                                   "No --profile: the checkpoint's config; --d-range and --yaw-range set the poses.")
     b.add_argument("checkpoint")
     b.add_argument("--task", required=True)
     b.add_argument("--num", type=int, default=1024)
@@ -177,25 +150,9 @@ def register(subparsers) -> None:
     b.add_argument("--device", default="cpu")
     b.set_defaults(func=_bank)
 
-    f = sub.add_parser("fidelity", help="how faithful a prior is to held-out data: reconstruction against PCA, jerk, "
-                                        "Table 1 grid, feasibility in the sim, task validity, memorization")
-    f.add_argument("checkpoint", help="prior checkpoint (e.g. runs/prior/mmfp/checkpoint.pt)")
-    f.add_argument("--data", required=True, help="held-out augmented data (a data root holding augmented/)")
-    f.add_argument("--out", required=True, help="output folder: fidelity.json, fidelity.md, the figures")
-    f.add_argument("--train-data", default=None, help="the data the checkpoint was trained on (PCA baseline, memorization)")
-    f.add_argument("--baselines", nargs="*", default=[], help="further prior checkpoints (TC-VAE, DiT-Full) to measure beside it")
-    f.add_argument("--teacher", type=_teachers, default=None,
-                   help="TASK=CHECKPOINT[,...] teachers for the feasibility section (default: the shipped teachers)")
-    f.add_argument("--num-envs", type=int, default=None, help="environments per task (default: one per held-out trajectory)")
-    f.add_argument("--trials", type=int, default=1)
-    f.add_argument("--grid-xy-step-cm", type=float, default=5.0, help="Table 1 grid step in x, y [cm] (default 5)")
-    f.add_argument("--grid-yaw-step-deg", type=float, default=10.0, help="Table 1 grid step in yaw [deg] (default 10)")
-    f.add_argument("--no-feasibility", action="store_true", help="skip the simulated feasibility section")
-    f.add_argument("--seed", type=int, default=0)
-    f.add_argument("--device", default="cpu")
-    f.set_defaults(func=_fidelity)
-
-    e = sub.add_parser("eval", help="Table 1 (left), jerk, Fig. 3/8-style plots for trained runs")
+    e = sub.add_parser("eval", help="Table 1 (left), jerk, Fig. 3/8-style plots for trained runs",
+                       description="Table 1 (left), jerk, Fig. 3/8-style plots for trained runs. No --profile: each "
+                                   "method runs with its checkpoint's config.")
     e.add_argument("runs", help="run folder of `dsr prior train` (holds <method>/checkpoint.pt)")
     e.add_argument("--out", default=None, help="folder for the markdown/json results (default: <runs>/eval)")
     e.add_argument("--methods", type=_methods, default=list(METHODS))
@@ -207,3 +164,4 @@ def register(subparsers) -> None:
     e.add_argument("--images", default=None, help="folder for the PNG figures (default: <out>)")
     e.add_argument("--data", default=None, help="data root: add the augmented data as a reference row")
     e.set_defaults(func=_eval)
+    return sub

@@ -18,7 +18,7 @@ import torch
 from dsr.prior.checkpoint import CheckpointError, load_checkpoint, restore_model, save_checkpoint
 from dsr.prior.config import PriorConfig
 from dsr.prior.dataset import Normalizer, PriorData, o0_range, split_indices
-from dsr.prior.fidelity import demo_fingerprint
+from dsr.prior.fingerprint import demo_fingerprint
 from dsr.prior.models import build_model
 
 __all__ = ["train_method", "prepare_tensors", "load_trained", "stage_lr"]

@@ -1,47 +1,10 @@
-"""``dsr rl train|distill|eval|select|table|plot|play|bank``: the teacher, the student, the evaluation harness and its
-tables."""
+"""``dsr rl train|plot|bank``: the teacher's commands. The ``rl`` group's other commands are registered into it by
+the packages above the teacher: ``rl distill`` by dsr.student.commands, ``rl eval|select|sensitivity|table|play|
+joint-limits`` by dsr.evaluation.commands (dsr.cli)."""
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
-from dsr.rl.sensitivity import TERM_GROUPS
-from dsr.sim.config import ACTION_REPRESENTATIONS, CONTACT_COMBINE_RULES
+from dsr.sim.config import ACTION_REPRESENTATIONS
 from dsr.tasks.registry import task_names
-
-
-def _reference_overrides(args) -> dict:
-    """The references section from --references/--bank/--data (dsr.rl.config.reference_overrides)."""
-    from dsr.rl.config import reference_overrides
-
-    return reference_overrides(args.references, args.bank, args.data)
-
-
-def _run_checkpoint(target, command: str) -> Path:
-    """A run folder's last checkpoint, or the .pt file itself."""
-    from dsr.rl.train import latest_checkpoint
-
-    p = Path(target)
-    ckpt = latest_checkpoint(p) if p.is_dir() else p
-    if ckpt is None or not ckpt.is_file():
-        raise FileNotFoundError(f"{command}: {target}: no checkpoint (a run folder with model_*.pt, or a .pt file)")
-    return ckpt
-
-
-def _check_evaluation_counts(args) -> None:
-    """--threads, --num-envs, --trials and --seeds of an evaluating command: integers >= 1."""
-    for flag in ("threads", "num_envs", "trials", "seeds"):
-        value = getattr(args, flag)
-        if value < 1:
-            raise ValueError(f"--{flag.replace('_', '-')}: expected an integer >= 1, got {value}")
-
-
-def _evaluation_sim(args) -> dict | None:
-    """The sim override of --randomization (config: each run's own; on/off for all) and --contact-combine."""
-    rnd = {} if args.randomization == "config" else {"enabled": args.randomization == "on"}
-    if getattr(args, "contact_combine", None):
-        rnd["contact_combine"] = args.contact_combine
-    return {"randomization": rnd} if rnd else None
 
 
 def _train(args) -> int:
@@ -55,154 +18,6 @@ def _train(args) -> int:
     return 0
 
 
-def _eval(args) -> int:
-    from dsr.io_utils import atomic_write_json
-    from dsr.rl.evaluate import checkpoint_role, distinct_labels, evaluate, write_tables
-
-    import torch
-
-    _check_evaluation_counts(args)
-    torch.set_num_threads(args.threads)
-    results = []
-    refs = _reference_overrides(args)
-    sim = _evaluation_sim(args)
-    checkpoints = [_run_checkpoint(target, "eval") for target in args.runs]
-    if args.table3:  # checked before the (long) evaluation: a Table 3 cell holds one run
-        seen = {}
-        for ckpt in checkpoints:
-            role = checkpoint_role(ckpt)
-            if role in seen:
-                raise ValueError(f"--table3: {seen[role]} and {ckpt} are both the {role[1]} {role[2]!r} of "
-                                 f"{role[0]}; expected one run per stage and adaptation (evaluate the other without "
-                                 "--table3 or in another call)")
-            seen[role] = ckpt
-    if args.ensemble and len(checkpoints) < 2:
-        raise ValueError(f"--ensemble: expected two or more teacher runs, got {len(checkpoints)}")
-    groups = [checkpoints] if args.ensemble else [[c] for c in checkpoints]
-    for first, *rest in groups:
-        results.append(evaluate(None, None, checkpoint=first, ensemble=rest, num_envs=args.num_envs,
-                                trials=args.trials, seeds=range(args.seeds), references=refs or None,
-                                progress=not args.no_progress, sim=sim))
-    for method in args.baseline or []:
-        if not args.task:
-            raise ValueError("--baseline needs --task")
-        results.append(evaluate(args.task, method, num_envs=args.num_envs, trials=args.trials,
-                                seeds=range(args.seeds), references=refs or None, profile=args.profile,
-                                progress=not args.no_progress, sim=sim))
-    if not results:
-        raise ValueError("eval: give run folders/checkpoints and/or --task T --baseline kinematic_retargeting")
-    distinct_labels(results)
-    for r in results:
-        print(f"{r.task:>12} {r.label:<22} SR {100 * r.sr:5.1f}%  OTE {r.ote_m:.3f} m  OOE {r.ooe_deg:5.1f} deg  "
-              f"({r.episodes} episodes, {r.diverged} diverged, {r.wall_s:.0f} s)")
-    if args.out:
-        out = Path(args.out)
-        atomic_write_json(out.with_suffix(".json"), [r.to_json() for r in results])
-        print(write_tables(results, out.with_suffix(".md"), out.with_suffix(".csv")))
-        if args.table3:
-            from dsr.rl.evaluate import write_table3
-
-            print(write_table3(results, out.with_name(out.name + "_table3.md"), out.with_name(out.name + "_table3.csv")))
-    return 0
-
-
-def _select(args) -> int:
-    from dsr.io_utils import atomic_write_json
-    from dsr.rl.evaluate import select_checkpoint
-
-    import torch
-
-    _check_evaluation_counts(args)
-    if not Path(args.run).is_dir():
-        raise ValueError(f"select: expected a teacher run folder (with model_*.pt), got {args.run!r}")
-    torch.set_num_threads(args.threads)
-    refs = _reference_overrides(args)
-    if not refs:
-        raise ValueError("select: give the validation references (--data FOLDER or --bank FILE); the run's own "
-                         "training references would pick the checkpoint that fits them best")
-    sim = _evaluation_sim(args)
-    best, scores = select_checkpoint(args.run, refs, num_envs=args.num_envs, trials=args.trials,
-                                     seeds=range(args.seeds), sim=sim, progress=not args.no_progress)
-    for r in scores:
-        print(f"{Path(r.checkpoint).name:>16}  SR {100 * r.sr:5.1f}%  OTE {r.ote_m:.3f} m  OOE {r.ooe_deg:5.1f} deg"
-              + ("  <- best" if Path(r.checkpoint) == best else ""))
-    out = Path(args.run) / "selection.json"
-    atomic_write_json(out, {"best": str(best), "references": refs, "num_envs": args.num_envs,
-                            "trials": args.trials, "seeds": args.seeds, "randomization": args.randomization,
-                            "scores": [r.to_json() for r in scores]})
-    print(f"best checkpoint: {best} (scores in {out})")
-    return 0
-
-
-def _distill_options(args) -> dict:
-    """The keyword arguments of dsr.student.distill.distill_student from ``rl distill``'s options."""
-    return {"teacher": list(args.teacher), "profile": args.profile, "out": args.out, "iterations": args.iterations,
-            "num_envs": args.num_envs, "seed": args.seed, "threads": args.threads, "device": args.device,
-            "ablation": args.ablation, "resume": args.resume, "progress": not args.no_progress}
-
-
-def _distill(args) -> int:
-    from dsr.student.distill import distill_student
-
-    distill_student(**_distill_options(args))
-    return 0
-
-
-class _RaisingParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are ValueErrors (not a usage message and SystemExit)."""
-
-    def error(self, message):
-        raise ValueError(f"{self.prog}: {message}")
-
-
-def distill_options(argv: list) -> dict:
-    """The keyword arguments of dsr.student.distill.distill_student for the options of a ``dsr rl distill``
-    command line (``argv`` without ``dsr rl distill``), parsed as the command line parses them.
-
-    Raises:
-        ValueError: an unknown or malformed option, naming it.
-    """
-    p = _RaisingParser(prog="dsr rl distill", add_help=False)
-    _add_distill_arguments(p)
-    return _distill_options(p.parse_args(list(argv)))
-
-
-def _sensitivity(args) -> int:
-    from dsr.io_utils import atomic_write_json
-    from dsr.rl.sensitivity import term_sensitivity, write_sensitivity
-
-    import torch
-
-    if args.threads < 1:
-        raise ValueError(f"--threads: expected an integer >= 1, got {args.threads}")
-    torch.set_num_threads(args.threads)
-    ckpt = _run_checkpoint(args.run, "sensitivity")
-    groups = None
-    if args.groups:
-        groups = [g.strip() for g in args.groups.split(",") if g.strip()]
-        unknown = [g for g in groups if g not in TERM_GROUPS]
-        if unknown:
-            raise ValueError(f"--groups: unknown term groups {unknown}; known: {list(TERM_GROUPS)}")
-    sim = {"randomization": {"contact_combine": args.contact_combine}} if args.contact_combine else None
-    results = term_sensitivity(ckpt, references=_reference_overrides(args) or None, groups=groups,
-                               num_envs=args.num_envs, trials=args.trials, seeds=range(args.seeds), sim=sim,
-                               progress=not args.no_progress, table9_ranges=args.table9_ranges)
-    out = Path(args.out or ckpt.parent / "sensitivity")
-    atomic_write_json(out.with_suffix(".json"), [r.to_json() for r in results])
-    print(write_sensitivity(results, out, title=f"{ckpt}: SR with one group of Table 9 terms randomized"))
-    print(f"wrote {out.with_suffix('.md')}, .csv, .json and .png")
-    return 0
-
-
-def _table(args) -> int:
-    from dsr.rl.evaluate import load_results, write_table3, write_tables
-
-    writer = write_table3 if args.style == "table3" else write_tables
-    print(writer(load_results(args.results), Path(args.out).with_suffix(".md"),
-                       Path(args.out).with_suffix(".csv"), title=args.title or ""))
-    return 0
-
-
 def _plot(args) -> int:
     from dsr.rl.plots import plot_training_curves, plot_training_diagnostics
 
@@ -211,46 +26,25 @@ def _plot(args) -> int:
     return 0
 
 
-def _play(args) -> int:
-    from dsr.rl.play import play
-
-    print(play(args.run, args.out, seed=args.seed, steps=args.steps))
-    return 0
-
-
 def _bank(args) -> int:
-    from dsr.rl.references import write_task_bank
+    from dsr.references.banks import write_task_bank
 
     write_task_bank(args.prior, args.out, args.task, args.num, seed=args.seed, device=args.device)
     return 0
 
 
-def _add_distill_arguments(d) -> None:
-    """The options of ``rl distill`` (shared with distill_options)."""
-    d.add_argument("--teacher", required=True, nargs="+",
-                   help="teacher run folder (its last model_*.pt) or checkpoint; several: the student imitates "
-                        "their mean action (same task, action and ablation; the first initializes the actor)")
-    d.add_argument("--profile", default="cpu", help="cpu, paper, tiny, or a YAML path (default cpu)")
-    d.add_argument("--out", default=None, help="run folder (default runs/student/<task>_<ablation>_<profile>_s<seed>)")
-    d.add_argument("--iterations", type=int, default=None)
-    d.add_argument("--num-envs", type=int, default=None)
-    d.add_argument("--seed", type=int, default=None)
-    d.add_argument("--threads", type=int, default=None)
-    d.add_argument("--device", default=None)
-    d.add_argument("--ablation", choices=("full", "no_contact", "no_dynamics"), default=None,
-                   help="a check: the student's ablation is its teacher's")
-    d.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    d.add_argument("--no-progress", action="store_true")
-
-
-def register(sub) -> None:
+def register(sub):
+    """Add the ``rl`` command group to ``dsr``'s subparsers with the teacher's commands; returns the group's
+    subparsers."""
     rl = sub.add_parser("rl", help="teacher PPO, evaluation harness, tables, rollouts")
     rs = rl.add_subparsers(dest="rl_command", required=True)
 
     t = rs.add_parser("train", help="train (or --resume) a privileged teacher with PPO")
     t.add_argument("--task", choices=task_names(), default="bowl")
     t.add_argument("--action", choices=ACTION_REPRESENTATIONS, default="task_residual")
-    t.add_argument("--profile", default="cpu", help="cpu, paper, tiny, or a YAML path (default cpu)")
+    t.add_argument("--profile", default="cpu", metavar="NAME_OR_YAML",
+                   help="rl profile: a name of configs/rl/ (tiny: seconds, for tests; cpu: this 2-core CPU; paper: "
+                        "App. C on a GPU; recipes such as cpu_nodr) or a YAML path (default cpu)")
     t.add_argument("--out", default=None, help="run folder (default runs/rl/<task>_<action>_<profile>_s<seed>)")
     t.add_argument("--iterations", type=int, default=None)
     t.add_argument("--num-envs", type=int, default=None)
@@ -274,83 +68,6 @@ def register(sub) -> None:
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=_train)
 
-    d = rs.add_parser("distill", help="distill a teacher into the deployable student (DAgger, or --resume)")
-    _add_distill_arguments(d)
-    d.set_defaults(func=_distill)
-
-    e = rs.add_parser("eval", help="SR / OTE / OOE over N envs x trials x seeds; Table 2-style md and csv")
-    e.add_argument("runs", nargs="*", help="teacher or student run folders (their last checkpoint) or checkpoints")
-    e.add_argument("--threads", type=int, default=1,
-                   help="torch threads (default 1: the small networks and GRUs lose many times over to thread "
-                        "contention when other jobs share the cores)")
-    e.add_argument("--ensemble", action="store_true",
-                   help="evaluate the given teacher runs as one policy: the mean of their actions (one row)")
-    e.add_argument("--task", choices=task_names(), default=None, help="task of the --baseline methods")
-    e.add_argument("--baseline", action="append", choices=ACTION_REPRESENTATIONS,
-                   help="evaluate a representation with zero actions (kinematic_retargeting: no policy)")
-    e.add_argument("--profile", default="cpu", help="config profile of the baselines (default cpu)")
-    e.add_argument("--num-envs", type=int, default=100)
-    e.add_argument("--trials", type=int, default=10)
-    e.add_argument("--seeds", type=int, default=10, help="seeds 0..K-1 (default 10)")
-    e.add_argument("--references", choices=("bank", "prior", "data"), default=None)
-    e.add_argument("--bank", default=None, help="evaluate every method on this bank's references")
-    e.add_argument("--data", default=None, metavar="FOLDER",
-                   help="evaluate every method on this folder's demonstrations (e.g. a held-out dsr data augment "
-                        "set; implies --references data)")
-    e.add_argument("--randomization", choices=("config", "on", "off"), default="config",
-                   help="domain randomization of the evaluation: as each run's config (default), or on/off for all")
-    e.add_argument("--contact-combine", choices=CONTACT_COMBINE_RULES, default=None,
-                   help="how a randomized contact's friction and restitution come from its two sides (default: "
-                        "each run's; see dsr.sim.randomization)")
-    e.add_argument("--out", default=None, help="writes OUT.json, OUT.md and OUT.csv")
-    e.add_argument("--table3", action="store_true",
-                   help="also OUT_table3.md/.csv: teacher/student x Full/w/o Contact/w/o Dynamics, adaptation metrics")
-    e.add_argument("--no-progress", action="store_true")
-    e.set_defaults(func=_eval)
-
-    se = rs.add_parser("select", help="score every checkpoint of a run on validation references; the best by SR "
-                                      "(RUN/selection.json)")
-    se.add_argument("run", help="teacher run folder")
-    se.add_argument("--data", default=None, metavar="FOLDER",
-                    help="validation demonstrations (a dsr data augment set used neither for training nor testing)")
-    se.add_argument("--bank", default=None, help="or a validation bank of prior references")
-    se.add_argument("--references", choices=("bank", "prior", "data"), default=None)
-    se.add_argument("--num-envs", type=int, default=100)
-    se.add_argument("--trials", type=int, default=1)
-    se.add_argument("--seeds", type=int, default=1, help="seeds 0..K-1 (default 1)")
-    se.add_argument("--randomization", choices=("config", "on", "off"), default="config")
-    se.add_argument("--threads", type=int, default=1)
-    se.add_argument("--no-progress", action="store_true")
-    se.set_defaults(func=_select)
-
-    sn = rs.add_parser("sensitivity", help="SR with one group of Table 9 randomization terms at a time (the rest "
-                                           "nominal): which term breaks a policy")
-    sn.add_argument("run", help="a teacher or student run folder (its last checkpoint) or checkpoint")
-    sn.add_argument("--groups", default=None,
-                    help="comma-separated term groups (default all): " + ", ".join(TERM_GROUPS))
-    sn.add_argument("--contact-combine", choices=CONTACT_COMBINE_RULES, default=None,
-                    help="how a contact's friction and restitution come from its two sides (default: the run's)")
-    sn.add_argument("--table9-ranges", action="store_true",
-                    help="sample Table 9's ranges, not the run's own (e.g. a run trained on a narrower randomization)")
-    sn.add_argument("--num-envs", type=int, default=100)
-    sn.add_argument("--trials", type=int, default=2)
-    sn.add_argument("--seeds", type=int, default=1, help="seeds 0..K-1 (default 1)")
-    sn.add_argument("--references", choices=("bank", "prior", "data"), default=None)
-    sn.add_argument("--bank", default=None)
-    sn.add_argument("--data", default=None, metavar="FOLDER", help="evaluate on this folder's demonstrations")
-    sn.add_argument("--threads", type=int, default=1)
-    sn.add_argument("--out", default=None, help="writes OUT.md, .csv, .json and .png (default RUN/sensitivity)")
-    sn.add_argument("--no-progress", action="store_true")
-    sn.set_defaults(func=_sensitivity)
-
-    tb = rs.add_parser("table", help="merge eval .json results into one Table 2-style md/csv")
-    tb.add_argument("results", nargs="+")
-    tb.add_argument("--out", required=True)
-    tb.add_argument("--title", default=None)
-    tb.add_argument("--style", choices=("table2", "table3"), default="table2",
-                    help="table2: methods x tasks; table3: teacher/student x ablations, adaptation metrics")
-    tb.set_defaults(func=_table)
-
     pl = rs.add_parser("plot", help="reward and success curves of training runs (Figure 4 style)")
     pl.add_argument("runs", nargs="+")
     pl.add_argument("--out", required=True, help="PNG path")
@@ -360,14 +77,10 @@ def register(sub) -> None:
                          "std, entropy and the tracking terms against iterations")
     pl.set_defaults(func=_plot)
 
-    py = rs.add_parser("play", help="render one rollout of a run's policy to mp4 (where rendering works)")
-    py.add_argument("run", help="run folder or checkpoint")
-    py.add_argument("--out", required=True, help="mp4 path")
-    py.add_argument("--seed", type=int, default=0)
-    py.add_argument("--steps", type=int, default=None)
-    py.set_defaults(func=_play)
-
-    b = rs.add_parser("bank", help="prior references for initial poses drawn from the task's initial region")
+    b = rs.add_parser("bank", help="prior references for initial poses drawn from the task's initial region",
+                      description="Prior references for initial object poses drawn from the task's initial region. "
+                                  "No --profile: the prior runs with its checkpoint's config; --num and --seed "
+                                  "set the bank.")
     b.add_argument("--prior", required=True, help="prior checkpoint (e.g. runs/prior/mmfp/checkpoint.pt)")
     b.add_argument("--task", choices=task_names(), required=True)
     b.add_argument("--num", type=int, default=1024)
@@ -375,7 +88,4 @@ def register(sub) -> None:
     b.add_argument("--device", default="cpu")
     b.add_argument("--out", required=True)
     b.set_defaults(func=_bank)
-
-    from dsr.rl.joint_limits import register as register_joint_limits
-
-    register_joint_limits(rs)
+    return rs

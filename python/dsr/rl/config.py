@@ -74,9 +74,9 @@ class ReferenceConfig:
       not change with the run's ``seed``, so a seed sweep measures training, not a different data set.
     The object is placed at exactly the reference's first object pose o0. ``anchor`` (prior references, bank and
     prior sources): the object rests at o0 until the hand arrives and the rest of the sample is moved rigidly
-    onto it (dsr.rl.references.anchor_to_rest). Also for prior references: ``smooth_s`` [s], the standard
+    onto it (dsr.references.anchoring.anchor_to_rest). Also for prior references: ``smooth_s`` [s], the standard
     deviation of a Gaussian low-pass along time (0 = off), and ``screen``, keep only references that meet the
-    task's success criterion on their own (dsr.rl.reference_filters).
+    task's success criterion on their own (dsr.references.filters).
     """
     source: str = "bank"
     bank: str = ""
@@ -109,6 +109,15 @@ class RlConfig:
     #: 0.05 = the policy dt gives the paper's per-step scale. Unscaled, returns reach ~2000 while PPO's clipped
     #: value loss moves values by at most clip_param per update, and the critic never fits (value loss ~3e4).
     reward_scale: float = 0.05
+    #: added to the optimizer's reward at the step where an episode ends meeting the task's success criterion, in
+    #: the units of the Table 5 reward (before reward_scale): the per-step tracking reward does not tell an
+    #: episode that does the task from one that tracks as closely and fails it (docs/rl.md, "The falling
+    #: return"); 0: off, the paper's reward
+    success_bonus: float = 0.0
+    #: rsl-rl's time-out bootstrap: at the reference's end, gamma x V(s) is added to the reward as if the episode
+    #: went on. The references end there, so the task has a finite horizon and the critic sees the episode's
+    #: progress; false treats the time-out as the end it is (no value after it)
+    bootstrap_time_outs: bool = True
     #: physics backend: "rollout" (CPU, mujoco.rollout threads) or "warp" (MuJoCo Warp on cfg.device; extra `warp`)
     backend: str = "rollout"
     #: the policy step on cfg.device (dsr.sim.device_env.DeviceDexEnv, torch kernels, no host round trip per step):
@@ -173,6 +182,10 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
         bad("init_action_std", "a finite std >= 0 (0: the checkpoint's)", cfg.init_action_std)
     if not cfg.reward_scale > 0:
         bad("reward_scale", "> 0", cfg.reward_scale)
+    if not (math.isfinite(cfg.success_bonus) and cfg.success_bonus >= 0):
+        bad("success_bonus", "a finite bonus >= 0 (0: off)", cfg.success_bonus)
+    if not isinstance(cfg.bootstrap_time_outs, bool):
+        bad("bootstrap_time_outs", "true or false", cfg.bootstrap_time_outs)
     if cfg.backend not in ("rollout", "warp"):
         bad("backend", "'rollout' or 'warp'", cfg.backend)
     if not cfg.device.startswith(("cpu", "cuda")):

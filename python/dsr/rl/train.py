@@ -91,7 +91,7 @@ def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", re
     ``uses_device_env(cfg)``) DeviceDexEnv on ``device`` and RslRlVecEnv on its device; the action representation's sim
     config, references from the config's source (or ``reference_sampler``) drawn for the first episodes and at
     every reset. Evaluation, play and distillation use DexEnv (NumPy results), on either backend."""
-    from dsr.rl.references import make_reference_sampler
+    from dsr.references.samplers import make_reference_sampler
     from dsr.sim.env import DexEnv
     from dsr.sim.rslrl import RslRlVecEnv
 
@@ -108,14 +108,16 @@ def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", re
         model.opt.timestep = sim.physics.policy_dt / sim.physics.substeps
         backend = WarpBackend(model, sim.num_envs, device=cfg.device, max_qvel=sim.physics.max_qvel)
     groups = tuple(dict.fromkeys(groups))
+    learner_reward = dict(reward_scale=cfg.reward_scale, success_bonus=cfg.success_bonus,
+                          bootstrap_time_outs=cfg.bootstrap_time_outs)
     if device_env:
         from dsr.sim.device_env import DeviceDexEnv
 
         env = DeviceDexEnv(sim, first, model=model, index=index, reference_sampler=sampler, backend=backend,
                            device=device)
-        return env, RslRlVecEnv(env, groups=groups, reward_scale=cfg.reward_scale)
+        return env, RslRlVecEnv(env, groups=groups, **learner_reward)
     env = DexEnv(sim, first, model=model, index=index, reference_sampler=sampler, backend=backend)
-    return env, RslRlVecEnv(env, device=device, groups=groups, reward_scale=cfg.reward_scale)
+    return env, RslRlVecEnv(env, device=device, groups=groups, **learner_reward)
 
 
 _CKPT = re.compile(r"model_(\d+)\.pt$")
@@ -140,12 +142,20 @@ def _ramp(iteration: int, start: int, iterations: int) -> float:
 
 
 class TeacherRunner:
-    """rsl-rl's OnPolicyRunner with atomic checkpoints, a progress CSV, a progress bar and quiet stdout."""
+    """rsl-rl's OnPolicyRunner with atomic checkpoints, a progress CSV, a progress bar and quiet stdout.
 
-    def __init__(self, env, vec_env, cfg: RlConfig, run_dir: Path, ablation: str = "full", progress: bool = True):
+    ``cfg`` is the config this process trains with; ``run_cfg`` (default ``cfg``) the run's, saved in the
+    checkpoints. Under torchrun they differ in the rank's seed and device (``train``). The checkpoints, the
+    TensorBoard events, ``progress.csv`` and the progress bar are rank 0's only (rsl-rl writes no checkpoint or
+    event on another rank).
+    """
+
+    def __init__(self, env, vec_env, cfg: RlConfig, run_dir: Path, ablation: str = "full", progress: bool = True,
+                 run_cfg: RlConfig | None = None):
         from rsl_rl.runners import OnPolicyRunner
 
         self.cfg, self.env, self.vec_env, self.run_dir = cfg, env, vec_env, Path(run_dir)
+        self.run_cfg = run_cfg or cfg
         self.ablation = ablation
         outer = self
 
@@ -154,17 +164,35 @@ class TeacherRunner:
                 saved = self.alg.save()
                 saved["iter"] = self.current_learning_iteration
                 saved["infos"] = infos
-                saved["dsr_config"] = rl_config_to_dict(outer.cfg)
+                saved["dsr_config"] = rl_config_to_dict(outer.run_cfg)
                 saved["dsr_ablation"] = outer.ablation
                 atomic_torch_save(saved, path)
 
+            def _configure_multi_gpu(self):
+                # rsl-rl's own setup joins torchrun's group with nccl and requires a cuda:LOCAL_RANK device;
+                # train() joins it first (gloo on the CPU, nccl on CUDA), so here only rsl-rl's settings are made
+                import torch.distributed as dist
+
+                if not (dist.is_available() and dist.is_initialized()):
+                    return super()._configure_multi_gpu()
+                self.gpu_world_size, self.gpu_global_rank = dist.get_world_size(), dist.get_rank()
+                self.gpu_local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+                self.is_distributed = self.gpu_world_size > 1
+                self.cfg["multi_gpu"] = {"global_rank": self.gpu_global_rank, "local_rank": self.gpu_local_rank,
+                                         "world_size": self.gpu_world_size} if self.is_distributed else None
+                if self.is_distributed and str(self.device).startswith("cuda") \
+                        and self.device != f"cuda:{self.gpu_local_rank}":
+                    raise ValueError(f"device: {self.device!r} is not local rank {self.gpu_local_rank}'s "
+                                     f"'cuda:{self.gpu_local_rank}'")
+
         with contextlib.redirect_stdout(io.StringIO()):
             self.runner = _Runner(vec_env, ppo_train_cfg(cfg, ablation), log_dir=str(self.run_dir), device=cfg.device)
+        self.is_main = self.runner.gpu_global_rank == 0  # the rank that writes the run folder
         self.rows: list[dict] = []
         self._t0 = time.perf_counter()
         self._wall_before = 0.0
         self._bar = None
-        self._progress = progress
+        self._progress = progress and self.is_main
         self._actor_frozen = False  # the critic warm-up (set_curricula)
         log = self.runner.logger.log
 
@@ -337,6 +365,8 @@ class TeacherRunner:
     def _write_progress(self) -> None:
         from dsr.io_utils import atomic_write_text
 
+        if not self.is_main:
+            return
         lines = [",".join(PROGRESS_COLUMNS)]
         for r in self.rows:
             lines.append(",".join(f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in PROGRESS_COLUMNS))
@@ -358,8 +388,9 @@ class TeacherRunner:
             self._wall_before = self.rows[-1]["wall_s"]
 
     def resume(self, checkpoint: Path) -> int:
-        """Loads a checkpoint (models, optimizer, iteration); returns the next iteration to run."""
-        self.runner.load(str(checkpoint))
+        """Loads a checkpoint (models, optimizer, iteration) onto this process's device; returns the next iteration
+        to run."""
+        self.runner.load(str(checkpoint), map_location=self.cfg.device)
         self.runner.current_learning_iteration += 1  # the checkpoint's iteration is complete
         self._load_progress()
         self.rows = [r for r in self.rows if r["iteration"] < self.runner.current_learning_iteration]
@@ -382,43 +413,104 @@ class TeacherRunner:
                 self._bar = None
 
 
-def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True, reference_sampler=None) -> Path:
-    """Trains (or resumes) a teacher in ``run_dir`` up to ``cfg.iterations``; returns the last checkpoint."""
+def _torchrun_ranks() -> tuple[int, int, int]:
+    """(rank, local rank, world size) from torchrun's environment; (0, 0, 1) outside torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 0, 1
+    return int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0")), world
+
+
+def _join_process_group(device: str, rank: int, world: int) -> bool:
+    """Joins torchrun's process group: nccl for a CUDA device (made the current one), gloo for the CPU. Returns
+    whether this call created it (False: one was joined already)."""
+    import torch.distributed as dist
+
+    if dist.is_initialized():
+        return False
+    if device.startswith("cuda"):
+        torch.cuda.set_device(torch.device(device))
+    dist.init_process_group(backend="nccl" if device.startswith("cuda") else "gloo", rank=rank, world_size=world)
+    return True
+
+
+def _barrier(world: int) -> None:
+    """Waits for every rank (nothing outside torchrun)."""
+    if world <= 1:
+        return
+    import torch.distributed as dist
+
+    if dist.get_backend() == "nccl":
+        dist.barrier(device_ids=[torch.cuda.current_device()])
+    else:
+        dist.barrier()
+
+
+def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True, reference_sampler=None,
+          log=print) -> Path:
+    """Trains (or resumes) a teacher in ``run_dir`` up to ``cfg.iterations``; returns the last checkpoint.
+
+    Under torchrun (WORLD_SIZE > 1) every rank runs this with the same ``cfg``, the run's config: each checks
+    it against the run folder's saved config, then trains with seed ``cfg.seed + RANK`` on ``cuda:LOCAL_RANK``
+    (a CUDA ``cfg.device``; process group nccl) or the CPU (gloo), and resumes from the same last checkpoint.
+    Rank 0 alone writes the run folder (config.yaml with ``cfg`` as given, the sim config, a generated bank,
+    checkpoints, progress.csv, events); each rank logs one line with its rank, seed and first iteration.
+    """
     from dsr.sim.config import save_sim_config
 
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    last = latest_checkpoint(run_dir)
-    if last is not None:
-        saved = load_rl_config(run_dir / "config.yaml")
-        diff = config_diff(rl_config_to_dict(saved), rl_config_to_dict(cfg))
-        # only the iteration budget may change on resume
-        diff = [d for d in diff if not d.startswith("iterations")]
-        if diff:
-            raise ValueError(f"resume: {run_dir} was trained with a different config ({'; '.join(diff[:5])}); "
-                             "use a new run folder or the same config")
-    if int(os.environ.get("WORLD_SIZE", "1")) > 1 and cfg.device.startswith("cuda"):
-        # torchrun: one process per GPU, each on its LOCAL_RANK's device (rsl-rl's multi-GPU contract)
-        cfg.device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
-        cfg.seed += int(os.environ.get("RANK", "0"))
-    save_rl_config(cfg, run_dir / "config.yaml")
-    torch.manual_seed(cfg.seed)
-    np.random.seed(cfg.seed)
-    torch.set_num_threads(cfg.torch_threads)
-    env, vec = make_env(cfg, run_dir, device=cfg.device, reference_sampler=reference_sampler,
-                        device_env=uses_device_env(cfg))
-    save_sim_config(env.cfg, run_dir / "sim_config.yaml")
-    runner = TeacherRunner(env, vec, cfg, run_dir, ablation=ablation, progress=progress)
-    start = runner.resume(last) if last is not None else 0
-    if last is None and cfg.init_checkpoint:
-        runner.init_from(cfg.init_checkpoint)
-    elif last is None and cfg.network.zero_init_actor_output:
-        runner.zero_actor_output()
-    runner.set_curricula(start)
+    rank, local_rank, world = _torchrun_ranks()
+    # this process's config: the run's, with the rank's seed and device under torchrun
+    device = (f"cuda:{local_rank}" if cfg.device.startswith("cuda") else cfg.device) if world > 1 else cfg.device
+    own = dataclasses.replace(cfg, seed=cfg.seed + rank, device=device) if world > 1 else cfg
+    own_group = _join_process_group(device, rank, world) if world > 1 else False
     try:
-        runner.learn(cfg.iterations - start)
+        last = latest_checkpoint(run_dir)
+        if last is not None:
+            saved = load_rl_config(run_dir / "config.yaml")
+            diff = config_diff(rl_config_to_dict(saved), rl_config_to_dict(cfg))
+            # only the iteration budget may change on resume
+            diff = [d for d in diff if not d.startswith("iterations")]
+            if diff:
+                raise ValueError(f"resume: {run_dir} was trained with a different config ({'; '.join(diff[:5])}); "
+                                 "use a new run folder or the same config")
+        _barrier(world)  # every rank has read the run folder before rank 0 rewrites it
+
+        def build_env():
+            torch.manual_seed(own.seed)
+            np.random.seed(own.seed)
+            torch.set_num_threads(own.torch_threads)
+            return make_env(own, run_dir, device=own.device, reference_sampler=reference_sampler,
+                            device_env=uses_device_env(own))
+
+        if rank == 0:  # a bank the references need is generated here, with the run's seed
+            run_dir.mkdir(parents=True, exist_ok=True)
+            save_rl_config(cfg, run_dir / "config.yaml")
+            env, vec = build_env()
+            save_sim_config(env.cfg, run_dir / "sim_config.yaml")
+        _barrier(world)  # the other ranks read what rank 0 wrote
+        if rank != 0:
+            env, vec = build_env()
+        try:
+            runner = TeacherRunner(env, vec, own, run_dir, ablation=ablation, progress=progress, run_cfg=cfg)
+            start = runner.resume(last) if last is not None else 0
+            if last is None and cfg.init_checkpoint:
+                runner.init_from(cfg.init_checkpoint)
+            elif last is None and cfg.network.zero_init_actor_output:
+                runner.zero_actor_output()
+            if world > 1:
+                log(f"rank {rank}/{world} ({torch.distributed.get_backend()}, {own.device}): seed {own.seed}, "
+                    f"iterations {start} to {cfg.iterations - 1}" + (f" from {last.name}" if last is not None else ""))
+            runner.set_curricula(start)
+            runner.learn(cfg.iterations - start)
+        finally:
+            env.close()
+        _barrier(world)  # rank 0's last checkpoint is on disk before any rank looks for it
     finally:
-        env.close()
+        if own_group:
+            import torch.distributed as dist
+
+            dist.destroy_process_group()
     out = latest_checkpoint(run_dir)
     if out is None:
         raise RuntimeError(f"train: no checkpoint was written in {run_dir}")
@@ -454,7 +546,7 @@ def train_teacher(task: str = "bowl", action: str = "task_residual", profile="cp
             raise ValueError(f"--out: {out} already holds checkpoints; pass --resume to continue it or choose "
                              "another folder")
     t0 = time.perf_counter()
-    ckpt = train(cfg, out, ablation=ablation, progress=progress)
+    ckpt = train(cfg, out, ablation=ablation, progress=progress, log=log)
     log(f"trained {cfg.task}/{cfg.action} ({cfg.profile}, seed {cfg.seed}) in {time.perf_counter() - t0:.1f} s: "
         f"{ckpt}")
     return ckpt

@@ -47,16 +47,24 @@ class RslRlVecEnv(VecEnv):
         device: the learner's torch device (None: the environment's device, else the CPU).
         groups: observation groups to build (GROUP_DIMS).
         reward_scale: the learner's reward = reward_scale x the environment's.
+        success_bonus: added to the environment's reward (before the scale) at the step where an episode ends
+            meeting the task's success criterion (0: off).
+        bootstrap_time_outs: pass ``time_outs`` to rsl-rl, which then adds gamma x V(s) at a time-out as if the
+            episode went on; false ends the episode there (the reference's end is the task's horizon).
     """
 
     def __init__(self, env: DexEnv, device=None, groups=("actor", "teacher", "critic", "student"),
-                 reward_scale: float = 1.0):
+                 reward_scale: float = 1.0, success_bonus: float = 0.0, bootstrap_time_outs: bool = True):
         unknown = set(groups) - set(GROUP_DIMS)
         if unknown:
             raise ValueError(f"groups: unknown {sorted(unknown)}; known: {sorted(GROUP_DIMS)}")
         if not reward_scale > 0:
             raise ValueError(f"reward_scale: expected > 0, got {reward_scale}")
+        if not (np.isfinite(success_bonus) and success_bonus >= 0):
+            raise ValueError(f"success_bonus: expected a finite bonus >= 0, got {success_bonus}")
         self.reward_scale = float(reward_scale)  # the learner's reward = reward_scale x the environment's
+        self.success_bonus = float(success_bonus)
+        self.bootstrap_time_outs = bool(bootstrap_time_outs)
         self.groups = tuple(groups)  # "student" costs an ordered copy of the (N, 30, 67) history per step
         self.env = env
         self.native = env.device is not None  # the environment's arrays are torch tensors already
@@ -132,6 +140,12 @@ class RslRlVecEnv(VecEnv):
                **{f"/reward/{k}": log_value(terms[:, i].mean()) for i, k in enumerate(TERM_NAMES)}}
         if info["any_done"]:  # known on the host already (on a device: the environment's one read per step)
             log["/success"] = log_value(f32(info["success"][done]).mean())
-        extras = {"time_outs": self._tensor(info["time_outs"]), "log": log}
-        return (self._groups(obs), (self._tensor(reward) * self.reward_scale).to(torch.float32),
+        # rsl-rl bootstraps the value at the steps named in ``time_outs``; without the key, a time-out ends the
+        # return as a termination does
+        extras = {"time_outs": self._tensor(info["time_outs"]), "log": log} if self.bootstrap_time_outs \
+            else {"log": log}
+        reward = self._tensor(reward)
+        if self.success_bonus:
+            reward = reward + self.success_bonus * self._tensor(info["success"]).to(reward.dtype)
+        return (self._groups(obs), (reward * self.reward_scale).to(torch.float32),
                 self._tensor(done).to(torch.long), extras)

@@ -1,0 +1,434 @@
+"""The evaluation harness: success rate, object translation and orientation errors, over N environments x trials
+x seeds (the paper: 100 x 10 x 10), for a trained policy or for kinematic retargeting (no policy).
+
+Metrics (per episode, then averaged over all episodes of all seeds):
+- SR: the task's success criterion (dsr.tasks.success) at termination (time-out or object drop);
+- OTE (m): |p_obj(t) - p_ref(t)| averaged over the episode's steps;
+- OOE (deg): the orientation error to the reference's object orientation at the same step, averaged over the
+  episode (symmetric objects, bottle and bowl: the angle between the symmetry axes).
+Each seed seeds the domain randomization, the references drawn and the initial poses; the policy acts with its
+mean action (deterministic).
+
+A student checkpoint (``dsr rl distill``, dsr.student) is evaluated the same way, on the teacher's environment; it
+also reports its adaptation metrics (contact F1 per zone group, dynamics latent error: dsr.evaluation.adaptation).
+``write_table3`` gives the Table 3 layout (teacher / student x Full / w/o Contact / w/o Dynamics).
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+__all__ = ["EvalResult", "evaluate", "load_policy", "write_tables", "write_table3", "load_results", "run_episodes"]
+
+
+@dataclass
+class EvalResult:
+    task: str
+    method: str  #: the action representation, or "kinematic_retargeting"
+    sr: float
+    ote_m: float
+    ooe_deg: float
+    episodes: int
+    num_envs: int
+    trials: int
+    seeds: list
+    sr_per_seed: list = field(default_factory=list)
+    checkpoint: str = ""
+    diverged: int = 0
+    wall_s: float = 0.0
+    env_steps: int = 0
+    label: str = ""
+    stage: str = ""  #: "teacher", "student", or "" (no policy)
+    ablation: str = ""  #: "full", "no_contact", "no_dynamics" (policies)
+    adaptation: dict = field(default_factory=dict)  #: a student's dsr.evaluation.adaptation summary
+    #: the fraction of episodes that met each condition of the task's criterion (dsr.tasks.success) at their end
+    conditions: dict = field(default_factory=dict)
+    #: how many distinct references (initial object pose and trajectory) the scored episodes ran: without
+    #: randomization an episode is a deterministic function of its reference, so this, not ``episodes``, is the
+    #: evaluation's sample size
+    distinct_references: int = 0
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def load_policy(checkpoint, vec_env, device: str = "cpu"):
+    """The deterministic actor of a teacher checkpoint, for an environment built from the same config."""
+    from dsr.rl.config import rl_config_from_dict
+    from dsr.rl.train import ppo_train_cfg
+
+    from rsl_rl.runners import OnPolicyRunner
+
+    ck = torch.load(checkpoint, map_location=device, weights_only=False)
+    if ck.get("dsr_kind") == "student":
+        from dsr.student.distill import load_student
+
+        return load_student(ck, device)[0].act
+    if "dsr_config" not in ck:
+        raise ValueError(f"{checkpoint}: not a dsr teacher checkpoint (no 'dsr_config')")
+    cfg = rl_config_from_dict(ck["dsr_config"], f"{checkpoint}: dsr_config")
+    with contextlib.redirect_stdout(io.StringIO()):
+        runner = OnPolicyRunner(vec_env, ppo_train_cfg(cfg, ck.get("dsr_ablation", "full")), log_dir=None,
+                                device=device)
+    runner.alg.actor.load_state_dict(ck["actor_state_dict"])
+    return runner.get_inference_policy(device)
+
+
+def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None, monitor=None) -> dict:
+    """Runs every instance for ``trials`` episodes (extra episodes are discarded); returns per-episode arrays
+    success (E,), ote (E,) m, ooe (E,) rad, conditions ({name: (E,) bool}, each condition of the task's criterion at
+    the episode's end, where the env reports them), and the env steps taken. ``monitor(obs)``, if given, sees every
+    step's observation before the policy acts (e.g. dsr.evaluation.adaptation.AdaptationMonitor). ``references``: the
+    set of distinct references (_reference_key) of the scored episodes."""
+    n = env.num_envs
+    keys = [_reference_key(env, i) for i in range(n)]
+    seen_refs = set()
+    count = np.zeros(n, dtype=np.int64)
+    pos_sum, rot_sum, steps = np.zeros(n), np.zeros(n), np.zeros(n)
+    success, ote, ooe = [], [], []
+    conditions: dict[str, list] = {}
+    diverged = 0
+    obs = vec_env.get_observations()
+    limit = max_steps or trials * int(env.episode_length().max()) * 3
+    taken = 0
+    while (count < trials).any():
+        if taken >= limit:
+            raise RuntimeError(f"evaluate: {int((count < trials).sum())} instances did not finish {trials} episodes "
+                               f"in {limit} steps")
+        if monitor is not None:
+            monitor(obs)
+        with torch.inference_mode():
+            actions = policy(obs) if policy is not None else torch.zeros(n, vec_env.num_actions)
+        obs, _, dones, extras = vec_env.step(actions)
+        info = vec_env.last_info
+        taken += 1
+        ok = np.isfinite(info["object_pos_err"])
+        pos_sum += np.where(ok, info["object_pos_err"], 0.0)
+        rot_sum += np.where(ok, info["object_rot_err"], 0.0)
+        steps += ok
+        done = dones.numpy().astype(bool)
+        diverged += int(info["num_diverged"])
+        for i in np.flatnonzero(done & (count < trials)):
+            if info["diverged"][i]:
+                continue  # a diverged episode is not scored (counted in ``diverged``), the instance runs another
+            success.append(bool(info["success"][i]))
+            for name, held in info.get("conditions", {}).items():
+                conditions.setdefault(name, []).append(bool(held[i]))
+            ote.append(pos_sum[i] / max(steps[i], 1))
+            ooe.append(rot_sum[i] / max(steps[i], 1))
+            seen_refs.add(keys[i])
+            count[i] += 1
+        for i in np.flatnonzero(done):  # the reset drew the next episode's reference
+            keys[i] = _reference_key(env, i)
+        pos_sum[done], rot_sum[done], steps[done] = 0.0, 0.0, 0.0
+    return {"success": np.array(success), "ote": np.array(ote), "ooe": np.array(ooe), "steps": taken * n,
+            "diverged": diverged, "conditions": {k: np.array(v) for k, v in conditions.items()},
+            "references": seen_refs}
+
+
+def _reference_key(env, i: int) -> bytes:
+    """A hashable identity of instance i's current reference: its object and wrist paths over its own length
+    (the buffers are padded to the longest reference in the batch), rounded to 1 um."""
+    r = env.refs
+    length = int(r.length[i])
+    path = np.concatenate([x[i, :length].ravel() for x in (r.object_pos, r.wrist_pos, r.object_quat)])
+    return np.round(path, 6).tobytes()
+
+
+def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trials: int = 10, seeds=range(10),
+             references: dict | None = None, profile: str = "cpu", progress: bool = True, label: str = "",
+             sim: dict | None = None, ensemble=()) -> EvalResult:
+    """Evaluates a checkpoint (its config gives the task, action representation and references) or, with
+    ``ensemble`` (further teacher checkpoints of the same task, action and ablation), the mean action of all of
+    them (dsr.rl.models.MeanActionEnsemble; the environment is the first one's), or, with
+    ``checkpoint=None``, the action representation ``method`` with zero actions (``kinematic_retargeting``:
+    the reference through IK). ``references`` overrides the config's references section (e.g. the bank the
+    teacher was trained on, so that every method sees the same references)."""
+    import time
+
+    from dsr.rl.config import load_rl_config, rl_config_from_dict, rl_config_to_dict
+    from dsr.rl.train import ACTOR_GROUPS, make_env
+
+    stage, ablation, monitor, groups = "", "", None, ACTOR_GROUPS + ("priv",)
+    ensemble = [Path(c) for c in ensemble]
+    if ensemble and checkpoint is None:
+        raise ValueError("evaluate: an ensemble needs a first checkpoint (checkpoint=...)")
+    if checkpoint is not None:
+        ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        base = ck["dsr_config"]  # a student's is its environment: the teacher's
+        _, stage, ablation = _role(ck)
+        if stage == "student":
+            from dsr.evaluation.adaptation import AdaptationMonitor
+
+            monitor, groups = AdaptationMonitor.from_checkpoint(ck), groups + ("student",)
+        del ck
+        if ensemble:
+            from dsr.rl.models import check_ensemble_members
+
+            check_ensemble_members([(str(c), torch.load(c, map_location="cpu", weights_only=False))
+                                    for c in [Path(checkpoint)] + ensemble])
+    else:
+        base = rl_config_to_dict(load_rl_config(profile, task=task, action=method, references=references))
+    seeds = list(seeds)
+    res = {"success": [], "ote": [], "ooe": []}
+    conditions: dict[str, list] = {}
+    per_seed, diverged, steps, scored_refs = [], 0, 0, set()
+    t0 = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(seeds), desc=f"eval {task}/{label or method}", unit="seed")
+    for s in seeds:
+        d = dict(base)
+        d.update(num_envs=num_envs, seed=int(s))
+        if references:
+            d["references"] = {**d["references"], **references}
+        d["sim"] = _eval_sim_overrides(d.get("sim", {}), sim)
+        cfg = rl_config_from_dict(d, "eval")
+        env, vec = make_env(cfg, run_dir=Path(checkpoint).parent if checkpoint else None, groups=groups)
+        torch.manual_seed(int(s))
+        policy = load_policy(checkpoint, vec) if checkpoint is not None else None
+        if ensemble:
+            from dsr.rl.models import MeanActionEnsemble
+
+            policy = MeanActionEnsemble([policy] + [load_policy(c, vec) for c in ensemble])
+        out = run_episodes(env, vec, policy, trials, monitor=monitor)
+        env.close()
+        for k in res:
+            res[k].append(out[k])
+        for name, held in out["conditions"].items():
+            conditions.setdefault(name, []).append(held)
+        per_seed.append(float(out["success"].mean()))
+        diverged += out["diverged"]
+        steps += out["steps"]
+        scored_refs |= out["references"]
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(sr=f"{np.mean(per_seed):.3f}")
+    if bar is not None:
+        bar.close()
+    sr = np.concatenate(res["success"])
+    return EvalResult(task=cfg.task, method=cfg.action, sr=float(sr.mean()), ote_m=float(np.concatenate(res["ote"]).mean()),
+                      ooe_deg=float(np.rad2deg(np.concatenate(res["ooe"]).mean())), episodes=int(sr.size),
+                      num_envs=num_envs, trials=trials, seeds=[int(s) for s in seeds], sr_per_seed=per_seed,
+                      checkpoint=" + ".join(str(c) for c in [checkpoint, *ensemble]) if checkpoint else "",
+                      diverged=diverged, wall_s=time.perf_counter() - t0, env_steps=steps,
+                      label=label or _default_label(cfg.action, stage, ablation)
+                      + (f" (mean of {1 + len(ensemble)} teachers)" if ensemble else ""),
+                      stage=stage, ablation=ablation, adaptation=monitor.summary() if monitor is not None else {},
+                      conditions={k: float(np.concatenate(v).mean()) for k, v in conditions.items()},
+                      distinct_references=len(scored_refs))
+
+
+def select_checkpoint(run_dir, references: dict, num_envs: int = 100, trials: int = 1, seeds=range(1),
+                      sim: dict | None = None, progress: bool = True) -> tuple[Path, list[EvalResult]]:
+    """Scores every checkpoint of a run on validation references and returns (the best, the scores in
+    iteration order). Best: the highest SR, then the lower OTE, then the earlier iteration. The references
+    must be a set the run neither trained nor is tested on; picking on a test set would report that set's
+    best case (docs/rl.md)."""
+    from dsr.rl.train import run_checkpoints
+
+    found = run_checkpoints(run_dir)
+    if not found:
+        raise FileNotFoundError(f"select: {run_dir}: no model_*.pt checkpoints")
+    scores = [evaluate(None, None, checkpoint=p, num_envs=num_envs, trials=trials, seeds=seeds,
+                       references=references, progress=progress, sim=sim, label=p.stem) for _, p in found]
+    best = min(range(len(found)), key=lambda i: (-scores[i].sr, scores[i].ote_m, found[i][0]))
+    return found[best][1], scores
+
+
+def _eval_sim_overrides(base: dict, sim: dict | None) -> dict:
+    """The sim section of an evaluation: the run's, with ``sim`` merged in per section, and the tracking-failure
+    termination (``physics.object_deviation_limit``, a training device) always off, so that every method is
+    scored on whole episodes: SR at the episode's end, OTE/OOE over all of its steps."""
+    from dsr.config_loader import deep_merge
+
+    return deep_merge(deep_merge(base or {}, sim or {}), {"physics": {"object_deviation_limit": 0.0}})
+
+
+def _default_label(action: str, stage: str, ablation: str) -> str:
+    """The action representation for a full teacher or a baseline; the ablation and the stage otherwise, so that
+    the Table 2 writer keeps them apart."""
+    if stage == "student":
+        return f"student_{ablation}"
+    return action if ablation in ("", "full") else f"{action}_{ablation}"
+
+
+METHOD_ORDER = ("kinematic_retargeting", "joint_absolute", "joint_residual", "task_absolute", "object_centric",
+                "task_residual")
+METHOD_NAMES = {"kinematic_retargeting": "Kinematic retargeting", "joint_absolute": "Joint-space absolute",
+                "joint_residual": "Joint-space residual", "task_absolute": "Task-space absolute",
+                "object_centric": "Object-centric hybrid", "task_residual": "Task-space residual (ours)"}
+
+
+def _role(ck: dict) -> tuple[str, str, str]:
+    stage = "student" if ck.get("dsr_kind") == "student" else "teacher"
+    return ck["dsr_config"]["task"], stage, ck.get("dsr_ablation", "full")
+
+
+def checkpoint_role(checkpoint) -> tuple[str, str, str]:
+    """(task, stage, ablation) of a teacher or student checkpoint, as ``evaluate`` labels its result."""
+    return _role(torch.load(checkpoint, map_location="cpu", weights_only=False))
+
+
+def _one_per(results: list[EvalResult], key, what: str) -> dict:
+    """{key(r): r}, or ValueError naming the results that share a key (a table cell holds one result)."""
+    by: dict = {}
+    for r in results:
+        k = key(r)
+        if k in by:
+            raise ValueError(f"{what} {k}: two results ({by[k].checkpoint or by[k].method!r} and "
+                             f"{r.checkpoint or r.method!r}); expected one per cell: give them distinct labels or "
+                             "tabulate them in separate calls")
+        by[k] = r
+    return by
+
+
+def distinct_labels(results: list[EvalResult]) -> list[EvalResult]:
+    """The results with the labels that two of them share on one task extended by their run folder's name (so
+    that two teachers of one representation keep separate rows)."""
+    from collections import Counter
+
+    counts = Counter((r.label, r.task) for r in results)
+    for r in results:
+        if counts[(r.label, r.task)] > 1 and r.checkpoint:
+            ck = Path(r.checkpoint)
+            r.label = f"{r.label} ({ck.parent.name}/{ck.stem})"
+    return results
+
+
+def load_results(paths) -> list[EvalResult]:
+    out = []
+    for p in paths:
+        d = json.loads(Path(p).read_text())
+        for r in (d if isinstance(d, list) else [d]):
+            out.append(EvalResult(**r))
+    return out
+
+
+def _table_tasks(results) -> list[str]:
+    """The tasks of the results, as table columns: the benchmark's five in their order, then any other (a task
+    of the registry without a benchmark index, e.g. the example mug) by name."""
+    five = ("bottle", "hammer", "watering_can", "book", "bowl")
+    present = {r.task for r in results}
+    return [t for t in five if t in present] + sorted(t for t in present - set(five) if t)
+
+
+def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "") -> str:
+    """A Table 2-style markdown (rows: methods, columns: per task SR / OTE / OOE) and a long-format CSV."""
+    from dsr.io_utils import atomic_write_text
+
+    tasks = _table_tasks(results)
+    labels = sorted({r.label for r in results},
+                    key=lambda m: (METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER), m))
+    by = _one_per(results, lambda r: (r.label, r.task), "write_tables: method and task")
+    head = "| method | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |"
+    lines = ([f"{title}", ""] if title else []) + [head, "|---|" + "---:|" * (3 * len(tasks))]
+    for m in labels:
+        cells = []
+        for t in tasks:
+            r = by.get((m, t))
+            cells += ([f"{100 * r.sr:.1f}", f"{r.ote_m:.3f}", f"{r.ooe_deg:.1f}"] if r else ["-", "-", "-"])
+        lines.append(f"| {METHOD_NAMES.get(m, m)} | " + " | ".join(cells) + " |")
+    any_r = results[0]
+    lines += ["", f"{any_r.num_envs} environments x {any_r.trials} trials x {len(any_r.seeds)} seeds per cell "
+              f"({any_r.episodes} episodes{_distinct(results)}); OTE/OOE averaged over each episode, then over episodes."]
+    lines += _conditions_tables(results, tasks, labels)
+    md = "\n".join(lines) + "\n"
+    atomic_write_text(out_md, md)
+    if out_csv is not None:
+        cols = ["task", "method", "label", "sr", "ote_m", "ooe_deg", "episodes", "distinct_references", "num_envs",
+                "trials", "seeds", "diverged", "env_steps", "wall_s", "checkpoint"]
+        rows = [",".join(cols)]
+        for r in results:
+            d = r.to_json()
+            d["seeds"] = len(r.seeds)
+            rows.append(",".join(f"{d[c]:.6g}" if isinstance(d[c], float) else str(d[c]) for c in cols))
+        atomic_write_text(out_csv, "\n".join(rows) + "\n")
+    return md
+
+
+def _distinct(results: list[EvalResult]) -> str:
+    """The footnote's sample size: without randomization an episode is a function of its reference."""
+    counts = sorted({r.distinct_references for r in results if r.distinct_references})
+    if not counts:
+        return ""
+    span = str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+    return f" on {span} distinct references"
+
+
+def _conditions_tables(results: list[EvalResult], tasks: list, labels: list) -> list[str]:
+    """Markdown lines: per task, the % of episodes that met each condition of its criterion, by method (what
+    a zero SR is made of)."""
+    lines = []
+    for t in tasks:
+        rows = [(m, r) for m in labels for r in results if r.task == t and r.label == m and r.conditions]
+        if not rows:
+            continue
+        names = list(rows[0][1].conditions)
+        lines += ["", f"Success conditions met at the episode's end, {t} (% of episodes; docs/tasks.md):", "",
+                  "| method | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+        for m, r in rows:
+            lines.append(f"| {METHOD_NAMES.get(m, m)} | "
+                         + " | ".join(f"{100 * r.conditions.get(k, float('nan')):.1f}" for k in names) + " |")
+    return lines
+
+
+ABLATION_ORDER = ("full", "no_contact", "no_dynamics")
+ABLATION_NAMES = {"full": "Full (Ours)", "no_contact": "w/o Contact", "no_dynamics": "w/o Dynamics"}
+
+
+def write_table3(results: list[EvalResult], out_md, out_csv=None, title: str = "") -> str:
+    """The Table 3 layout (rows: teacher / student x Full, w/o Contact, w/o Dynamics; columns: per task SR / OTE /
+    OOE), then the students' adaptation metrics (contact F1 per zone group, dynamics latent error), and a
+    long-format CSV. Results without a stage (no policy) are left out."""
+    from dsr.io_utils import atomic_write_text
+
+    rs = [r for r in results if r.stage in ("teacher", "student")]
+    if not rs:
+        raise ValueError("write_table3: no teacher or student results")
+    tasks = _table_tasks(rs)
+    by = _one_per(rs, lambda r: (r.stage, r.ablation, r.task), "write_table3: stage, adaptation and task")
+    head = "| stage | adaptation | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |"
+    lines = ([title, ""] if title else []) + [head, "|---|---|" + "---:|" * (3 * len(tasks))]
+    for stage in ("teacher", "student"):
+        for ab in ABLATION_ORDER:
+            if not any((stage, ab, t) in by for t in tasks):
+                continue
+            cells = []
+            for t in tasks:
+                r = by.get((stage, ab, t))
+                cells += [f"{100 * r.sr:.1f}", f"{r.ote_m:.3f}", f"{r.ooe_deg:.1f}"] if r else ["-", "-", "-"]
+            lines.append(f"| {stage.capitalize()} | {ABLATION_NAMES[ab]} | " + " | ".join(cells) + " |")
+    students = [r for r in rs if r.stage == "student"]
+    keys = ("f1_distal", "f1_medial", "f1_proximal", "f1_all", "b_accuracy", "z_mse", "z_rel")
+    fmt = lambda v: "-" if v is None or not np.isfinite(v) else f"{v:.3f}"  # noqa: E731
+    if students:
+        lines += ["", "Student adaptation (over all evaluation steps): binary contact F1 per zone group "
+                  "(threshold 0.5), contact accuracy, dynamics latent MSE to the teacher's z_dyna and that MSE "
+                  "relative to z_dyna's variance (1 = predicting the mean).", "",
+                  "| task | adaptation | F1 distal | F1 medial | F1 proximal | F1 all | contact acc. | z MSE | z rel. |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in sorted(students, key=lambda r: (tasks.index(r.task), ABLATION_ORDER.index(r.ablation))):
+            lines.append(f"| {r.task} | {ABLATION_NAMES[r.ablation]} | "
+                         + " | ".join(fmt(r.adaptation.get(k)) for k in keys) + " |")
+    a = rs[0]
+    lines += ["", f"{a.num_envs} environments x {a.trials} trials x {len(a.seeds)} seeds per cell "
+              f"({a.episodes} episodes{_distinct(results)}); OTE/OOE averaged over each episode, then over episodes."]
+    md = "\n".join(lines) + "\n"
+    atomic_write_text(out_md, md)
+    if out_csv is not None:
+        cols = ["task", "stage", "ablation", "sr", "ote_m", "ooe_deg", *keys, "episodes", "diverged", "checkpoint"]
+        rows = [",".join(cols)]
+        for r in rs:
+            d = {**r.to_json(), **{k: r.adaptation.get(k, float("nan")) for k in keys}}
+            rows.append(",".join(f"{d[c]:.6g}" if isinstance(d[c], float) else str(d[c]) for c in cols))
+        atomic_write_text(out_csv, "\n".join(rows) + "\n")
+    return md

@@ -1,0 +1,82 @@
+"""Randomization-term sensitivity (dsr.evaluation.sensitivity, ``dsr rl sensitivity``): one group of Table 9 terms
+randomized at a time, every other term pinned to the nominal model."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+
+def test_randomize_only_samples_its_terms_and_pins_the_rest_to_the_nominal_model(tiny_full_teacher):
+    from dsr.evaluation.sensitivity import nominal_parameters, randomize_only
+    from dsr.rl.config import rl_config_from_dict
+    from dsr.rl.train import make_env
+    from dsr.sim.randomization import PARAM_NAMES
+
+    nominal = nominal_parameters(tiny_full_teacher)
+    assert nominal["object_scale"] == 1.0 and nominal["object_mass"] > 0
+    base = torch.load(tiny_full_teacher, map_location="cpu", weights_only=False)["dsr_config"]
+    for terms in ((), ("object_mass", "robot_static_friction")):
+        d = {**base, "num_envs": 6, "sim": {**base["sim"], "randomization": randomize_only(terms, nominal)}}
+        env, _ = make_env(rl_config_from_dict(d, "test"))
+        p = env.randomizer.params
+        for name in PARAM_NAMES:
+            varies = np.ptp(np.asarray(p[name]).reshape(6, -1), axis=0).max() > 0
+            assert varies == (name in terms), name
+            if name not in terms:
+                np.testing.assert_allclose(p[name], np.broadcast_to(env.randomizer.nominal[name], p[name].shape))
+        if not terms:  # every range pinned: the instance models are the nominal model
+            m = env.backend.instance_model(3)
+            np.testing.assert_array_equal(m.body_mass, env.model.body_mass)
+            np.testing.assert_array_equal(m.geom_friction, env.model.geom_friction)
+        env.close()
+    with pytest.raises(ValueError, match="unknown Table 9 terms.*object_weight"):
+        randomize_only(("object_weight",), nominal)
+
+
+def test_cli_sensitivity_writes_a_row_per_group(tiny_full_teacher, tmp_path, monkeypatch):
+    from dsr.cli import main
+
+    out = tmp_path / "sens"
+    assert main(["rl", "sensitivity", str(tiny_full_teacher), "--groups", "object_mass,gravity", "--num-envs", "2",
+                 "--trials", "1", "--out", str(out), "--no-progress"]) == 0
+    rows = json.loads(out.with_suffix(".json").read_text())
+    assert [r["label"] for r in rows] == ["nominal", "object_mass", "gravity", "all"]
+    assert all(r["episodes"] == 2 for r in rows)
+    md = out.with_suffix(".md").read_text()
+    assert "| object_mass |" in md and out.with_suffix(".png").stat().st_size > 0
+    assert out.with_suffix(".csv").read_text().splitlines()[0] == "label,sr,ote_m,ooe_deg,episodes"
+    # the same override in dsr rl eval reaches the instance models' contact sides
+    from dsr.evaluation import harness as ev
+
+    seen, real = {}, ev._eval_sim_overrides
+    monkeypatch.setattr(ev, "_eval_sim_overrides", lambda base, sim: seen.setdefault("sim", real(base, sim)))
+    assert main(["rl", "eval", str(tiny_full_teacher), "--randomization", "on", "--contact-combine", "average",
+                 "--num-envs", "2", "--trials", "1", "--seeds", "1", "--no-progress"]) == 0
+    assert seen["sim"]["randomization"] == {**seen["sim"]["randomization"], "enabled": True, "contact_combine": "average"}
+    with pytest.raises(ValueError, match="--groups: unknown term groups.*masss"):
+        main(["rl", "sensitivity", str(tiny_full_teacher), "--groups", "masss", "--no-progress"])
+
+
+def test_term_sensitivity_pins_every_term_outside_its_row_and_can_sample_table9s_ranges(tiny_full_teacher,
+                                                                                      monkeypatch):
+    from dsr.evaluation import harness as ev
+    from dsr.evaluation.sensitivity import term_sensitivity
+    from dsr.sim.config import PARAM_NAMES
+
+    seen = []
+    monkeypatch.setattr(ev, "evaluate", lambda *a, label="", sim=None, **k: seen.append((label, sim["randomization"])))
+    for table9, extra, expect in ((False, {}, None), (True, {}, [0.1, 1.0]), (True, {"object_mass": [0.3, 0.35]}, [0.3, 0.35])):
+        seen.clear()
+        term_sensitivity(tiny_full_teacher, groups=["object_mass"], progress=False, table9_ranges=table9,
+                         sim={"randomization": {"contact_combine": "average", **extra}})
+        rows = dict(seen)
+        assert list(rows) == ["nominal", "object_mass", "all"]
+        assert all(r["enabled"] and r["contact_combine"] == "average" for r in rows.values())
+        # the row's own terms: the run's ranges (left to the run's config), Table 9's, or the caller's explicit ones
+        assert rows["object_mass"].get("object_mass") == expect
+        for p in set(PARAM_NAMES) - {"object_mass"}:  # every other term pinned: a zero-width range
+            assert rows["object_mass"][p][0] == rows["object_mass"][p][1]
+        assert rows["nominal"]["object_mass"][0] == rows["nominal"]["object_mass"][1]
