@@ -124,9 +124,11 @@ def test_training_smoke_checkpoints_atomically_and_resumes(tmp_path):
     rows = (run / "progress.csv").read_text().strip().splitlines()
     assert len(rows) == 3 and rows[0].startswith("iteration,env_steps")
     header = rows[0].split(",")
-    for name in ("learning_rate", "value_loss", "surrogate_loss", "entropy"):  # PPO's own state, per iteration
+    for name in ("learning_rate", "value_loss", "surrogate_loss", "entropy", "policy_kl"):  # PPO's state
         col = [float(r.split(",")[header.index(name)]) for r in rows[1:]]
         assert all(np.isfinite(col)), name
+    kl = [float(r.split(",")[header.index("policy_kl")]) for r in rows[1:]]
+    assert all(k > 0 for k in kl), kl  # every iteration's update moved the policy
     assert float(rows[1].split(",")[header.index("learning_rate")]) > 0
     saved = torch.load(ckpt, weights_only=False)
     assert saved["dsr_config"]["task"] == "bowl" and saved["iter"] == 1

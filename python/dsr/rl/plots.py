@@ -68,6 +68,7 @@ DIAGNOSTIC_PANELS = (
     (("value_loss",), "value loss", True),
     (("surrogate_loss",), "surrogate loss", False),
     (("learning_rate",), "learning rate", True),
+    (("policy_kl",), "KL of the update (rollout -> updated policy)", True),
     (("action_std",), "action std", False),
     (("entropy",), "entropy", False),
     (("r_obj", "r_hand", "r_wrist"), "tracking terms per step", False),
@@ -75,7 +76,7 @@ DIAGNOSTIC_PANELS = (
 
 
 def plot_training_diagnostics(runs, out, labels=None, smooth: int = 5) -> Path:
-    """One PNG of :data:`DIAGNOSTIC_PANELS` (2 x 4) against iterations, one line per run (a column a run's
+    """One PNG of :data:`DIAGNOSTIC_PANELS` (3 x 3) against iterations, one line per run (a column a run's
     progress.csv lacks is skipped for that run)."""
     import io
 
@@ -89,7 +90,7 @@ def plot_training_diagnostics(runs, out, labels=None, smooth: int = 5) -> Path:
     labels = labels or [Path(r).name for r in runs]
     if len(labels) != len(runs):
         raise ValueError(f"labels: expected {len(runs)}, got {len(labels)}")
-    fig, axes = plt.subplots(2, 4, figsize=(18, 7))
+    fig, axes = plt.subplots(3, 3, figsize=(16, 11))
     styles = ("-", "--", ":")
     for k, (run, label) in enumerate(zip(runs, labels)):
         p = read_progress(run)

@@ -40,7 +40,8 @@ ACTOR_GROUPS = ("e", "p_hand", "p_arm", "b", "f", "tau_hat")
 CRITIC_GROUPS = ("priv", "p_hand", "p_arm", "b", "f", "tau_hat", "e")
 PROGRESS_COLUMNS = ("iteration", "env_steps", "wall_s", "episodes", "success_rate", "mean_return",
                     "reward_per_step", "r_obj", "r_hand", "r_wrist", "r_contact", "p_col", "p_reg", "action_std",
-                    "diverged", "collect_s", "learn_s", "learning_rate", "value_loss", "surrogate_loss", "entropy")
+                    "diverged", "collect_s", "learn_s", "learning_rate", "value_loss", "surrogate_loss", "entropy",
+                    "policy_kl")
 
 
 def ablation_groups(ablation: str) -> tuple[tuple, tuple]:
@@ -348,7 +349,8 @@ class TeacherRunner:
                "reward_per_step": float("nan"), "action_std": float(kw["action_std"].detach().mean()),
                "diverged": st["diverged"], "collect_s": kw["collect_time"], "learn_s": kw["learn_time"],
                "learning_rate": float(kw["learning_rate"]), "value_loss": float(kw["loss_dict"]["value"]),
-               "surrogate_loss": float(kw["loss_dict"]["surrogate"]), "entropy": float(kw["loss_dict"]["entropy"])}
+               "surrogate_loss": float(kw["loss_dict"]["surrogate"]), "entropy": float(kw["loss_dict"]["entropy"]),
+               "policy_kl": self._update_kl()}
         w = self.env.reward_fn.params
         weights = {"r_obj": w.w_obj, "r_hand": w.w_hand, "r_wrist": w.w_wrist, "r_contact": w.w_contact,
                    "p_col": w.w_penalty, "p_reg": w.w_penalty}
@@ -361,6 +363,18 @@ class TeacherRunner:
             self._bar.update(1)
             self._bar.set_postfix(sr=f"{row['success_rate']:.2f}", ret=f"{row['mean_return']:.0f}",
                                   std=f"{row['action_std']:.2f}")
+
+    def _update_kl(self) -> float:
+        """The mean KL divergence from the iteration's rollout policy to the updated one, over the rollout's
+        observations (the step PPO took, which its adaptive learning rate aims at desired_kl)."""
+        alg = self.runner.alg
+        storage, actor = alg.storage, alg.actor
+        if getattr(storage, "distribution_params", None) is None or actor.is_recurrent:
+            return float("nan")
+        with torch.inference_mode():
+            actor(storage.observations.flatten(0, 1), stochastic_output=True)
+            old = tuple(p.flatten(0, 1) for p in storage.distribution_params)
+            return float(actor.get_kl_divergence(old, actor.output_distribution_params).mean())
 
     def _write_progress(self) -> None:
         from dsr.io_utils import atomic_write_text
