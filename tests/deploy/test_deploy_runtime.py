@@ -117,24 +117,96 @@ def test_rejected_outputs_hold_and_are_counted():
     assert rt.t == 2  # the reference time advanced only on the accepted outputs
 
 
-def test_periodic_requery():
-    class Counting(ReferenceProvider):
-        requery_every = 5
+class PoseProvider(ReferenceProvider):
+    """``base`` (T, 93) moved rigidly onto the asked object pose; records the poses asked for."""
 
-        def __init__(self):
-            self.calls = []
+    def __init__(self, base):
+        from dsr import kernels
 
-        def reference(self, T):
-            self.calls.append(T.copy())
-            return demo_ref(30)
+        self.base, self.calls = base, []
+        self.R0 = kernels.rot6d_to_matrix(np.ascontiguousarray(base[0, 12:18]))
 
-    prov = Counting()
-    rt = PolicyRuntime(ZeroResidualPolicy(), prov)
-    q = rt.start(np.r_[0.55, 0, 0.03, 1.0, 0, 0, 0])["q"]
-    for k in range(12):
-        rt.step(q[:7], q[7:], q, np.r_[0.5 + 0.01 * k, 0, 0.03, 1.0, 0, 0, 0])
-    assert len(prov.calls) == 3  # at the start, after steps 5 and 10
-    assert prov.calls[1][0, 3] == pytest.approx(0.54)  # with the object pose of that moment
+    def reference(self, T):
+        from dsr.sim.requery import rigid_transform
+
+        self.calls.append(T.copy())
+        R_c = T[:3, :3] @ self.R0.T
+        p_c = T[:3, 3] - R_c @ self.base[0, 9:12]
+        return rigid_transform(self.base[None], R_c[None], p_c[None])[0]
+
+
+def _object_pose(ref):
+    from dsr import kernels
+
+    return np.r_[ref[0, 9:12], kernels.matrix_to_quat(kernels.rot6d_to_matrix(np.ascontiguousarray(ref[0, 12:18])))]
+
+
+PUSH = np.r_[0.04, 0.03, 0.0, 0, 0, 0, 0]
+
+
+def _stream(rt, pose_at, steps):
+    """The runtime -> 1 kHz streamer -> safety layer, the robot = the command; returns (the wrist targets (K, 3),
+    the safety layer, the stream checker)."""
+    from dsr.deploy.move_to_start import clamp_start
+
+    safety = rt.safety
+    streamer = TaskSpaceStreamer(rt.arm, rt.hand)
+    start = rt.start(pose_at(0))
+    q = clamp_start(start["q"], SOFT)
+    safety.reset(q)
+    streamer.reset(q[:7], start["wrist_pos"], start["wrist_quat"], start["tips_wrist"])
+    chk = StreamChecker(q[None])
+    wrist = []
+    for k in range(steps):
+        cmd = safety.q[0]
+        targets = rt.step(cmd[:7], cmd[7:], cmd, pose_at(k))
+        wrist.append(targets[0])
+        streamer.push(*targets)
+        for _ in range(50):
+            chk.push(safety.step(streamer.tick())[None], safety.effective_limits().q_min,
+                     safety.effective_limits().q_max)
+    return np.array(wrist), safety, chk
+
+
+def test_requery_on_drift_is_continuous_and_the_stream_stays_safe():
+    """The object moves 5 cm at step 10 before the grasp: one re-query for the moved pose, spliced in at the
+    current frame (the training environment's rule and splice); the wrist targets step no farther than without
+    the move plus the blend's bound, and every 1 kHz command respects the joint limits."""
+    from dsr.sim.config import RequeryConfig
+
+    ref = demo_ref(100)
+    pose0 = _object_pose(ref)
+    moved = lambda k: pose0 + (PUSH if k >= 10 else 0.0)  # noqa: E731
+    cfg = RequeryConfig(enabled=True, lead_steps=10)
+    prov = PoseProvider(ref)
+    rt = PolicyRuntime(ZeroResidualPolicy(), prov, safety=SafetyLayer(), requery=cfg)
+    wrist, safety, chk = _stream(rt, moved, 30)
+    assert rt.requeries == 1 and len(prov.calls) == 2  # the start and the re-query at step 10
+    np.testing.assert_allclose(prov.calls[1][:3, 3], moved(10)[:3], atol=1e-12)
+    np.testing.assert_allclose(rt.refs.object_pos[0, 10], moved(10)[:3], atol=1e-9)  # the new object at frame t
+    chk.assert_safe()
+    assert safety.counters["limit_violation"] == 0
+    base, _, _ = _stream(PolicyRuntime(ZeroResidualPolicy(), PoseProvider(ref), safety=SafetyLayer()), moved, 30)
+    np.testing.assert_array_equal(wrist[:10], base[:10])  # the same until the move
+    step, step_base = (np.linalg.norm(np.diff(w, axis=0), axis=1) for w in (wrist, base))
+    arrive = 68  # the bowl demonstration's object rests until frame 68
+    assert step.max() <= step_base.max() + 1.875 * np.linalg.norm(PUSH[:3]) / (arrive - 10) + 1e-9
+    assert np.abs(wrist[-1] - base[-1]).max() > 1e-3  # the targets did change
+
+
+def test_requery_is_off_by_default_and_never_after_the_grasp():
+    from dsr.sim.config import RequeryConfig
+
+    ref = demo_ref(100)
+    pose0 = _object_pose(ref)
+    for requery, move_at in ((None, 10), (RequeryConfig(enabled=True, lead_steps=10), 59)):
+        prov = PoseProvider(ref)
+        rt = PolicyRuntime(ZeroResidualPolicy(), prov, requery=requery)
+        q = rt.start(pose0)["q"]
+        for k in range(70):
+            rt.step(q[:7], q[7:], q, pose0 + (PUSH if k >= move_at else 0.0))
+        # from step 59 on, t + lead > 68 = the reference's rest end: after the grasp
+        assert rt.requeries == 0 and len(prov.calls) == 1
 
 
 @pytest.mark.parametrize("pattern", ["saturated", "alternating", "nan_inf", "uniform"])

@@ -130,3 +130,28 @@ def test_anchor_to_rest_undoes_a_rigid_drift_of_the_sample_from_the_hand_arrival
     check()
     with pytest.raises(ValueError, match="features"):
         anchor_to_rest(demo, radius)
+
+
+def test_bank_sample_at_moves_the_nearest_entry_rigidly_onto_the_pose(tmp_path):
+    from dsr import kernels
+    from dsr.data.features import FEATURE_SLICES as FS
+    from dsr.io_utils import atomic_save_npz
+    from dsr.references import BankSampler, initial_o0
+
+    demos = DataSampler("bowl", 1 / 30.0).features[:3]
+    feats = np.stack([d[:min(len(x) for x in demos)] for d in demos])
+    o0 = initial_o0("bowl", np.random.default_rng(1), 3)
+    atomic_save_npz(tmp_path / "bank.npz", o0=o0, features=feats, fps=np.float64(30.0))
+    bank = BankSampler(tmp_path / "bank.npz", 0.05)
+    asked = o0[[2, 0]].copy()
+    asked[:, :2] += [[0.03, -0.02], [-0.01, 0.04]]
+    asked[:, 3:] = kernels.matrix_to_rot6d(kernels.axis_angle_to_matrix(np.array([[0, 0, 0.1], [0, 0, -0.2]]))
+                                           @ kernels.rot6d_to_matrix(np.ascontiguousarray(asked[:, 3:])))
+    x = bank.sample_at(asked)
+    assert x.shape == (2,) + bank.features.shape[1:]
+    np.testing.assert_allclose(x[:, 0, FS["object_pos"]], asked[:, :3], atol=1e-12)
+    np.testing.assert_allclose(x[:, 0, FS["object_rot6d"]], asked[:, 3:], atol=1e-12)
+    # rigid: the wrist-object distance of every frame is the nearest entry's (entries 2 and 0)
+    dist = lambda f: np.linalg.norm(f[..., FS["wrist_pos"]] - f[..., FS["object_pos"]], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(dist(x), dist(bank.features[[2, 0]]), atol=1e-12)
+    np.testing.assert_array_equal(x[..., FS["keypoints"]], bank.features[[2, 0]][..., FS["keypoints"]])

@@ -1,7 +1,8 @@
 """The 20 Hz policy runtime: reference, histories, policy, action representation -> task-space targets.
 
-``PolicyRuntime.start`` queries the reference provider once at the episode start (optionally again every
-``requery_every`` policy steps), ``step`` builds the deployable observation (dsr.deploy.policy.DEPLOY_INPUTS,
+``PolicyRuntime.start`` queries the reference provider at the episode start (with a ``requery`` config, again
+when the object drifts from the reference before the grasp: the training environment's rule and splice,
+dsr.sim.requery), ``step`` builds the deployable observation (dsr.deploy.policy.DEPLOY_INPUTS,
 with dsr.sim.observations.proprioception_blocks: the training environment's own function), keeps the 30-step
 history H_full, runs the policy, rejects non-finite or out-of-range outputs, and maps the action through the
 training environment's action representation (dsr.sim.actions, ``task_residual`` by default) to the task-space
@@ -27,8 +28,8 @@ from dsr.kernels.batched_kinematics import BatchedKinematics
 from dsr.sim.observations import proprioception_blocks
 from dsr.sim.reference import ReferenceBank
 
-__all__ = ["ReferenceProvider", "FixedReference", "PriorReference", "PolicyRuntime", "TASK_SPACE_REPRESENTATIONS",
-           "pose_to_matrix", "output_problem"]
+__all__ = ["ReferenceProvider", "FixedReference", "PriorReference", "SamplerReference", "PolicyRuntime",
+           "TASK_SPACE_REPRESENTATIONS", "pose_to_matrix", "output_problem"]
 
 log = logging.getLogger("dsr.deploy.runtime")
 
@@ -59,10 +60,8 @@ def pose_to_matrix(pose) -> np.ndarray:
 
 
 class ReferenceProvider(abc.ABC):
-    """Gives the reference tau_hat (T, 93) (dsr.data.features layout, one frame per policy step) for the object's
-    current pose. ``requery_every`` > 0: the runtime asks again every that many policy steps (0: once)."""
-
-    requery_every: int = 0
+    """Gives the reference tau_hat (T, 93) (dsr.data.features layout, one frame per policy step, its first
+    object pose the given one) for the object's current pose: at the episode start, and at a re-query."""
 
     @abc.abstractmethod
     def reference(self, T_object_to_world: np.ndarray) -> np.ndarray:
@@ -72,30 +71,57 @@ class ReferenceProvider(abc.ABC):
 class FixedReference(ReferenceProvider):
     """Always the same array (a bank row, a demonstration), whatever the object pose."""
 
-    def __init__(self, features, requery_every: int = 0):
+    def __init__(self, features):
         self.features = np.asarray(features, dtype=np.float64)
         if self.features.ndim != 2 or self.features.shape[1] != 93 or not np.all(np.isfinite(self.features)):
             raise ValueError(f"features: expected a finite (T, 93) array, got {self.features.shape}")
-        self.requery_every = int(requery_every)
 
     def reference(self, T_object_to_world):
         return self.features
 
 
 class PriorReference(ReferenceProvider):
-    """A trained prior (dsr.prior.api.Prior) sampled for the task text at the object's pose; each query uses the
+    """A trained prior (dsr.prior.api.Prior) sampled for the task text at the object's pose, resampled from the
+    prior's frame rate to the policy rate (``policy_dt``) and refined as the training environment's references
+    are (dsr.references.filters.ReferenceRefiner: the first object pose set to the pose asked for; with
+    ``anchor_radius`` [m] the re-anchoring, which a re-query's before-grasp rule needs); each query uses the
     next seed."""
 
-    def __init__(self, prior, task_text: str, seed: int = 0, requery_every: int = 0, steps: int | None = None):
+    def __init__(self, prior, task_text: str, seed: int = 0, steps: int | None = None, policy_dt: float = 0.05,
+                 anchor_radius: float | None = None):
+        from dsr.references.filters import ReferenceRefiner
+
         self.prior, self.task_text, self.seed, self.steps = prior, task_text, int(seed), steps
-        self.requery_every = int(requery_every)
+        self.policy_dt = float(policy_dt)
+        self.refiner = ReferenceRefiner(self.policy_dt, anchor_radius=anchor_radius)
         self.queries = 0
 
     def reference(self, T_object_to_world):
+        from dsr.prior.api import o0_from_pose
+        from dsr.references.samplers import to_policy_rate
+
         T = np.asarray(T_object_to_world, dtype=np.float64).reshape(1, 4, 4)
         x = self.prior.sample(self.task_text, T, seed=self.seed + self.queries, steps=self.steps)
         self.queries += 1
-        return np.asarray(x[0], dtype=np.float64)
+        x = to_policy_rate(np.asarray(x, dtype=np.float64), self.prior.fps(self.task_text), self.policy_dt)
+        return self.refiner(x, o0_from_pose(T))[0][0]
+
+
+class SamplerReference(ReferenceProvider):
+    """A training reference sampler that samples for given object poses (``sample_at``:
+    dsr.references.samplers.BankSampler, PriorSampler), so that the runtime re-queries the environment's own
+    reference source."""
+
+    def __init__(self, sampler, seed: int = 0):
+        if not hasattr(sampler, "sample_at"):
+            raise ValueError(f"sampler: {type(sampler).__name__} cannot sample for a given object pose (sample_at)")
+        self.sampler, self.rng = sampler, np.random.default_rng(seed)
+
+    def reference(self, T_object_to_world):
+        from dsr.prior.api import o0_from_pose
+
+        T = np.asarray(T_object_to_world, dtype=np.float64).reshape(1, 4, 4)
+        return np.asarray(self.sampler.sample_at(o0_from_pose(T), self.rng)[0], dtype=np.float64)
 
 
 class PolicyRuntime:
@@ -111,6 +137,10 @@ class PolicyRuntime:
         max_abs_output: a finite output with |u| <= this is saturated to [-1, 1] (as the training environment
             clips it) and counted; a larger one is rejected (a policy that far off its training range);
             None: MAX_ABS_OUTPUT.
+        requery: a dsr.sim.config.RequeryConfig: with ``enabled``, the provider is asked again when the object
+            drifts from the reference before the grasp, and the new reference is spliced in at the current frame
+            (the training environment's ``sim.requery``; the orientation drift is the full rotation angle);
+            None: the reference of the start, for the whole episode. ``requeries`` counts them per episode.
     """
 
     #: a trained PPO actor's raw mean saturates well past +/-1 (the shipped bowl student: |u| = 5.5 at its first
@@ -119,7 +149,7 @@ class PolicyRuntime:
 
     def __init__(self, policy: DeployablePolicy, provider: ReferenceProvider, arm: ArmKinematics | None = None,
                  hand: HandKinematics | None = None, action: ActionConfig | None = None, history: int = 30,
-                 dt: float = 0.05, safety=None, desc=None, max_abs_output: float | None = None):
+                 dt: float = 0.05, safety=None, desc=None, max_abs_output: float | None = None, requery=None):
         from dsr.robot.description import load_description
 
         desc = load_description() if desc is None else desc
@@ -142,7 +172,13 @@ class PolicyRuntime:
         if policy.num_actions != self.action.dim:
             raise ValueError(f"policy: outputs {policy.num_actions} actions, {self.action_cfg.representation} "
                              f"expects {self.action.dim}")
-        self.refs = ReferenceBank(1)
+        from dsr.sim.config import RequeryConfig
+
+        self.requery = requery if requery is not None else RequeryConfig()
+        self.refs = ReferenceBank(1, keep_features=True)
+        self.rest_end = 0  # the last frame at which the reference's object rests (dsr.sim.requery)
+        self._rest_from = 0  # the frame it rests from: 0, or the last re-query's
+        self.requeries = 0
         self.t = 0
         self.rejected = 0
         self.clamped = 0
@@ -158,7 +194,10 @@ class PolicyRuntime:
         ``wrist_pos`` (3,), ``wrist_quat`` (4,), ``tips_wrist`` (12,) -- where move-to-start must bring the robot.
         """
         self.refs.assign([0], [self.provider.reference(pose_to_matrix(object_pose))])
+        self._rest_from = 0
+        self._update_rest_end()
         self.t = 0
+        self.requeries = 0
         self.rejected = 0
         self._filled = False
         self.policy.reset()
@@ -184,6 +223,38 @@ class PolicyRuntime:
         last = int(self.refs.length[0]) - 1
         return self.refs.object_pos[0, last].copy(), self.refs.object_quat[0, last].copy()
 
+    def _update_rest_end(self) -> None:
+        from dsr.sim.requery import features_rest_end
+
+        x = self.refs.features[:, :int(self.refs.length[0])]
+        self.rest_end = int(features_rest_end(self.requery, x, np.array([self._rest_from]))[0])
+
+    def maybe_requery(self, object_pose) -> bool:
+        """The re-query of the current frame t for the measured object pose (7,) [position, quat wxyz]: when the
+        rule of dsr.sim.requery.requery_mask holds (before the grasp, drift above the thresholds), the
+        provider's reference for the pose is spliced in at frame t (splice_reference: the wrist and fingertip
+        reference continuous at t, the clock running on). Returns whether it re-queried."""
+        from dsr.sim.requery import requery_mask, rotation_angle, splice_reference
+
+        if not self.requery.enabled or self.t < 1:
+            return False
+        pose = np.asarray(object_pose, dtype=np.float64).reshape(7)
+        T_obj = pose_to_matrix(pose)
+        fr = self.refs.frame(np.array([self.t]))
+        pos_err = np.linalg.norm(pose[:3] - fr["object_pos"][0])
+        R_ref = kernels.quat_to_matrix(np.ascontiguousarray(fr["object_quat"]))[0]
+        rot_err = rotation_angle(R_ref, T_obj[:3, :3])
+        due = requery_mask(self.requery, np.array([pos_err]), np.array([rot_err]), np.array([self.t]),
+                           np.array([self.rest_end]), np.array([self.requeries]))
+        if not due[0]:
+            return False
+        new = np.asarray(self.provider.reference(T_obj), dtype=np.float64)[None]
+        self.refs.assign([0], splice_reference(self.requery, self.refs.features[:1], new, np.array([self.t])))
+        self._rest_from = self.t
+        self._update_rest_end()
+        self.requeries += 1
+        return True
+
     def observe(self, q_arm, q_hand, joint_target, object_pose) -> dict:
         """The deployable observation (DEPLOY_INPUTS) at the current step; pushes it into the history."""
         fr = self.refs.frame(np.array([max(self.t, 1)]))
@@ -205,7 +276,9 @@ class PolicyRuntime:
         """One policy step from the measured q_arm (7,), q_hand (16,), the last joint command (23,) and the
         object pose (7,): the task-space targets (wrist_pos (3,), wrist_quat (4,), tips_wrist (12,)) of the next
         step, or None when the policy output was rejected (non-finite, wrong shape, |u| > max_abs_output): the caller
-        then holds the last safe command and stops smoothly; the reference time does not advance."""
+        then holds the last safe command and stops smoothly; the reference time does not advance. With
+        ``requery`` enabled, ``maybe_requery`` runs first (the object pose measured at the current frame t)."""
+        self.maybe_requery(object_pose)
         obs = self.observe(q_arm, q_hand, joint_target, object_pose)
         u = np.asarray(self.policy.act(obs), dtype=np.float64)
         reason = output_problem(u, self.action.dim, self.max_abs_output)
@@ -226,7 +299,4 @@ class PolicyRuntime:
         targets = self.action(np.clip(u, -1.0, 1.0)[None], ReferenceFrame(fr["wrist_pos"], fr["wrist_quat"],
                                                                            fr["tips_wrist"]))
         self.t += 1
-        every = self.provider.requery_every
-        if every > 0 and self.t % every == 0 and not self.done:
-            self.refs.assign([0], [self.provider.reference(pose_to_matrix(object_pose))])
         return targets.wrist_pos[0], targets.wrist_quat[0], targets.tips_wrist[0]

@@ -39,11 +39,27 @@ def _check_evaluation_counts(args) -> None:
 
 
 def _evaluation_sim(args) -> dict | None:
-    """The sim override of --randomization (config: each run's own; on/off for all) and --contact-combine."""
+    """The sim override of --randomization (config: each run's own; on/off for all), --contact-combine, and
+    eval's --push-cm / --push-step / --requery (sim.push, sim.requery)."""
     rnd = {} if args.randomization == "config" else {"enabled": args.randomization == "on"}
     if getattr(args, "contact_combine", None):
         rnd["contact_combine"] = args.contact_combine
-    return {"randomization": rnd} if rnd else None
+    sim = {"randomization": rnd} if rnd else {}
+    sim.update(_object_options(args))
+    return sim or None
+
+
+def _object_options(args) -> dict:
+    """sim.push from --push-cm (cm, 0: off) and --push-step, sim.requery from --requery (eval only)."""
+    out = {}
+    push_cm = getattr(args, "push_cm", 0.0)
+    if push_cm:
+        if not push_cm > 0:
+            raise ValueError(f"--push-cm: expected a distance > 0 [cm], got {push_cm}")
+        out["push"] = {"distance_m": push_cm / 100.0, "step": args.push_step}
+    if getattr(args, "requery", False):
+        out["requery"] = {"enabled": True}
+    return out
 
 
 def _eval(args) -> int:
@@ -56,6 +72,8 @@ def _eval(args) -> int:
     torch.set_num_threads(args.threads)
     results = []
     refs = _reference_overrides(args)
+    if args.prior:
+        refs["prior_checkpoint"] = args.prior
     sim = _evaluation_sim(args)
     checkpoints = [_run_checkpoint(target, "eval") for target in args.runs]
     if args.table3:  # checked before the (long) evaluation: a Table 3 cell holds one run
@@ -237,6 +255,14 @@ def register_rl(rs) -> None:
     e.add_argument("--contact-combine", choices=CONTACT_COMBINE_RULES, default=None,
                    help="how a randomized contact's friction and restitution come from its two sides (default: "
                         "each run's; see dsr.sim.randomization)")
+    e.add_argument("--prior", default=None, help="prior checkpoint of --references prior (default: each run's)")
+    e.add_argument("--push-cm", type=float, default=0.0,
+                   help="push the object this far [cm] in a random horizontal direction at --push-step, before the "
+                        "grasp (sim.push; default 0: off)")
+    e.add_argument("--push-step", type=int, default=10, help="policy step of the push (default 10)")
+    e.add_argument("--requery", action="store_true",
+                   help="re-query the reference sampler when the object drifts before the grasp (sim.requery; a "
+                        "bank or prior reference source)")
     e.add_argument("--out", default=None, help="writes OUT.json, OUT.md and OUT.csv")
     e.add_argument("--table3", action="store_true",
                    help="also OUT_table3.md/.csv: teacher/student x Full/w/o Contact/w/o Dynamics, adaptation metrics")

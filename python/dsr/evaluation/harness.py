@@ -53,6 +53,10 @@ class EvalResult:
     #: randomization an episode is a deterministic function of its reference, so this, not ``episodes``, is the
     #: evaluation's sample size
     distinct_references: int = 0
+    #: the fraction of scored episodes whose object was pushed (``sim.push``) and their mean number of
+    #: re-queries (``sim.requery``)
+    pushed: float = 0.0
+    requeries_per_episode: float = 0.0
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -83,7 +87,8 @@ def load_policy(checkpoint, vec_env, device: str = "cpu"):
 def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None, monitor=None) -> dict:
     """Runs every instance for ``trials`` episodes (extra episodes are discarded); returns per-episode arrays
     success (E,), ote (E,) m, ooe (E,) rad, conditions ({name: (E,) bool}, each condition of the task's criterion at
-    the episode's end, where the env reports them), and the env steps taken. ``monitor(obs)``, if given, sees every
+    the episode's end, where the env reports them), pushed (E,) bool and requeries (E,) int (``sim.push`` /
+    ``sim.requery``; False / 0 without), and the env steps taken. ``monitor(obs)``, if given, sees every
     step's observation before the policy acts (e.g. dsr.evaluation.adaptation.AdaptationMonitor). ``references``: the
     set of distinct references (_reference_key) of the scored episodes."""
     n = env.num_envs
@@ -91,7 +96,8 @@ def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None
     seen_refs = set()
     count = np.zeros(n, dtype=np.int64)
     pos_sum, rot_sum, steps = np.zeros(n), np.zeros(n), np.zeros(n)
-    success, ote, ooe = [], [], []
+    success, ote, ooe, pushed, requeries = [], [], [], [], []
+    was_pushed = np.zeros(n, dtype=bool)
     conditions: dict[str, list] = {}
     diverged = 0
     obs = vec_env.get_observations()
@@ -112,6 +118,7 @@ def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None
         pos_sum += np.where(ok, info["object_pos_err"], 0.0)
         rot_sum += np.where(ok, info["object_rot_err"], 0.0)
         steps += ok
+        was_pushed |= np.asarray(info.get("pushed", False), dtype=bool)
         done = dones.numpy().astype(bool)
         diverged += int(info["num_diverged"])
         for i in np.flatnonzero(done & (count < trials)):
@@ -122,12 +129,15 @@ def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None
                 conditions.setdefault(name, []).append(bool(held[i]))
             ote.append(pos_sum[i] / max(steps[i], 1))
             ooe.append(rot_sum[i] / max(steps[i], 1))
+            pushed.append(bool(was_pushed[i]))
+            requeries.append(int(np.asarray(info.get("requeries", np.zeros(n)))[i]))
             seen_refs.add(keys[i])
             count[i] += 1
         for i in np.flatnonzero(done):  # the reset drew the next episode's reference
             keys[i] = _reference_key(env, i)
-        pos_sum[done], rot_sum[done], steps[done] = 0.0, 0.0, 0.0
+        pos_sum[done], rot_sum[done], steps[done], was_pushed[done] = 0.0, 0.0, 0.0, False
     return {"success": np.array(success), "ote": np.array(ote), "ooe": np.array(ooe), "steps": taken * n,
+            "pushed": np.array(pushed, dtype=bool), "requeries": np.array(requeries, dtype=np.int64),
             "diverged": diverged, "conditions": {k: np.array(v) for k, v in conditions.items()},
             "references": seen_refs}
 
@@ -176,7 +186,7 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
     else:
         base = rl_config_to_dict(load_rl_config(profile, task=task, action=method, references=references))
     seeds = list(seeds)
-    res = {"success": [], "ote": [], "ooe": []}
+    res = {"success": [], "ote": [], "ooe": [], "pushed": [], "requeries": []}
     conditions: dict[str, list] = {}
     per_seed, diverged, steps, scored_refs = [], 0, 0, set()
     t0 = time.perf_counter()
@@ -224,7 +234,8 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
                       + (f" (mean of {1 + len(ensemble)} teachers)" if ensemble else ""),
                       stage=stage, ablation=ablation, adaptation=monitor.summary() if monitor is not None else {},
                       conditions={k: float(np.concatenate(v).mean()) for k, v in conditions.items()},
-                      distinct_references=len(scored_refs))
+                      distinct_references=len(scored_refs), pushed=float(np.concatenate(res["pushed"]).mean()),
+                      requeries_per_episode=float(np.concatenate(res["requeries"]).mean()))
 
 
 def select_checkpoint(run_dir, references: dict, num_envs: int = 100, trials: int = 1, seeds=range(1),

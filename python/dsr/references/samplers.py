@@ -12,6 +12,10 @@ Three sources behind one callable, ``sampler(env_ids (M,), rng) -> list of M (T_
   no prior needed.
 Prior outputs and data come at their own frame rate; every reference is resampled to the policy rate on load.
 Prior references are then refined (:class:`dsr.references.filters.ReferenceRefiner`).
+
+``BankSampler`` and ``PriorSampler`` also sample for given object poses, ``sampler.sample_at(o0 (M, 9), rng) ->
+(M, T, 93)``, which the environment's mid-episode re-query calls (``sim.requery``, dsr.sim.requery): the
+bank's nearest entry moved rigidly onto the pose, or a prior sample conditioned on it.
 """
 from __future__ import annotations
 
@@ -59,12 +63,33 @@ class BankSampler:
                              f"{refiner.screen_task} success criterion on its own")
         self.kept_fraction = float(kept.mean())
         self.o0, self.features = bank["o0"][kept], x[kept]
+        self.angle_radius_m = 0.1  #: m per rad: how ``sample_at`` weighs the rotation against the position
+        self._R_o0 = None
 
     def __len__(self) -> int:
         return self.features.shape[0]
 
     def __call__(self, env_ids, rng: np.random.Generator) -> np.ndarray:
         return self.features[rng.integers(len(self), size=np.asarray(env_ids).size)]
+
+    def sample_at(self, o0: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """References (M, T, 93) for the object poses o0 (M, 9) [position m world, rot6d]: each the bank entry
+        nearest to its pose (position distance plus the rotation angle times ``angle_radius_m`` = 0.1 m), moved by
+        the rigid transform T_req T_entry^-1 that puts the entry's first object pose exactly onto the requested
+        one (wrist and object of every frame; dsr.sim.requery.rigid_transform)."""
+        from dsr import kernels
+        from dsr.sim.requery import rigid_transform, rotation_angle
+
+        o0 = np.asarray(o0, dtype=np.float64).reshape(-1, 9)
+        R_req = kernels.rot6d_to_matrix(np.ascontiguousarray(o0[:, 3:]))  # (M, 3, 3) object to world
+        if self._R_o0 is None:
+            self._R_o0 = kernels.rot6d_to_matrix(np.ascontiguousarray(self.o0[:, 3:9]))  # (K, 3, 3)
+        dist = np.linalg.norm(o0[:, None, :3] - self.o0[None, :, :3], axis=2) \
+            + self.angle_radius_m * rotation_angle(R_req[:, None], self._R_o0[None])  # (M, K)
+        k = dist.argmin(axis=1)
+        R_c = R_req @ np.swapaxes(self._R_o0[k], 1, 2)
+        p_c = o0[:, :3] - np.einsum("mij,mj->mi", R_c, self.o0[k, :3])
+        return rigid_transform(self.features[k], R_c, p_c)
 
 
 class PriorSampler:
@@ -89,10 +114,29 @@ class PriorSampler:
         self.unscreened = 0
 
     def _draw(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        o0 = initial_o0(self.task, rng, n)
+        return self._draw_at(initial_o0(self.task, rng, n), rng)
+
+    def _draw_at(self, o0: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         self._calls += 1
         x = self.prior.sample(self.text, o0, seed=int(rng.integers(2**31)))
         return self.refiner(to_policy_rate(x, self.prior.fps(self.text), self.policy_dt), o0)
+
+    def sample_at(self, o0: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """References (M, T, 93) for the object poses o0 (M, 9) [position m world, rot6d]: one batched prior query
+        conditioned on them, refined; with a screening refiner the failing ones are queried again (new seeds,
+        the same poses) up to ``max_rounds`` times, and any still failing are kept (counted in ``unscreened``)."""
+        o0 = np.asarray(o0, dtype=np.float64).reshape(-1, 9)
+        x, kept = self._draw_at(o0, rng)
+        for _ in range(self.max_rounds):
+            if kept.all():
+                break
+            redo = np.flatnonzero(~kept)
+            x_new, kept_new = self._draw_at(o0[redo], rng)
+            if x_new.shape[1] != x.shape[1]:
+                break
+            x[redo], kept[redo] = x_new, kept_new
+        self.unscreened += int((~kept).sum())
+        return x
 
     def __call__(self, env_ids, rng: np.random.Generator) -> np.ndarray:
         x, kept = self._draw(np.asarray(env_ids).size, rng)

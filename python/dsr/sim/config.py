@@ -15,7 +15,8 @@ from dsr.config_loader import build_kwargs, deep_merge, field_default, plain, re
 
 __all__ = [
     "ACTION_REPRESENTATIONS", "KNOWN_TASKS", "Range", "PhysicsConfig", "ActionConfig", "ObservationConfig",
-    "RandomizationConfig", "PARAM_NAMES", "CONTACT_COMBINE_RULES", "SimConfig", "load_sim_config", "sim_config_from_dict", "sim_config_to_dict",
+    "RandomizationConfig", "RequeryConfig", "PushConfig",
+    "PARAM_NAMES", "CONTACT_COMBINE_RULES", "SimConfig", "load_sim_config", "sim_config_from_dict", "sim_config_to_dict",
     "save_sim_config",
 ]
 
@@ -115,6 +116,40 @@ class RandomizationConfig:
     gravity_z_offset: tuple = _r(0.0, 0.5)  #: m/s^2, added to gravity's z component
 
 
+@dataclass
+class RequeryConfig:
+    """Re-querying the reference sampler mid-episode when the object moves before the grasp (docs/sim_env.md,
+    "Re-query when the object moves"; dsr.sim.requery). Off by default.
+
+    An instance re-queries at the end of a step when, before the grasp (the reference's object still rests at
+    its first pose, within ``rest_tol_m`` / ``rest_tol_deg``, for at least ``lead_steps`` more frames), the
+    object lies farther than ``threshold_m`` or turns more than ``threshold_deg`` from the reference's object
+    pose of the current frame. The new
+    reference is sampled for the object's current pose and read on at the current frame, its wrist and
+    fingertips blended from the old reference's frame into it (no jump) until its hand arrives, at least
+    ``lead_steps`` policy steps later (a reference that would arrive sooner is delayed by the difference).
+    """
+
+    enabled: bool = False
+    threshold_m: float = 0.02  #: m, object position drift from the reference's object that triggers
+    threshold_deg: float = 15.0  #: deg, object orientation drift that triggers (symmetric objects: the axes')
+    lead_steps: int = 10  #: policy steps, the shortest blend from the old reference into the new one
+    max_per_episode: int = 2  #: re-queries an instance may make in one episode
+    rest_tol_m: float = 0.005  #: m, a reference's object within this of its first position still rests
+    rest_tol_deg: float = 5.0  #: deg, and within this of its first orientation
+
+
+@dataclass
+class PushConfig:
+    """A push of the object before the grasp (a robustness probe): at policy step ``step`` of an episode, every
+    instance before the grasp (as ``requery`` defines it, with its rest tolerances) has its object
+    displaced by ``distance_m`` in a horizontal direction drawn uniformly per instance (the free joint's
+    position; the velocity is kept). ``distance_m`` 0: off (the default)."""
+
+    distance_m: float = 0.0  #: m
+    step: int = 10  #: policy steps after the episode start
+
+
 #: The sampled Table 9 parameters, in the order of RandomizationConfig (object_com_offset is 3 values).
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(RandomizationConfig) if isinstance(f.default, tuple))
 
@@ -143,6 +178,8 @@ class SimConfig:
     action: ActionConfig = field(default_factory=ActionConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    requery: RequeryConfig = field(default_factory=RequeryConfig)
+    push: PushConfig = field(default_factory=PushConfig)
     #: MuJoCo solver/contact options (dsr.sim.scene.ContactSettings fields; empty: the study's chosen defaults)
     contact: dict = field(default_factory=dict)
 
@@ -202,6 +239,8 @@ def validate(cfg: SimConfig, where: str = "sim") -> None:
         _fail(f"{w}.history", f"must be an integer >= 1, got {o.history!r}")
     _positive(f"{w}.force_scale", o.force_scale)
     _positive(f"{w}.contact_threshold", o.contact_threshold, allow_zero=True)
+    _validate_requery(cfg.requery, f"{where}.requery")
+    _validate_push(cfg.push, f"{where}.push")
     from dsr.sim.scene import contact_settings_from_dict
 
     contact_settings_from_dict(cfg.contact, f"{where}.contact")
@@ -217,6 +256,38 @@ def validate(cfg: SimConfig, where: str = "sim") -> None:
             _fail(f"{w}.{name}", f"low {lo} > high {hi}")
         if lo < lo_b or hi > hi_b:
             _fail(f"{w}.{name}", f"range [{lo}, {hi}] outside the allowed [{lo_b}, {hi_b}]")
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_count(v, lo: int) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= lo
+
+
+def _validate_requery(q: RequeryConfig, w: str) -> None:
+    if not isinstance(q.enabled, bool):
+        _fail(f"{w}.enabled", f"must be true or false, got {q.enabled!r}")
+    if not (_is_number(q.threshold_m) and q.threshold_m > 0):
+        _fail(f"{w}.threshold_m", f"must be a number > 0 [m], got {q.threshold_m!r}")
+    if not (_is_number(q.threshold_deg) and 0 < q.threshold_deg <= 180):
+        _fail(f"{w}.threshold_deg", f"must be a number in (0, 180] [deg], got {q.threshold_deg!r}")
+    if not _is_count(q.lead_steps, 1):
+        _fail(f"{w}.lead_steps", f"must be an integer >= 1 [policy steps], got {q.lead_steps!r}")
+    if not _is_count(q.max_per_episode, 1):
+        _fail(f"{w}.max_per_episode", f"must be an integer >= 1, got {q.max_per_episode!r}")
+    if not (_is_number(q.rest_tol_m) and q.rest_tol_m > 0):
+        _fail(f"{w}.rest_tol_m", f"must be a number > 0 [m], got {q.rest_tol_m!r}")
+    if not (_is_number(q.rest_tol_deg) and 0 < q.rest_tol_deg <= 180):
+        _fail(f"{w}.rest_tol_deg", f"must be a number in (0, 180] [deg], got {q.rest_tol_deg!r}")
+
+
+def _validate_push(p: PushConfig, w: str) -> None:
+    if not (_is_number(p.distance_m) and 0 <= p.distance_m <= 0.5):
+        _fail(f"{w}.distance_m", f"must be a number in [0, 0.5] [m] (0: off), got {p.distance_m!r}")
+    if not _is_count(p.step, 1):
+        _fail(f"{w}.step", f"must be an integer >= 1 [policy steps], got {p.step!r}")
 
 
 def sim_config_from_dict(d: dict, where: str = "sim") -> SimConfig:

@@ -380,6 +380,9 @@ class DeviceDexEnv(DexEnv):
         backend: a PhysicsBackend: WarpBackend (device tensors, the GPU path) or RolloutBackend (None: a RolloutBackend
             on the scene, as DexEnv; its NumPy arrays are converted at the boundary).
         device, dtype, ik_early_exit: TorchKernels'.
+        kernels: ``"torch"`` (default: TorchKernels) or ``"warp"`` (dsr.sim.warp_kernel_set.WarpKernels: the
+            controls, state + observation, reward and quat_to_matrix stages as fused Warp kernels, one thread per
+            world; needs warp-lang, else ImportError).
 
     Attributes (device tensors): t (N,) int64, latch (N,) uint8, episode_return (N,), joint_target (N, 23),
     ctrl (N, S, nu), obs (dict of blocks); the host side is DexEnv's.
@@ -387,10 +390,18 @@ class DeviceDexEnv(DexEnv):
 
     def __init__(self, cfg: SimConfig, references, model=None, index=None, reference_sampler: Callable | None = None,
                  success_fn: Callable | None = None, backend=None, description=None, device=None,
-                 dtype: torch.dtype = torch.float64, ik_early_exit: bool = True):
+                 dtype: torch.dtype = torch.float64, ik_early_exit: bool = True, kernels: str = "torch"):
         TorchKernels.check(cfg, dtype)
+        if kernels == "torch":
+            kernel_set = TorchKernels
+        elif kernels == "warp":
+            from dsr.sim.warp_kernel_set import WarpKernels  # ImportError without warp-lang
+
+            kernel_set = WarpKernels
+        else:
+            raise ValueError(f"kernels: expected 'torch' or 'warp', got {kernels!r}")
         super().__init__(cfg, references, model=model, index=index, reference_sampler=reference_sampler,
                          success_fn=success_fn, backend=backend, description=description,
-                         kernels=functools.partial(TorchKernels, device=device, dtype=dtype,
+                         kernels=functools.partial(kernel_set, device=device, dtype=dtype,
                                                    ik_early_exit=ik_early_exit))
         self.ik_early_exit = self.kernels.ik_early_exit

@@ -18,6 +18,11 @@ One policy step, for all instances at once (no Python loop over instances):
 4. time-outs, terminations (``terminations``), the success events, and at a step where some instance is done
    the task's success criterion and the automatic reset of those instances (on the host).
 
+Two options act on the object before the grasp (host kernel set only; both off by default): ``sim.push``
+displaces the object at a given step, ``sim.requery`` samples a new reference for the object's current pose when
+it drifts from the reference's (the reference sampler's ``sample_at``) and splices it in at the current frame
+(dsr.sim.requery: the rule and the splice, shared with the deployment runtime).
+
 Frames: world z up; wrist = the hand root frame of docs/conventions.md; fingertips thumb, index, middle, ring.
 
 Observation blocks (``observe()``, (N, .) in the kernel set's dtype: float64 on the host): dsr.sim.observations
@@ -137,7 +142,7 @@ class DexEnv:
         self.q_home = np.asarray(desc.arm.q_home, dtype=np.float64)
         self.randomizer = DomainRandomizer(cfg.randomization, self.model, lay, n)
         self.rng = np.random.default_rng(cfg.seed)
-        self.refs = ReferenceBank(n)
+        self.refs = ReferenceBank(n, keep_features=cfg.requery.enabled)
         self.reference_sampler = reference_sampler
         self.success_fn = success_fn
         from dsr.tasks import load_task_config
@@ -162,6 +167,12 @@ class DexEnv:
         self._head = 0  # ring row of the newest entry
         self._pending_fill = np.zeros(0, np.int64)  # instances whose history is filled at the next state
         self.num_diverged_total = ops.count(ops.zeros(n, "bool"))
+        self._check_object_options(k)
+        self.requeries = np.zeros(n, np.int64)  # re-queries of each instance's current episode
+        self.rest_end = np.zeros(n, np.int64)  # last frame at which each reference's object rests (requery)
+        self._rest_from = np.zeros(n, np.int64)  # the frame it rests from: 0, or the last re-query's
+        self._push_rng = np.random.default_rng([cfg.seed, 1])  # the same pushes with and without re-query
+        self._requery_rng = np.random.default_rng([cfg.seed, 2])  # and the same resets
         self.obs: dict = {}
         self.refs.assign(np.arange(n), references)
         self._start(np.arange(n), sample_reference=False)
@@ -211,6 +222,7 @@ class DexEnv:
         """
         k, ops, n = self.kernels, self.ops, self.num_envs
         u = k.actions(actions)
+        pushed = self._push()
         t1 = self.t + 1
         fr = k.frame(t1)
         self.arm_warm = k.controls(u, fr, t1, self.ctrl, self.arm_warm, self.joint_target)
@@ -236,16 +248,22 @@ class DexEnv:
         self.num_diverged_total += num_bad
         success = ops.zeros(n, "bool")
         conditions: dict = {}
+        requeried = self._requery(st, pos_err, rot_err, done)
+        episode_requeries = self.requeries.copy()
         any_done = ops.any(done)  # on a device the step's one read; success and resets go through the host
         if any_done:
             success, conditions = self._success(st, obj_vel, time_outs | terminated)
             ids = np.flatnonzero(ops.to_host(done))
             self._start(ids)
             self._observe_state(k.frame(self.t + 1), ids=ids)
+        if requeried.size:  # their observation shows the new reference's frame t (the object's part changes)
+            self._observe_state(k.frame(self.t), ids=requeried)
         info = step_info(ops, time_outs=time_outs, terminated=terminated, success=success, bad=bad,
                          num_diverged=num_bad, warnings=int(np.sum(getattr(self.backend, "last_warnings", 0))),
                          terms=terms, episode_return=ep_ret, pos_err=pos_err, rot_err=rot_err,
                          conditions=conditions, any_done=any_done)
+        info["requeries"] = ops.from_host(episode_requeries)
+        info["pushed"] = ops.from_host(pushed)
         return self.observe(), reward, done, info
 
     def history(self):
@@ -276,6 +294,10 @@ class DexEnv:
             return
         if sample_reference and self.reference_sampler is not None:
             self.refs.assign(ids, self.reference_sampler(ids, self.rng))
+        self.requeries[ids] = 0
+        self._rest_from[ids] = 0
+        if self._object_options:
+            self._update_rest_end(ids)
         self.randomizer.randomize(self.backend, ids, self.rng)
         m, refs, lay = ids.size, self.refs, self.layout
         wrist_pos, wrist_quat = refs.wrist_pos[ids, 0], refs.wrist_quat[ids, 0]
@@ -303,6 +325,79 @@ class DexEnv:
         self.kernels.start(EpisodeStart(ids, arm_q, hand_q, wrist_pos, wrist_quat, tips), rows)
         self._pending_fill = np.union1d(self._pending_fill, ids)
 
+    # -- the object before the grasp: push and re-query (host) ---------------------------------------------------
+    def _check_object_options(self, kernels) -> None:
+        """``sim.push`` / ``sim.requery`` need the host kernel set; re-query a sampler with ``sample_at``."""
+        cfg = self.cfg
+        self._object_options = cfg.requery.enabled or cfg.push.distance_m > 0
+        if self._object_options and not isinstance(kernels, HostKernels):
+            key = "sim.requery.enabled" if cfg.requery.enabled else "sim.push.distance_m"
+            raise ValueError(f"{key}: supported by DexEnv's host kernel set only, not {type(kernels).__name__}")
+        if cfg.requery.enabled and not hasattr(self.reference_sampler, "sample_at"):
+            raise ValueError("sim.requery.enabled: the reference sampler "
+                             f"({type(self.reference_sampler).__name__}) cannot sample for a given object pose; "
+                             "re-query needs one with sample_at (references.source bank or prior)")
+
+    def _update_rest_end(self, ids: np.ndarray) -> None:
+        """``rest_end`` of the references of ids (M,): the last frame at which their object rests at its pose
+        of frame ``_rest_from`` (the episode's start or the last re-query's splice)."""
+        from dsr.sim.requery import rest_end
+
+        r = self.refs
+        m, T = ids.size, r.max_len
+        R = self.kernels.quat_to_matrix(np.ascontiguousarray(r.object_quat[ids].reshape(m * T, 4)))
+        self.rest_end[ids] = rest_end(self.cfg.requery, r.object_pos[ids], R.reshape(m, T, 3, 3), r.length[ids],
+                                      self._rest_from[ids])
+
+    def before_grasp(self) -> np.ndarray:
+        """(N,) bool: the current frame t is before the grasp, the reference's object resting for at least
+        ``sim.requery.lead_steps`` more frames (dsr.sim.requery.before_grasp) -- where pushes act and
+        re-queries trigger."""
+        from dsr.sim.requery import before_grasp
+
+        return before_grasp(self.cfg.requery, self.t, self.rest_end)
+
+    def _push(self) -> np.ndarray:
+        """``sim.push``: the instances at step ``push.step`` before the grasp get their object displaced by
+        ``push.distance_m`` in a random horizontal direction (world xy); returns (N,) bool, who was pushed."""
+        p, n = self.cfg.push, self.num_envs
+        pushed = np.zeros(n, dtype=bool)
+        if p.distance_m <= 0:
+            return pushed
+        ids = np.flatnonzero((self.t == p.step) & self.before_grasp())
+        if ids.size == 0:
+            return pushed
+        phi = self._push_rng.uniform(0.0, 2.0 * np.pi, ids.size)
+        qpos, qvel = np.array(self.backend.qpos()[ids]), np.array(self.backend.qvel()[ids])
+        xy = self.layout.object_qpos_adr[:2]
+        qpos[:, xy] += p.distance_m * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+        self.backend.reset(ids, qpos, qvel)
+        pushed[ids] = True
+        return pushed
+
+    def _requery(self, st: dict, pos_err, rot_err, done) -> np.ndarray:
+        """``sim.requery`` at the end of a step: the instances (not done) whose object drifted from the
+        reference's object of the current frame before the grasp (dsr.sim.requery.requery_mask) get a new
+        reference sampled for their object's current pose, spliced in at the current frame t (the clock runs
+        on). Returns their ids (M,) int64."""
+        from dsr.sim.requery import pose_features, requery_mask, splice_reference
+
+        rq = self.cfg.requery
+        if not rq.enabled:
+            return np.zeros(0, np.int64)
+        due = requery_mask(rq, pos_err, rot_err, self.t, self.rest_end, self.requeries)
+        ids = np.flatnonzero(due & ~np.asarray(done))
+        if ids.size == 0:
+            return ids
+        o0 = pose_features(st["obj_pos"][ids], st["obj_quat"][ids])
+        new = np.asarray(self.reference_sampler.sample_at(o0, self._requery_rng), dtype=np.float64)
+        self.refs.assign(ids, splice_reference(rq, self.refs.features[ids], new, self.t[ids]))
+        self._rest_from[ids] = self.t[ids]
+        self._update_rest_end(ids)
+        self.kernels.references_changed(ids)
+        self.requeries[ids] += 1
+        return ids
+
     def _success(self, st: dict, obj_vel, ended):
         """The task's success criterion on the host at a step where some instance is done: (success (N,) bool
         in the namespace, True where an episode ended (``ended``) with the criterion met; conditions)."""
@@ -324,6 +419,31 @@ class DexEnv:
         """Reads the backend and computes every observation block into ``self.obs`` (the rows ids (M,) host int64,
         or all) and the history; returns the state dict ((N, .) arrays, world frame) the reward, the terminations
         and the success criterion read."""
+        k, ops = self.kernels, self.ops
+        if hasattr(k, "observe_state"):  # a kernel set's own fused state and blocks (dsr.sim.warp_kernel_set)
+            st, blocks = k.observe_state(fr, self.joint_target, self.latch, self.t)
+        else:
+            st, blocks = self._state_and_blocks(fr)
+        if ids is None or not self.obs:
+            self.obs = blocks
+        else:
+            rows = ops.rows(ids)
+            for key, v in blocks.items():
+                self.obs[key][rows] = v[rows]
+        # histories: shift in the current proprioception; freshly started instances are filled with it
+        cur = ops.cat([blocks["p_arm"], blocks["p_hand"]])
+        if ids is None:
+            self._head = (self._head + 1) % self._ring.shape[1]
+            self._ring[:, self._head] = cur
+        if self._pending_fill.size:
+            rows = ops.rows(self._pending_fill)
+            self._ring[rows] = cur[rows, None, :]
+            self._pending_fill = np.zeros(0, np.int64)
+        return st
+
+    def _state_and_blocks(self, fr: dict) -> tuple[dict, dict]:
+        """The state dict (see _observe_state) and every observation block of all rows, from the backend's state
+        through the kernel set's ops and kernels."""
         k, ops, lay, oc, n = self.kernels, self.ops, self.layout, self.cfg.observation, self.num_envs
         a = k.adr
         qpos, qvel = self.phys.qpos(), self.phys.qvel()
@@ -349,19 +469,4 @@ class DexEnv:
                   hand_forces=hand_forces, joint_vel=joint_vel, check=check)
         blocks = observation_blocks(ops, st, fr, self.joint_target, self.latch, k.progress(self.t), k.intrinsics(),
                                     k.robot_params())
-        if ids is None or not self.obs:
-            self.obs = blocks
-        else:
-            rows = ops.rows(ids)
-            for key, v in blocks.items():
-                self.obs[key][rows] = v[rows]
-        # histories: shift in the current proprioception; freshly started instances are filled with it
-        cur = ops.cat([blocks["p_arm"], blocks["p_hand"]])
-        if ids is None:
-            self._head = (self._head + 1) % self._ring.shape[1]
-            self._ring[:, self._head] = cur
-        if self._pending_fill.size:
-            rows = ops.rows(self._pending_fill)
-            self._ring[rows] = cur[rows, None, :]
-            self._pending_fill = np.zeros(0, np.int64)
-        return st
+        return st, blocks

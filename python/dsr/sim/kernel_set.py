@@ -13,7 +13,10 @@ A kernel set has two parts:
   ``reward(inputs, latch, bad)`` (the teacher reward, Table 5), the success tracker's per-step events
   (``update_events``, ``orientation_error``, ``sync_events``), the per-instance constants of the current
   episodes (``episode_length``, ``progress``, ``object_scale``, ``intrinsics``, ``robot_params``), ``start(...)``
-  (the kernel-side state of newly started episodes) and ``set_reward_params``.
+  (the kernel-side state of newly started episodes) and ``set_reward_params``; optionally
+  ``observe_state(fr, joint_target, latch, t) -> (state, blocks)``, a kernel set's own fused state dict and
+  observation blocks (dsr.sim.warp_kernel_set.WarpKernels), in place of DexEnv's composition of them from
+  ``proprioception`` and the ops (``DexEnv._state_and_blocks``).
 
 ``HostKernels`` (here) calls dsr._core and NumPy and supports every action representation;
 dsr.sim.device_env.TorchKernels calls dsr.torch_kernels on a torch device (``task_residual``). A kernel set is
@@ -243,6 +246,12 @@ class HostKernels:
         fr = {k: v[ids] for k, v in env.refs.frame(np.zeros(self.num_envs, np.int64)).items()}
         self.action.reset(ids, ReferenceFrame(fr["wrist_pos"], fr["wrist_quat"], fr["tips_wrist"], start.arm_q,
                                               start.hand_q), start.arm_q, start.hand_q)
+
+    def references_changed(self, ids: np.ndarray) -> None:
+        """The kernel-side state of references replaced mid-episode for ids (M,) (a re-query): the IK of every
+        reference frame for joint-space residual actions; the interpolator and the action's state run on."""
+        if self.action.needs_reference_joints:
+            self._reference_joints(np.asarray(ids, dtype=np.int64))
 
     def _reference_joints(self, ids: np.ndarray) -> None:
         """IK of every frame of the references of ids (for joint-space residual actions)."""

@@ -21,12 +21,16 @@ class ReferenceBank:
     """Decoded references of N instances, padded to the longest (frames past the end repeat the last one).
 
     Arrays (N, T, ...): wrist_pos (3), wrist_quat (4 wxyz), wrist_rot6d (6), object_pos (3), object_quat (4),
-    object_rot6d (6), tips_wrist (12, wrist frame), tips_world (12); length (N,) int.
+    object_rot6d (6), tips_wrist (12, wrist frame), tips_world (12); length (N,) int. With ``keep_features``
+    also ``features`` (N, T, 93), the assigned arrays themselves (padded the same way), which a mid-episode
+    re-query splices (dsr.sim.requery); None without.
     """
 
-    def __init__(self, num_envs: int, max_len: int = 1):
+    def __init__(self, num_envs: int, max_len: int = 1, keep_features: bool = False):
         self.num_envs = int(num_envs)
         self.length = np.ones(self.num_envs, dtype=np.int64)
+        self.keep_features = bool(keep_features)
+        self.features = None
         self._alloc(max(1, int(max_len)))
 
     # the decoded fields, packed side by side in one (N, T, 50) buffer: a policy step's frame() is then one
@@ -49,6 +53,13 @@ class ReferenceBank:
             packed[:, :old.shape[1]] = old
             packed[:, old.shape[1]:] = old[:, -1:]
         self._packed = packed
+        if self.keep_features:
+            feats = np.zeros((n, t, FEATURE_DIM))
+            if keep and self.features is not None:
+                old_f = self.features
+                feats[:, :old_f.shape[1]] = old_f
+                feats[:, old_f.shape[1]:] = old_f[:, -1:]
+            self.features = feats
         for name, cols in self._columns.items():
             view = packed[:, :, cols]  # the (N, T, d) field, a view: writes through indexing reach the buffer
             if not keep:
@@ -108,6 +119,8 @@ class ReferenceBank:
         self.tips_wrist[ids] = kp.reshape(*shape, 12)
         self.tips_world[ids] = tips_world.reshape(*shape, 12)
         self.length[ids] = [a.shape[0] for a in arrs]
+        if self.features is not None:
+            self.features[ids] = stack
 
     def frame(self, t: np.ndarray) -> dict:
         """t (N,) int step of every instance (clamped to its length) -> dict of (N, ...) arrays at that frame
