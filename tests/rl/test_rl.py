@@ -144,6 +144,25 @@ def test_training_smoke_checkpoints_atomically_and_resumes(tmp_path):
         train(_tiny(iterations=4, seed=5), run, progress=False)
 
 
+def test_a_wall_clock_budget_ends_training_with_a_checkpoint_and_the_run_resumes(tmp_path, capsys):
+    from dsr.cli import main
+
+    run = tmp_path / "run"
+    # the budget is spent by the end of the first iteration: it is checkpointed, progress.csv has its row
+    assert main(["rl", "train", "--task", "bowl", "--profile", "tiny", "--iterations", "50", "--num-envs", "4",
+                 "--out", str(run), "--no-progress", "--max-wall-s", "0.001"]) == 0
+    assert "stopped after iteration 0: the wall-clock budget of 0.001 s is spent" in capsys.readouterr().out
+    assert latest_checkpoint(run).name == "model_0.pt"
+    rows = (run / "progress.csv").read_text().strip().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["0"]
+    assert "max_wall" not in (run / "config.yaml").read_text()  # a stop condition of the process, not the run's
+    # the run resumes without the budget, up to its iterations (the one key a resume may change)
+    ckpt = train(load_rl_config(run / "config.yaml", iterations=2), run, progress=False)
+    assert ckpt.name == "model_1.pt"
+    with pytest.raises(ValueError, match="max_wall_s: expected > 0"):
+        train(_tiny(iterations=1), tmp_path / "bad", progress=False, max_wall_s=0.0)
+
+
 def test_zero_init_actor_output_starts_at_the_reference_and_still_learns(tmp_path):
     """network.zero_init_actor_output: the fresh actor's mean action is exactly 0 (for a residual action,
     kinematic retargeting), and the first PPO update moves it off 0."""

@@ -14,7 +14,7 @@ def _train(args) -> int:
                   num_envs=args.num_envs, seed=args.seed, threads=args.threads, device=args.device,
                   backend=args.backend, device_env=args.device_env, references=args.references, bank=args.bank,
                   data=args.data, prior=args.prior, ablation=args.ablation, init_from=args.init_from,
-                  resume=args.resume, progress=not args.no_progress)
+                  resume=args.resume, progress=not args.no_progress, max_wall_s=args.max_wall_s)
     return 0
 
 
@@ -66,6 +66,9 @@ def register(sub):
                    help="start a new run from this teacher checkpoint's actor and critic (fine-tuning; optimizer fresh)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     t.add_argument("--no-progress", action="store_true")
+    t.add_argument("--max-wall-s", type=float, default=None, metavar="S",
+                   help="also stop after the first iteration that ends S seconds after learning began, with its "
+                        "checkpoint (a stop condition of this process; not saved in the run's config)")
     t.set_defaults(func=_train)
 
     pl = rs.add_parser("plot", help="reward and success curves of training runs (Figure 4 style)")

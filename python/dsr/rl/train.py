@@ -10,7 +10,10 @@ A run folder holds:
 - ``bank_<task>.npz`` when the references come from a bank generated for the run.
 
 ``train(cfg, run_dir)`` starts a run, or, when ``run_dir`` already holds checkpoints, resumes from the last one
-with the saved config (a different config is refused, naming the keys that differ).
+with the saved config (a different config is refused, naming the keys that differ). ``max_wall_s`` (``dsr rl train
+--max-wall-s``) also ends it, after the first iteration that ends that many seconds after this process's learning
+started, with a checkpoint of that iteration (a stop condition of the process, not of the run: not saved in the
+config, so a resumed run may take another).
 """
 from __future__ import annotations
 
@@ -142,6 +145,10 @@ def _ramp(iteration: int, start: int, iterations: int) -> float:
     return float(np.clip((iteration - start) / iterations, 0.0, 1.0))
 
 
+class _WallBudgetReached(Exception):
+    """Raised from the iteration's log to end rsl-rl's learning loop once the wall-clock budget is spent."""
+
+
 class TeacherRunner:
     """rsl-rl's OnPolicyRunner with atomic checkpoints, a progress CSV, a progress bar and quiet stdout.
 
@@ -195,6 +202,7 @@ class TeacherRunner:
         self._bar = None
         self._progress = progress and self.is_main
         self._actor_frozen = False  # the critic warm-up (set_curricula)
+        self._max_wall_s = None  # learn()'s wall-clock budget
         log = self.runner.logger.log
 
         def log_and_record(**kw):
@@ -202,6 +210,8 @@ class TeacherRunner:
                 log(**kw)
             self._record(kw)
             self.set_curricula(int(kw["it"]) + 1)  # for the next iteration's rollouts
+            if self._max_wall_s is not None and time.perf_counter() - self._t0 >= self._max_wall_s:
+                raise _WallBudgetReached
 
         self.runner.logger.log = log_and_record
 
@@ -410,18 +420,33 @@ class TeacherRunner:
         self.rows = [r for r in self.rows if r["iteration"] < self.runner.current_learning_iteration]
         return self.runner.current_learning_iteration
 
-    def learn(self, iterations: int) -> None:
+    def learn(self, iterations: int, max_wall_s: float | None = None) -> bool:
+        """Runs ``iterations`` PPO iterations, or fewer: with ``max_wall_s``, the last is the first iteration that
+        ends ``max_wall_s`` seconds or more after this call began; it is checkpointed as rsl-rl checkpoints the
+        last iteration of a loop. Returns whether the wall-clock budget ended it."""
         if iterations <= 0:
-            return
+            return False
+        if max_wall_s is not None and not max_wall_s > 0:
+            raise ValueError(f"max_wall_s: expected > 0 seconds, got {max_wall_s}")
         if self._progress:
             from tqdm import tqdm
 
             self._bar = tqdm(total=iterations, desc=f"teacher {self.cfg.task}/{self.cfg.action}", unit="it")
         self._t0 = time.perf_counter()
+        self._max_wall_s = max_wall_s
         try:
             with contextlib.redirect_stdout(io.StringIO()):
-                self.runner.learn(iterations)
+                try:
+                    self.runner.learn(iterations)
+                except _WallBudgetReached:  # rsl-rl's end of the loop: the last iteration's checkpoint
+                    r = self.runner
+                    if r.logger.writer is not None:
+                        r.save(os.path.join(r.logger.log_dir, f"model_{r.current_learning_iteration}.pt"))
+                        r.logger.stop_logging_writer()
+                    return True
+            return False
         finally:
+            self._max_wall_s = None
             if self._bar is not None:
                 self._bar.close()
                 self._bar = None
@@ -461,8 +486,10 @@ def _barrier(world: int) -> None:
 
 
 def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True, reference_sampler=None,
-          log=print) -> Path:
-    """Trains (or resumes) a teacher in ``run_dir`` up to ``cfg.iterations``; returns the last checkpoint.
+          log=print, max_wall_s: float | None = None) -> Path:
+    """Trains (or resumes) a teacher in ``run_dir`` up to ``cfg.iterations``, or (``max_wall_s``) until the first
+    iteration that ends that many seconds after learning began (TeacherRunner.learn; a single process only, not
+    under torchrun); returns the last checkpoint.
 
     Under torchrun (WORLD_SIZE > 1) every rank runs this with the same ``cfg``, the run's config: each checks
     it against the run folder's saved config, then trains with seed ``cfg.seed + RANK`` on ``cuda:LOCAL_RANK``
@@ -474,6 +501,11 @@ def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True,
 
     run_dir = Path(run_dir)
     rank, local_rank, world = _torchrun_ranks()
+    if max_wall_s is not None and not max_wall_s > 0:
+        raise ValueError(f"max_wall_s: expected > 0 seconds, got {max_wall_s}")
+    if max_wall_s is not None and world > 1:
+        raise ValueError("max_wall_s: a wall-clock budget is for a single process (the ranks would stop at "
+                         "different iterations); under torchrun use the iterations")
     # this process's config: the run's, with the rank's seed and device under torchrun
     device = (f"cuda:{local_rank}" if cfg.device.startswith("cuda") else cfg.device) if world > 1 else cfg.device
     own = dataclasses.replace(cfg, seed=cfg.seed + rank, device=device) if world > 1 else cfg
@@ -516,7 +548,9 @@ def train(cfg: RlConfig, run_dir, ablation: str = "full", progress: bool = True,
                 log(f"rank {rank}/{world} ({torch.distributed.get_backend()}, {own.device}): seed {own.seed}, "
                     f"iterations {start} to {cfg.iterations - 1}" + (f" from {last.name}" if last is not None else ""))
             runner.set_curricula(start)
-            runner.learn(cfg.iterations - start)
+            if runner.learn(cfg.iterations - start, max_wall_s=max_wall_s):
+                log(f"stopped after iteration {runner.runner.current_learning_iteration}: the wall-clock budget "
+                    f"of {max_wall_s:g} s is spent")
         finally:
             env.close()
         _barrier(world)  # rank 0's last checkpoint is on disk before any rank looks for it
@@ -536,7 +570,7 @@ def train_teacher(task: str = "bowl", action: str = "task_residual", profile="cp
                   threads: int | None = None, device: str | None = None, backend: str | None = None,
                   device_env: str | None = None, references: str | None = None, bank=None, data=None, prior=None,
                   ablation: str = "full", init_from=None, resume: bool = False, progress: bool = True,
-                  log=print) -> Path:
+                  max_wall_s: float | None = None, log=print) -> Path:
     """``dsr rl train``: a teacher run from the options (each None: the profile's value), trained by ``train``;
     returns the last checkpoint.
 
@@ -545,7 +579,8 @@ def train_teacher(task: str = "bowl", action: str = "task_residual", profile="cp
     ``prior_checkpoint``), ``init_from`` a teacher checkpoint to start from. ``out`` defaults to
     ``runs/rl/<task>_<action>_<profile>_s<seed>``. With ``resume``, a run folder holding a config and
     checkpoints continues with its saved config (``iterations`` may be raised); without it, a folder that holds
-    checkpoints is refused (ValueError).
+    checkpoints is refused (ValueError). ``max_wall_s`` ends training after the first iteration that ends that many
+    seconds after learning began (``train``).
     """
     refs = reference_overrides(references, bank, data, prior_checkpoint=prior)
     out = Path(out or f"runs/rl/{task}_{action}_{profile}_s{seed or 0}")
@@ -560,7 +595,7 @@ def train_teacher(task: str = "bowl", action: str = "task_residual", profile="cp
             raise ValueError(f"--out: {out} already holds checkpoints; pass --resume to continue it or choose "
                              "another folder")
     t0 = time.perf_counter()
-    ckpt = train(cfg, out, ablation=ablation, progress=progress, log=log)
+    ckpt = train(cfg, out, ablation=ablation, progress=progress, log=log, max_wall_s=max_wall_s)
     log(f"trained {cfg.task}/{cfg.action} ({cfg.profile}, seed {cfg.seed}) in {time.perf_counter() - t0:.1f} s: "
         f"{ckpt}")
     return ckpt
