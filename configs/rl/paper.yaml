@@ -9,6 +9,7 @@ seed: 0
 threads: 16
 torch_threads: 8
 device: cuda
+device_kernels: warp  # the fused Warp kernel set: ~100 launches per policy step (docs/warp_backend.md)
 network:
   actor_hidden_dims: [1024, 512, 256, 128]
   critic_hidden_dims: [1024, 512, 256, 128]

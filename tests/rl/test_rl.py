@@ -227,6 +227,29 @@ def test_training_on_the_device_env_matches_the_host_env(tmp_path):
         _tiny(device_env="on", action="joint_residual")
 
 
+def test_training_on_the_warp_kernel_set_matches_the_host_env(tmp_path):
+    """device_kernels "warp" builds the device env on the fused Warp kernel set, and its first iteration's
+    episodes, returns and reward terms are the host env's (float64 parity, docs/warp_backend.md)."""
+    pytest.importorskip("warp")
+    from dsr.rl.train import make_env
+    from dsr.sim.warp_kernel_set import WarpKernels
+
+    env, _ = make_env(_tiny(device_env="on", device_kernels="warp"), device_env=True)
+    assert isinstance(env.kernels, WarpKernels)
+    env.close()
+    rows = {}
+    for name, cfg in (("host", _tiny(iterations=1)), ("warp", _tiny(iterations=1, device_env="on",
+                                                                      device_kernels="warp"))):
+        train(cfg, tmp_path / name, progress=False)
+        lines = (tmp_path / name / "progress.csv").read_text().strip().splitlines()
+        rows[name] = dict(zip(lines[0].split(","), lines[1].split(",")))
+    for key, a in rows["host"].items():
+        if key not in {"wall_s", "collect_s", "learn_s"}:
+            np.testing.assert_allclose(float(rows["warp"][key]), float(a), rtol=1e-4, atol=1e-6, err_msg=key)
+    with pytest.raises(RlConfigError, match="device_kernels"):
+        _tiny(device_kernels="cuda")
+
+
 def test_cli_train_eval_plot(tmp_path, capsys):
     from dsr.cli import main
 

@@ -124,6 +124,9 @@ class RlConfig:
     #: "auto" = with the warp backend and the task-space residual action; "on" = always (task_residual only; on the
     #: rollout backend its NumPy state is converted at the backend boundary); "off" = DexEnv and the C++ kernels
     device_env: str = "auto"
+    #: the device env's kernel set: "torch" (dsr.torch_kernels, ~49.6 k launches per policy step, mostly the arm
+    #: IK) or "warp" (dsr.sim.warp_kernel_set.WarpKernels: fused Warp kernels, ~100 launches; extra `warp`)
+    device_kernels: str = "torch"
     network: NetworkConfig = field(default_factory=NetworkConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     references: ReferenceConfig = field(default_factory=ReferenceConfig)
@@ -192,6 +195,8 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
         bad("device", "'cpu' or 'cuda[:k]'", cfg.device)
     if cfg.device_env not in ("auto", "on", "off"):
         bad("device_env", "'auto', 'on' or 'off'", cfg.device_env)
+    if cfg.device_kernels not in ("torch", "warp"):
+        bad("device_kernels", "'torch' or 'warp'", cfg.device_kernels)
     if cfg.device_env == "on" and cfg.action != "task_residual":
         bad("device_env", "'auto' or 'off' with action " + repr(cfg.action) + " (the device env implements "
             "'task_residual' only)", cfg.device_env)

@@ -118,7 +118,7 @@ def make_env(cfg: RlConfig, run_dir: Path | None = None, device: str = "cpu", re
         from dsr.sim.device_env import DeviceDexEnv
 
         env = DeviceDexEnv(sim, first, model=model, index=index, reference_sampler=sampler, backend=backend,
-                           device=device)
+                           device=device, kernels=cfg.device_kernels)
         return env, RslRlVecEnv(env, groups=groups, **learner_reward)
     env = DexEnv(sim, first, model=model, index=index, reference_sampler=sampler, backend=backend)
     return env, RslRlVecEnv(env, device=device, groups=groups, **learner_reward)
