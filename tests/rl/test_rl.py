@@ -322,11 +322,11 @@ def test_fine_tuning_starts_from_the_checkpoint_and_the_randomization_ramp_follo
     seen = {}
     real = TeacherRunner.learn
 
-    def spy(self, iterations):  # the weights the first fine-tuning iteration starts from, and the ramp
+    def spy(self, iterations, **kw):  # the weights the first fine-tuning iteration starts from, and the ramp
         seen["actor"] = {k: v.clone() for k, v in self.runner.alg._raw_actor.state_dict().items()}
         seen["strength"] = [self.randomization_strength(i) for i in range(6)]
         seen["at_start"] = self.env.randomizer.strength
-        return real(self, iterations)
+        return real(self, iterations, **kw)
 
     monkeypatch.setattr(TeacherRunner, "learn", spy)
     cfg = _tiny(iterations=1, init_checkpoint=str(src), randomization_ramp_start=1, randomization_ramp_iterations=2,
@@ -381,12 +381,12 @@ def test_a_full_teacher_starts_a_no_dynamics_run_that_acts_exactly_as_it_does(ti
 
     src, seen, real = tiny_full_teacher, {}, TeacherRunner.learn
 
-    def spy(self, iterations):
+    def spy(self, iterations, **kw):
         obs = self.vec_env.get_observations()
         seen["folded"] = self.runner.alg.get_policy()(obs).detach()
         seen["full"] = load_policy(src, self.vec_env)(obs).detach()
         seen["critic"] = (self.runner.alg.critic(obs).detach(), load_critic(src, self)(obs).detach())
-        return real(self, iterations)
+        return real(self, iterations, **kw)
 
     def load_critic(path, runner):  # the source's critic on this run's environment
         import contextlib
@@ -448,7 +448,7 @@ def test_a_blinded_full_teacher_ignores_e_and_acts_as_its_source_at_the_initial_
 
     src, seen, real = tiny_full_teacher, {}, TeacherRunner.learn
 
-    def spy(self, iterations):
+    def spy(self, iterations, **kw):
         obs = self.vec_env.get_observations()
         policy = self.runner.alg.get_policy()
         seen["blind"], seen["source"] = policy(obs).detach(), load_policy(src, self.vec_env)(obs).detach()
@@ -457,7 +457,7 @@ def test_a_blinded_full_teacher_ignores_e_and_acts_as_its_source_at_the_initial_
         seen["moved"] = policy(moved).detach()
         seen["critic"] = (self.runner.alg.critic(obs).detach(), self.runner.alg.critic(moved).detach())
         seen["e_std"] = self.runner.alg._raw_actor.obs_normalizer._std[0, :8].clone()
-        return real(self, iterations)
+        return real(self, iterations, **kw)
 
     monkeypatch.setattr(TeacherRunner, "learn", spy)
     train(_tiny(iterations=1, init_checkpoint=str(src), init_blind_intrinsics=True), tmp_path / "blind",
