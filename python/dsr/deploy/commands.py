@@ -10,6 +10,13 @@ begins with a move-to-start. Success: the task's criterion
 (dsr.tasks.success.SuccessTracker) at the episode's end. With ``--compare-env`` the same policy (``zero``:
 kinematic retargeting) runs in the training environment (DexEnv, no randomization) on the same references, through
 the same deployable inputs, for the reference SR.
+
+The policy (``--policy``, dsr.deploy.policy.load_deployable): ``zero``, an exported student (``student.onnx`` or
+``student.ts`` with the ``export.json`` that ``dsr deploy export`` writes beside it), or a student checkpoint
+``.pt``. An exported or checkpointed student brings its task (``--task`` may be left out; a different one is an
+error), its action representation and that representation's config from training.
+
+``dsr deploy export``: dsr.deploy.export.export_student.
 """
 from __future__ import annotations
 
@@ -19,7 +26,7 @@ import time
 
 import numpy as np
 
-__all__ = ["register", "deploy_sim", "episode_references"]
+__all__ = ["register", "deploy_sim", "deploy_export", "episode_references"]
 
 
 def episode_references(task: str, episodes: int, seed: int, bank: str | None = None,
@@ -42,19 +49,20 @@ def episode_references(task: str, episodes: int, seed: int, bank: str | None = N
             for tr in make_task_demos(task, num=episodes, seed=seed)]
 
 
-def _env_success(task: str, refs: list, seed: int, policy=None) -> np.ndarray:
+def _env_success(task: str, refs: list, seed: int, policy=None, action: dict | None = None) -> np.ndarray:
     """Success per reference of the same deployable policy in the training environment (task-space residual
     actions, no randomization; ``policy`` None: the zero residual = kinematic retargeting). The policy sees only
     the deployable inputs (dsr.deploy.policy.DEPLOY_INPUTS), one instance at a time, as on the robot; its output
     goes through the runtime's own check (dsr.deploy.runtime.output_problem; a rejected output acts as zero),
-    then is clipped to [-1, 1]."""
+    then is clipped to [-1, 1]. ``action``: the policy's action config (fields of dsr.sim.config.ActionConfig;
+    None: the default task-space residual)."""
     from dsr.deploy.runtime import PolicyRuntime, output_problem
     from dsr.sim.config import load_sim_config
     from dsr.sim.env import DexEnv
 
-    rep = "kinematic_retargeting" if policy is None else "task_residual"
-    cfg = load_sim_config(task=task, num_envs=len(refs), seed=seed, action={"representation": rep},
-                          randomization={"enabled": False})
+    act = {"representation": "kinematic_retargeting"} if policy is None else dict(action or {})
+    act.setdefault("representation", "task_residual")
+    cfg = load_sim_config(task=task, num_envs=len(refs), seed=seed, action=act, randomization={"enabled": False})
     env = DexEnv(cfg, refs)
     n = len(refs)
     ok = np.zeros(n, dtype=bool)
@@ -87,14 +95,15 @@ def _env_success(task: str, refs: list, seed: int, policy=None) -> np.ndarray:
     return ok, err_sum / np.maximum(steps, 1)
 
 
-def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 0, bank: str | None = None,
+def deploy_sim(task: str | None, policy: str = "zero", episodes: int = 10, seed: int = 0, bank: str | None = None,
                start_noise: float = 0.1, speed_fraction: float = 0.5, compare_env: bool = False,
                max_steps: int = 0) -> dict:
-    """Runs ``episodes`` episodes; returns the summary (SR, per-episode success, limit-hit counters, timings)."""
+    """Runs ``episodes`` episodes; returns the summary (SR, per-episode success, limit-hit counters, timings).
+    ``task`` None: the exported or checkpointed policy's task."""
     from dsr import kernels
     from dsr.data.features import FEATURE_SLICES
     from dsr.deploy.loop import run_episode
-    from dsr.deploy.policy import load_policy
+    from dsr.deploy.policy import load_deployable
     from dsr.deploy.runtime import FixedReference, PolicyRuntime
     from dsr.deploy.safety import COUNTER_NAMES, SafetyLayer, Watchdog
     from dsr.deploy.sim_robot import SimulatedRobot
@@ -102,15 +111,31 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
     from dsr.kernels.arm import ArmKinematics
     from dsr.kernels.hand import HandKinematics
     from dsr.robot.description import load_description
+    from dsr.sim.config import sim_config_from_dict
     from dsr.tasks import load_task_config
     from dsr.tasks.success import SuccessTracker
 
     if episodes < 1:
         raise ValueError(f"--episodes: expected >= 1, got {episodes}")
-    t_all = time.perf_counter()
-    refs = episode_references(task, episodes, seed, bank)
     if max_steps < 0:
         raise ValueError(f"--max-steps: expected >= 0, got {max_steps}")
+    t_all = time.perf_counter()
+    pol, info = load_deployable(policy)
+    action_cfg = None
+    if info is not None:
+        if task is None:
+            task = info["task"]
+        elif task != info["task"]:
+            raise ValueError(f"--task {task}: the policy {policy} is a {info['task']} student "
+                             f"({info.get('manifest') or info['source']})")
+        if info.get("policy_dt") is not None and abs(float(info["policy_dt"]) - 0.05) > 1e-9:
+            raise ValueError(f"--policy {policy}: trained at a {info['policy_dt']} s policy period; the runtime "
+                             "runs at 20 Hz (0.05 s)")
+        if info.get("action") is not None:
+            action_cfg = sim_config_from_dict({"action": info["action"]}, f"{policy}: action_config").action
+    if task is None:
+        raise ValueError("--task: required with --policy zero (an exported student brings its own)")
+    refs = episode_references(task, episodes, seed, bank)
     if max_steps > 0:  # a shorter episode: the reference's first max_steps + 1 frames
         refs = [r[:max_steps + 1] for r in refs]
     desc = load_description()
@@ -118,7 +143,6 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
     lay = robot.layout
     arm = ArmKinematics.wrist(desc, (lay.base_pos, lay.base_quat))
     hand = HandKinematics.from_description(desc)
-    pol = load_policy(policy)
     safety = SafetyLayer()
     tracker = SuccessTracker(load_task_config(task), 1)
     rng = np.random.default_rng(seed)
@@ -129,7 +153,8 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
     totals = {k: 0 for k in COUNTER_NAMES}
     for ep, ref in enumerate(refs):
         safety.counters = {k: 0 for k in COUNTER_NAMES}
-        runtime = PolicyRuntime(pol, FixedReference(ref), arm=arm, hand=hand, safety=safety, desc=desc)
+        runtime = PolicyRuntime(pol, FixedReference(ref), arm=arm, hand=hand, action=action_cfg, safety=safety,
+                                desc=desc)
         streamer = TaskSpaceStreamer(arm, hand)
         obj_pos = ref[0, FEATURE_SLICES["object_pos"]]
         rot6d = np.ascontiguousarray(ref[0, FEATURE_SLICES["object_rot6d"]])
@@ -168,12 +193,13 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
                         "policy_step_ms_p50": float(np.median(res.policy_step_s) * 1e3) if res.policy_step_s else None,
                         "limit_hits": dict(safety.counters)})
         logging.getLogger("dsr.deploy").info("episode %d: success %s", ep, ok)
-    out = {"task": task, "policy": policy, "episodes": episodes, "seed": seed,
+    out = {"task": task, "policy": policy, "policy_info": info, "episodes": episodes, "seed": seed,
            "references": bank or "dsr.data.demos.make_task_demos", "success_rate": float(np.mean(success)),
            "success": success, "limit_hits": totals, "episodes_detail": results,
            "wall_s": round(time.perf_counter() - t_all, 2)}
     if compare_env:
-        ok_env, _ = _env_success(task, refs, seed, None if policy == "zero" else pol)
+        ok_env, _ = _env_success(task, refs, seed, None if policy == "zero" else pol,
+                                 None if info is None else info.get("action"))
         out["env_success_rate"] = float(ok_env.mean())
         out["env_success"] = ok_env.tolist()
     return out
@@ -181,10 +207,15 @@ def deploy_sim(task: str, policy: str = "zero", episodes: int = 10, seed: int = 
 
 def _sim(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.ERROR if args.quiet else logging.WARNING, format="%(name)s: %(message)s")
-    out = deploy_sim(args.task, args.policy, args.episodes, args.seed, args.bank, args.start_noise, args.speed,
-                     args.compare_env, args.max_steps)
+    try:
+        out = deploy_sim(args.task, args.policy, args.episodes, args.seed, args.bank, args.start_noise, args.speed,
+                         args.compare_env, args.max_steps)
+    except ImportError as e:  # an .onnx policy without onnxruntime (the optional extra): one line, as a bad input
+        raise ValueError(str(e)) from None
     hits = {k: v for k, v in out["limit_hits"].items() if v}
-    line = f"deploy sim {args.task}: SR {out['success_rate']:.2f} over {args.episodes} episodes"
+    line = f"deploy sim {out['task']}: SR {out['success_rate']:.2f} over {args.episodes} episodes"
+    if out["policy"] != "zero":
+        line += f" ({out['policy']})"
     if "env_success_rate" in out:
         line += f" (training env, same policy and references: {out['env_success_rate']:.2f})"
     print(line)
@@ -197,6 +228,23 @@ def _sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def deploy_export(source=None, out=None, task: str | None = None, formats=("onnx", "torchscript"),
+                  atol: float = 1e-5, opset: int = 17, num_inputs: int = 64, seed: int = 0, log=print) -> dict:
+    """``dsr deploy export``: dsr.deploy.export.export_student (torch is imported only here)."""
+    from dsr.deploy.export import export_student
+
+    return export_student(source, out, task=task, formats=formats, atol=atol, opset=opset, num_inputs=num_inputs,
+                          seed=seed, log=log)
+
+
+def _export(args: argparse.Namespace) -> int:
+    try:
+        deploy_export(args.source, args.out, args.task, args.format, args.atol, args.opset, args.inputs, args.seed)
+    except ImportError as e:  # the optional extra: one line, as a bad input
+        raise ValueError(str(e)) from None
+    return 0
+
+
 def register(subparsers) -> None:
     """Add the ``deploy`` command group to ``dsr``'s subparsers."""
     p = subparsers.add_parser("deploy", help="deployment runtime: 20 Hz policy, 1 kHz safe streaming (simulated robot)")
@@ -206,9 +254,11 @@ def register(subparsers) -> None:
                                    "No --profile: the deployment runtime's own rates and limits (dsr.deploy), the "
                                    "exported policy, and for --compare-env the default sim config "
                                    "(configs/sim/default.yaml) without randomization.")
-    s.add_argument("--task", required=True, help="bottle, hammer, watering_can, book or bowl")
+    s.add_argument("--task", default=None, help="bottle, hammer, watering_can, book or bowl (required with --policy "
+                   "zero; an exported student brings its own)")
     s.add_argument("--policy", default="zero", help="'zero' (zero residual = kinematic retargeting, default), an "
-                   "exported student .onnx, or a TorchScript .pt")
+                   "exported student.onnx or student.ts (`dsr deploy export`; its export.json beside it), or a "
+                   "student checkpoint .pt")
     s.add_argument("--episodes", type=int, default=10, help="episodes (default 10)")
     s.add_argument("--seed", type=int, default=0, help="seed of the references and start configurations (default 0)")
     s.add_argument("--bank", default=None, help="reference bank .npz (dsr prior bank); default: the task's demos")
@@ -219,3 +269,22 @@ def register(subparsers) -> None:
     s.add_argument("--out", default=None, help="write the summary JSON here")
     s.add_argument("--quiet", action="store_true", help="log errors only (limit hits are still counted)")
     s.set_defaults(func=_sim)
+    e = sub.add_parser("export", help="a student checkpoint -> ONNX and TorchScript, with the parity check",
+                       description="Exports a student (dsr rl distill) to DIR/student.onnx and DIR/student.ts and "
+                                   "writes DIR/export.json (source checkpoint and sha256, task, action config, "
+                                   "shapes, opset, parity errors), after checking both against PyTorch on student "
+                                   "vectors recorded from the runtime. `dsr deploy sim --policy DIR/student.onnx` "
+                                   "runs it. Teachers are refused: their actor reads privileged observations.")
+    e.add_argument("source", nargs="?", default=None, metavar="RUN_OR_CHECKPOINT",
+                   help="a student run folder (its last model_*.pt) or checkpoint; left out: the shipped student of "
+                        "--task")
+    e.add_argument("--out", required=True, metavar="DIR", help="folder for student.onnx, student.ts, export.json")
+    e.add_argument("--task", default=None, help="without RUN_OR_CHECKPOINT: the shipped student of this task; with "
+                   "it: a check of the checkpoint's task")
+    e.add_argument("--format", nargs="+", choices=("onnx", "torchscript"), default=["onnx", "torchscript"],
+                   help="formats to export (default both; ONNX needs the 'deploy' extra)")
+    e.add_argument("--atol", type=float, default=1e-5, help="largest allowed |exported - torch| (default 1e-5)")
+    e.add_argument("--opset", type=int, default=17, help="ONNX opset (default 17)")
+    e.add_argument("--inputs", type=int, default=64, help="recorded student vectors for the parity check (default 64)")
+    e.add_argument("--seed", type=int, default=0, help="seed of the recorded inputs (default 0)")
+    e.set_defaults(func=_export)
