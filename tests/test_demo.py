@@ -328,6 +328,11 @@ def test_reproduce_on_tiny_runs_writes_the_json_numbers(tiny_shipped, tmp_path, 
     assert _md_row(md, "Table 3", "student")[2].startswith("- / ")
     assert any(p.endswith("prior_fig3_trajectories.png") for p in res["plots"])
     assert "dsr rl eval" in md and "dsr prior eval" in md
+    # the summary of the runs: kinematic retargeting and the task-space residual teacher; no student run
+    assert res["summary"]["source"] == "runs"
+    assert _md_row(md, "Summary", "bowl")[1:4] == [f"{100 * t2['kinematic_retargeting']['sr']:.1f}",
+                                                   f"{100 * t2['task_residual']['sr']:.1f}", "-"]
+    assert any(p.endswith("time_to_success_bowl.png") for p in res["plots"])
 
 
 def test_a_profile_whose_teacher_needs_cuda_is_refused_before_any_stage_runs(tmp_path, monkeypatch):
@@ -342,3 +347,115 @@ def test_a_profile_whose_teacher_needs_cuda_is_refused_before_any_stage_runs(tmp
                                          r"\(8192 environments\) and this machine has no CUDA device"):
         retrain(tmp_path / "R", ["bowl"], "paper", assets_root=tmp_path / "assets", students={}, ship=False)
     assert not (tmp_path / "R").exists()
+
+
+README_WITH_BLOCK = ("# x\n\n## Results\n\nProse the block leaves alone.\n\n<!-- results:begin -->\n(run the command "
+                     "above)\n<!-- results:end -->\n\n## Limitations\n")
+
+
+@pytest.fixture(scope="module")
+def tiny_assets_with_student(tiny_shipped, tmp_path_factory):
+    """The tiny assets (prior, bowl teacher) with a bowl student distilled from that teacher and shipped too."""
+    import shutil
+
+    from dsr.assets import ship_checkpoints
+    from dsr.student.distill import distill_student
+
+    root = tmp_path_factory.mktemp("assets_student")
+    shutil.copytree(tiny_shipped / "assets", root / "assets")
+    ck = distill_student(tiny_shipped / "runs" / "rl" / "bowl", profile="tiny", out=root / "student", iterations=1,
+                         num_envs=2, progress=False, log=lambda *_: None)
+    ship_checkpoints([{"kind": "student", "source": str(ck), "task": "bowl", "method": "task_residual",
+                       "profile": "tiny"}], root / "assets", log=lambda *_: None)
+    return root / "assets"
+
+
+def test_reproduce_assets_evaluates_the_shipped_checkpoints_on_fresh_references(tiny_assets_with_student, tmp_path,
+                                                                                monkeypatch):
+    import yaml
+
+    from dsr.evaluation import harness
+    from dsr.paths import config_dir
+    from dsr.reproduce import read_readme_block, readme_block
+
+    calls = []
+    real = harness.evaluate
+
+    def spy(*args, **kwargs):
+        calls.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(harness, "evaluate", spy)
+    out, work, readme = tmp_path / "docs" / "results.md", tmp_path / "work", tmp_path / "README.md"
+    readme.write_text(README_WITH_BLOCK)
+    argv = ["reproduce", "--assets", str(tiny_assets_with_student), "--profile", "tiny", "--tasks", "bowl", "hammer",
+            "--runs", str(work), "--out", str(out), "--readme", str(readme), "--no-progress"]
+    assert main(argv) == 0
+    md, res = out.read_text(), json.loads(out.with_suffix(".json").read_text())
+    assert res["meta"]["mode"] == "assets" and res["meta"]["command"].startswith("dsr reproduce")
+    assert "--assets " + str(tiny_assets_with_student) in res["meta"]["command"]
+    # a fresh bank per task from the shipped prior: seed --seed + 1, one reference per episode, under --runs
+    a = res["meta"]["assets"]
+    assert a["bank_seed"] == 1 and a["bank_size"] == 2 and a["shipped"] == {"bowl": {"teacher": "teacher_bowl.pt",
+                                                                                     "student": "student_bowl.pt"},
+                                                                            "hammer": {}}
+    banks = {t: Path(b) for t, b in a["banks"].items()}
+    assert all(b.is_file() and b.parent == work / "reproduce" / "banks" for b in banks.values())
+    with np.load(banks["bowl"]) as z:
+        assert int(z["seed"]) == 1 and z["o0"].shape == (2, 9)
+    # kinematic retargeting, the shipped teacher and the shipped student on the same references, randomization off
+    bowl = [c for c in calls if c["references"]["bank"] == str(banks["bowl"])]
+    assert len(bowl) == 3 and all(c["sim"]["randomization"]["enabled"] is False for c in calls)
+    assert sorted(Path(c["checkpoint"]).name for c in bowl if c.get("checkpoint")) == ["student_bowl.pt",
+                                                                                       "teacher_bowl.pt"]
+    s = res["summary"]["tasks"]
+    assert res["summary"]["source"] == "assets"
+    assert s["hammer"]["teacher"] is None and s["hammer"]["student"] is None and s["hammer"]["kinematic_retargeting"]
+    for kind in ("kinematic_retargeting", "teacher", "student"):
+        assert s["bowl"][kind]["episodes"] == 2
+    row = _md_row(md, "Summary", "bowl")
+    assert row[1:4] == [f"{100 * s['bowl'][k]['sr']:.1f}" for k in ("kinematic_retargeting", "teacher", "student")]
+    assert row[4:] == ["94.8", "2.2", "2"]  # the paper's task-space residual and kinematic retargeting SR
+    assert _md_row(md, "Summary", "hammer")[2:4] == ["-", "-"] and _md_row(md, "Summary", "book")[1] == "-"
+    assert any("no shipped teacher for hammer" in n for n in res["notes"]) and "no shipped teacher for hammer" in md
+    # the other tables keep their layouts: the shipped teacher in Table 2 and Table 3, the student in Table 3
+    assert {(r["task"], r["method"]) for r in res["table2"]} == {("bowl", "kinematic_retargeting"),
+                                                                 ("bowl", "task_residual"),
+                                                                 ("hammer", "kinematic_retargeting")}
+    assert set(res["table3"]["student"]["full"]) == {"bowl"} and set(res["table1_left"]) == {"mmfp"}
+    assert _md_row(md, "Table 2", "Joint-space absolute")[1] == "- / 89.0"
+    assert any(p.endswith("time_to_success_bowl.png") for p in res["plots"])  # the teacher's run folder is here
+    # the README block: the summary table from the json, the text around it untouched
+    paper = yaml.safe_load(config_dir("paper", "results.yaml").read_text())
+    text = readme.read_text()
+    assert read_readme_block(readme) == readme_block(res, paper).strip("\n")
+    assert text.startswith("# x\n\n## Results\n\nProse the block leaves alone.\n\n<!-- results:begin -->\n")
+    assert text.endswith("<!-- results:end -->\n\n## Limitations\n") and "(run the command above)" not in text
+    assert res["meta"]["command"] in text and "| bowl | " in text
+    # a second run takes the cached references
+    mtime = banks["bowl"].stat().st_mtime_ns
+    assert main(argv) == 0 and banks["bowl"].stat().st_mtime_ns == mtime
+
+
+def test_reproduce_assets_refuses_run_folders_and_a_readme_without_markers(tiny_assets_with_student, tmp_path):
+    out = tmp_path / "results.md"
+    base = ["reproduce", "--assets", str(tiny_assets_with_student), "--profile", "tiny", "--out", str(out),
+            "--no-progress"]
+    with pytest.raises(ValueError, match="--assets evaluates the shipped checkpoints; --train, --rl-runs name run"):
+        main(base + ["--train", "--rl-runs", str(tmp_path)])
+    readme = tmp_path / "README.md"
+    readme.write_text("# x\n\n## Results\n\nno block here\n")
+    with pytest.raises(ValueError, match=r"README\.md: no results block: expected the marker lines "
+                                         r"<!-- results:begin --> and <!-- results:end -->"):
+        main(base + ["--readme", str(readme)])
+    assert not out.exists() and not out.with_suffix(".json").exists()  # refused before any evaluation
+    with pytest.raises(FileNotFoundError, match="manifest.json does not exist"):
+        main(["reproduce", "--assets", str(tmp_path / "none"), "--profile", "tiny", "--out", str(out)])
+    # `dsr prior eval` of one checkpoint file (what --assets runs for Table 1): its own method, an --out given
+    from dsr.prior.report import run_evaluation
+
+    prior = tiny_assets_with_student / "prior_mmfp.pt"
+    with pytest.raises(ValueError, match="out: give the output folder"):
+        run_evaluation(prior)
+    with pytest.raises(ValueError, match="a mmfp checkpoint, not one of the methods"):
+        run_evaluation(prior, tmp_path / "ev", methods=["tcvae"])

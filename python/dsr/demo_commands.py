@@ -42,7 +42,8 @@ def _reproduce(args) -> int:
                           prior_runs=args.prior_runs or "", rl_runs=list(args.rl_runs or []),
                           student_runs=list(args.student_runs or []), tasks=tuple(args.tasks or ()),
                           train=args.train, seed=args.seed, images=args.images or "",
-                          progress=not args.no_progress)
+                          progress=not args.no_progress, assets=args.assets is not None,
+                          assets_dir=args.assets or "", readme=args.readme or "")
     reproduce(cfg)
     return 0
 
@@ -76,18 +77,28 @@ def register(sub) -> None:
                         "(default off)")
     d.set_defaults(func=_demo)
 
-    r = sub.add_parser("reproduce", help="regenerate the paper's simulation tables (1-3, jerk) into docs/results.md")
+    r = sub.add_parser("reproduce", help="regenerate the paper's simulation tables (1-3, jerk) and a per-task "
+                                         "summary into docs/results.md, from run folders or the shipped checkpoints")
     r.add_argument("--profile", choices=PIPELINE_PROFILES, default="cpu",
                    help="pipeline profile: the profile of that name of every stage that --train runs (data, prior, "
                         "teacher), and of the kinematic-retargeting baseline's evaluation; tiny also shrinks the "
                         "budget to 2 environments and 8-step episodes (tests). Existing runs are evaluated with "
                         "their own configs. paper's teachers need a CUDA device (default cpu)")
-    r.add_argument("--budget", choices=("small", "full"), default="small",
-                   help="evaluation budget: small (16 envs x 1 trial x 2 seeds, coarse prior sweep) or full (the "
-                        "paper's 100 x 10 x 10, 1 cm / 5 deg sweep)")
+    r.add_argument("--budget", choices=("small", "readme", "full"), default="small",
+                   help="evaluation budget: small (16 envs x 1 trial x 2 seeds, coarse prior sweep), readme (100 x "
+                        "2 x 1: 200 episodes per cell, the project's held-out evaluations, and the paper's 1 cm / 5 "
+                        "deg sweep) or full (the paper's 100 x 10 x 10, 1 cm / 5 deg sweep)")
     r.add_argument("--out", default="docs/results.md")
     r.add_argument("--runs", default="runs", help="runs root: <runs>/prior/<method>/, <runs>/banks/, <runs>/rl/*/, "
-                                                 "<runs>/student/*/ (default runs)")
+                                                 "<runs>/student/*/; with --assets the work folder, whose "
+                                                 "reproduce/banks/ caches the fresh references (default runs)")
+    r.add_argument("--assets", nargs="?", const="", default=None, metavar="DIR",
+                   help="evaluate the shipped checkpoints instead of run folders: the prior, teachers and students "
+                        "of DIR (default: the package's dsr/assets or $DSR_ASSETS_DIR), each task on a fresh bank "
+                        "of held-out references from the shipped prior (seed --seed + 1), randomization off")
+    r.add_argument("--readme", default=None, metavar="PATH",
+                   help="also write the summary table between the lines <!-- results:begin --> and "
+                        "<!-- results:end --> of PATH (e.g. README.md)")
     r.add_argument("--prior-runs", default=None, help="folder of `dsr prior train` (default <runs>/prior)")
     r.add_argument("--rl-runs", nargs="*", default=None, help="teacher run folders (default <runs>/rl/*)")
     r.add_argument("--student-runs", nargs="*", default=None, help="student run folders (default <runs>/student/*)")

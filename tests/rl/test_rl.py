@@ -309,6 +309,42 @@ def test_cli_train_eval_plot(tmp_path, capsys):
         main(["rl", "plot", str(run), str(run), "--labels", "a", "--diagnostics", "--out", str(tmp_path / "e.png")])
 
 
+def test_plot_takes_an_x_axis_and_progress_csv_files(tmp_path, monkeypatch):
+    """`dsr rl plot --x wall_s`: training success against wall-clock minutes (the time-to-success figure), from a
+    run folder or a progress.csv file itself."""
+    import matplotlib.pyplot as plt
+
+    from dsr.cli import main
+    from dsr.rl.plots import plot_training_curves, plot_training_diagnostics
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "progress.csv").write_text("iteration,env_steps,wall_s,success_rate,reward_per_step\n"
+                                      "0,100,60,0.0,1.0\n1,200,120,0.5,2.0\n2,300,240,1.0,3.0\n")
+    csv = tmp_path / "hammer_teacher.csv"
+    csv.write_text((run / "progress.csv").read_text())
+    figures = []
+    close = plt.close
+    monkeypatch.setattr(plt, "close", lambda fig=None: (figures.append(fig), close(fig)))
+    for x, xs, label in (("env_steps", [100, 200, 300], "env steps"), ("iteration", [0, 1, 2], "iteration"),
+                         ("wall_s", [1, 2, 4], "wall-clock time [min]")):
+        plot_training_curves([run, csv], tmp_path / f"{x}.png", x=x, smooth=1)
+        success = figures.pop().axes[1]
+        assert success.get_xlabel() == label
+        assert [ln.get_label() for ln in success.lines] == ["run", "hammer_teacher"]
+        for ln in success.lines:
+            assert list(ln.get_xdata()) == xs and list(ln.get_ydata()) == [0.0, 0.5, 1.0]
+    plot_training_diagnostics([run / "progress.csv"], tmp_path / "d.png", x="wall_s")
+    assert figures.pop().axes[0].get_xlabel() == "wall-clock time [min]"
+    with pytest.raises(ValueError, match="x: expected one of"):
+        plot_training_curves([run], tmp_path / "bad.png", x="epoch")
+    assert main(["rl", "plot", str(run), str(csv), "--x", "wall_s", "--out", str(tmp_path / "cli.png")]) == 0
+    assert figures.pop().axes[1].get_xlabel() == "wall-clock time [min]"
+    assert (tmp_path / "cli.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit):
+        main(["rl", "plot", str(run), "--x", "epoch", "--out", str(tmp_path / "e.png")])
+
+
 def test_bad_anchor_flag_names_the_key():
     with pytest.raises(RlConfigError, match=r"references\.anchor"):
         load_rl_config("tiny", references={"anchor": "yes"})

@@ -153,7 +153,8 @@ def register(subparsers):
     e = sub.add_parser("eval", help="Table 1 (left), jerk, Fig. 3/8-style plots for trained runs",
                        description="Table 1 (left), jerk, Fig. 3/8-style plots for trained runs. No --profile: each "
                                    "method runs with its checkpoint's config.")
-    e.add_argument("runs", help="run folder of `dsr prior train` (holds <method>/checkpoint.pt)")
+    e.add_argument("runs", help="run folder of `dsr prior train` (holds <method>/checkpoint.pt), or one prior "
+                                "checkpoint file (its own method; needs --out)")
     e.add_argument("--out", default=None, help="folder for the markdown/json results (default: <runs>/eval)")
     e.add_argument("--methods", type=_methods, default=list(METHODS))
     e.add_argument("--xy-step-cm", type=float, default=1.0, help="x, y sweep step [cm] over +/-20 cm")

@@ -169,13 +169,21 @@ def run_evaluation(runs, out=None, methods=METHODS, xy_step_cm=1.0, yaw_step_deg
     from dsr.prior.api import Prior
 
     runs = Path(runs)
+    paths = {m: runs / m / "checkpoint.pt" for m in methods}
+    if runs.is_file():  # one checkpoint (e.g. the shipped prior): its own method, whatever its folder
+        if out is None:
+            raise ValueError(f"out: give the output folder when evaluating the checkpoint file {runs}")
+        method = Prior.load(runs, device=device).method
+        if method not in methods:
+            raise ValueError(f"{runs}: a {method} checkpoint, not one of the methods {list(methods)}")
+        paths = {method: runs}
     out = Path(out) if out else runs / "eval"
     images = Path(images) if images else out
     out.mkdir(parents=True, exist_ok=True)
     images.mkdir(parents=True, exist_ok=True)
     results, timing = {}, {}
-    for m in methods:
-        prior = Prior.load(runs / m / "checkpoint.pt", device=device)
+    for m, path in paths.items():
+        prior = Prior.load(path, device=device)
         tasks = sorted(prior.task_names.items(), key=lambda kv: kv[1])
         t0 = time.perf_counter()
         results[m] = evaluate_prior(prior, tasks, xy_step_cm, yaw_step_deg, grid, seed, keep_latent=True)

@@ -22,7 +22,7 @@ def _plot(args) -> int:
     from dsr.rl.plots import plot_training_curves, plot_training_diagnostics
 
     plot = plot_training_diagnostics if args.diagnostics else plot_training_curves
-    print(plot(args.runs, args.out, labels=args.labels))
+    print(plot(args.runs, args.out, labels=args.labels, **({"x": args.x} if args.x else {})))
     return 0
 
 
@@ -72,12 +72,15 @@ def register(sub):
     t.set_defaults(func=_train)
 
     pl = rs.add_parser("plot", help="reward and success curves of training runs (Figure 4 style)")
-    pl.add_argument("runs", nargs="+")
+    pl.add_argument("runs", nargs="+", help="run folders (holding progress.csv) or progress.csv files")
     pl.add_argument("--out", required=True, help="PNG path")
     pl.add_argument("--labels", nargs="*", default=None)
     pl.add_argument("--diagnostics", action="store_true",
                     help="PPO's state instead: return, success, value and surrogate losses, learning rate, action "
                          "std, entropy and the tracking terms against iterations")
+    pl.add_argument("--x", choices=("env_steps", "iteration", "wall_s"), default=None,
+                    help="x axis: env steps (default of the curves), iterations (default of --diagnostics) or "
+                         "wall-clock time in minutes (wall_s: the time-to-success figure)")
     pl.set_defaults(func=_plot)
 
     b = rs.add_parser("bank", help="prior references for initial poses drawn from the task's initial region",

@@ -1,18 +1,48 @@
-"""Training curves of teacher runs (Figure 4 style): reward per step and success rate against env steps."""
+"""Training curves of teacher runs (Figure 4 style): reward per step and success rate against env steps,
+iterations or wall-clock time (the paper's time-to-success figure: ``x="wall_s"``, in minutes). A run is a run
+folder holding ``progress.csv`` or the path of a ``progress.csv`` file itself."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["read_progress", "plot_training_curves", "plot_training_diagnostics", "DIAGNOSTIC_PANELS"]
+__all__ = ["read_progress", "progress_path", "plot_training_curves", "plot_training_diagnostics",
+           "DIAGNOSTIC_PANELS", "X_AXES"]
+
+#: the x axes of the training plots: progress.csv column -> (axis label, scale applied to the column)
+X_AXES = {"env_steps": ("env steps", 1.0), "iteration": ("iteration", 1.0),
+          "wall_s": ("wall-clock time [min]", 1.0 / 60.0)}
+
+
+def progress_path(run) -> Path:
+    """The progress.csv of a run: ``run`` itself when it is a file, else ``<run>/progress.csv``."""
+    run = Path(run)
+    return run if run.is_file() else run / "progress.csv"
+
+
+def _run_label(run) -> str:
+    """A run's default label: its folder's name (a ``progress.csv`` file: its folder's; another csv: its stem)."""
+    run = Path(run)
+    if run.is_file():
+        return run.parent.name if run.name == "progress.csv" else run.stem
+    return run.name
+
+
+def _x(p: dict, x: str, run) -> tuple[np.ndarray, str]:
+    if x not in X_AXES:
+        raise ValueError(f"x: expected one of {list(X_AXES)}, got {x!r}")
+    if x not in p:
+        raise ValueError(f"{progress_path(run)}: no {x!r} column to plot against (columns: {list(p)})")
+    label, scale = X_AXES[x]
+    return p[x] * scale, label
 
 
 def read_progress(run_dir) -> dict[str, np.ndarray]:
-    """A run's progress.csv as column name -> (iterations,) array."""
-    path = Path(run_dir) / "progress.csv"
+    """A run's progress.csv (a run folder's, or the csv file itself) as column name -> (iterations,) array."""
+    path = progress_path(run_dir)
     if not path.is_file():
-        raise FileNotFoundError(f"{run_dir}: no progress.csv (not a dsr rl run folder?)")
+        raise FileNotFoundError(f"{run_dir}: no progress.csv (not a dsr rl run folder or a progress.csv file?)")
     lines = path.read_text().strip().splitlines()
     cols = lines[0].split(",")
     data = np.array([[float(v) for v in line.split(",")] for line in lines[1:]]).reshape(-1, len(cols))
@@ -29,8 +59,9 @@ def _smooth(y: np.ndarray, k: int = 10) -> np.ndarray:
     return out
 
 
-def plot_training_curves(runs, out, labels=None, smooth: int = 10) -> Path:
-    """One PNG: reward per step (left) and success rate of the episodes ended (right) against env steps."""
+def plot_training_curves(runs, out, labels=None, smooth: int = 10, x: str = "env_steps", title: str = "") -> Path:
+    """One PNG: reward per step (left) and success rate of the episodes ended (right) against ``x``, a key of
+    :data:`X_AXES` (env steps, iterations, or wall-clock minutes: the time-to-success figure)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -38,16 +69,20 @@ def plot_training_curves(runs, out, labels=None, smooth: int = 10) -> Path:
 
     from dsr.io_utils import atomic_write_bytes
 
-    labels = labels or [Path(r).name for r in runs]
+    labels = labels or [_run_label(r) for r in runs]
     if len(labels) != len(runs):
         raise ValueError(f"labels: expected {len(runs)}, got {len(labels)}")
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    xlabel = X_AXES.get(x, (x,))[0]
     for run, label in zip(runs, labels):
         p = read_progress(run)
-        axes[0].plot(p["env_steps"], _smooth(p["reward_per_step"], smooth), label=label)
-        axes[1].plot(p["env_steps"], _smooth(p["success_rate"], smooth), label=label)
-    axes[0].set(xlabel="env steps", ylabel="reward per step", title="teacher reward")
-    axes[1].set(xlabel="env steps", ylabel="success rate (episodes ended)", title="training success", ylim=(0, 1))
+        xs, xlabel = _x(p, x, run)
+        axes[0].plot(xs, _smooth(p["reward_per_step"], smooth), label=label)
+        axes[1].plot(xs, _smooth(p["success_rate"], smooth), label=label)
+    axes[0].set(xlabel=xlabel, ylabel="reward per step", title="teacher reward")
+    axes[1].set(xlabel=xlabel, ylabel="success rate (episodes ended)", title="training success", ylim=(0, 1))
+    if title:
+        fig.suptitle(title)
     for a in axes:
         a.grid(alpha=0.3)
     axes[1].legend(fontsize=8)
@@ -75,9 +110,9 @@ DIAGNOSTIC_PANELS = (
 )
 
 
-def plot_training_diagnostics(runs, out, labels=None, smooth: int = 5) -> Path:
-    """One PNG of :data:`DIAGNOSTIC_PANELS` (3 x 3) against iterations, one line per run (a column a run's
-    progress.csv lacks is skipped for that run)."""
+def plot_training_diagnostics(runs, out, labels=None, smooth: int = 5, x: str = "iteration") -> Path:
+    """One PNG of :data:`DIAGNOSTIC_PANELS` (3 x 3) against ``x`` (a key of :data:`X_AXES`; default iterations),
+    one line per run (a column a run's progress.csv lacks is skipped for that run)."""
     import io
 
     import matplotlib
@@ -87,19 +122,20 @@ def plot_training_diagnostics(runs, out, labels=None, smooth: int = 5) -> Path:
 
     from dsr.io_utils import atomic_write_bytes
 
-    labels = labels or [Path(r).name for r in runs]
+    labels = labels or [_run_label(r) for r in runs]
     if len(labels) != len(runs):
         raise ValueError(f"labels: expected {len(runs)}, got {len(labels)}")
     fig, axes = plt.subplots(3, 3, figsize=(16, 11))
     styles = ("-", "--", ":")
     for k, (run, label) in enumerate(zip(runs, labels)):
         p = read_progress(run)
+        xs, xlabel = _x(p, x, run)
         color = f"C{k}"
         for ax, (cols, title, log) in zip(axes.flat, DIAGNOSTIC_PANELS):
             for j, c in enumerate(col for col in cols if col in p):
-                ax.plot(p["iteration"], _smooth(p[c], smooth), color=color, ls=styles[j % 3],
+                ax.plot(xs, _smooth(p[c], smooth), color=color, ls=styles[j % 3],
                         label=label if len(cols) == 1 else f"{label}: {c}")
-            ax.set(title=title, xlabel="iteration", yscale="log" if log else "linear")
+            ax.set(title=title, xlabel=xlabel, yscale="log" if log else "linear")
     for ax in axes.flat:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
