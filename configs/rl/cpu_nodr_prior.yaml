@@ -3,9 +3,11 @@
 # moves with the fall"). The plain value loss and no bootstrap at the reference's end keep PPO from losing what it
 # learned (docs/rl.md, "The falling return").
 #   dsr rl bank --prior PRIOR --task hammer --num 1024 --seed 0 --out BANK
-#   dsr rl train --task hammer --profile cpu_nodr_prior --bank BANK --iterations 200 --threads 1
+#   dsr rl train --task hammer --profile cpu_nodr_prior --bank BANK --threads 1
+# 200 iterations (614,400 env steps); the bowl goes on learning to 600 (--iterations 600).
 base: cpu_nodr_zero_warm
 profile: cpu_nodr_prior
+iterations: 200
 references: {source: bank, anchor: true}
 bootstrap_time_outs: false
 ppo: {entropy_coef: 0.0, use_clipped_value_loss: false}

@@ -13,7 +13,7 @@ paper's sizes, whose teacher needs a CUDA device), a seed and a run folder ``R``
     <the student command of the manifest>                                                        (per task, if any)
 
 P is the profile's name in configs/data/ and configs/prior/, P' its teacher profile (``PROFILES``: cpu ->
-cpu_nodr).
+cpu_nodr_prior).
 
 The student's distillation is not part of this code base's fixed pipeline; its command string is taken from the
 existing manifest's student entries, with ``{teacher}`` (the new teacher run folder), ``{bank}``, ``{task}``,
@@ -36,9 +36,10 @@ __all__ = ["RetrainStep", "retrain_steps", "retrain", "PROFILES", "demos_step", 
            "bank_step", "teacher_step", "check_teacher_device"]
 
 #: per profile: the data profile (configs/data/), the prior profile, the bank size and the teacher's RL profile
-#: (cpu: ``cpu_nodr``, randomization off, as the shipped teachers: from scratch with Table 9 randomization on, the
-#: cpu budget does not learn the bowl; docs/experiments.md, "Randomization and sensitivity (Table 9)")
-PROFILES = {"cpu": {"data": "cpu", "prior": "cpu", "bank": 1024, "teacher": "cpu_nodr"},
+#: (cpu: ``cpu_nodr_prior``, the shipped teachers' recipe, randomization off: from scratch with Table 9
+#: randomization on, the cpu budget does not learn the bowl; docs/experiments.md, "Randomization and sensitivity
+#: (Table 9)")
+PROFILES = {"cpu": {"data": "cpu", "prior": "cpu", "bank": 1024, "teacher": "cpu_nodr_prior"},
             "paper": {"data": "paper", "prior": "paper", "bank": 1024, "teacher": "paper"},
             "tiny": {"data": "tiny", "prior": "tiny", "bank": 16, "teacher": "tiny"}}
 
