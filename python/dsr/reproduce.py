@@ -274,6 +274,9 @@ def reproduce(cfg: ReproduceConfig | None = None, log=print, **overrides) -> dic
     images = Path(cfg.images) if cfg.images else out_md.parent / "images" / "results"
     images.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
+    from dsr.assets import git_commit
+
+    commit = git_commit()  # of the code that runs: before this run rewrites its own outputs in the tree
 
     tables = (_from_assets if cfg.assets else _from_runs)(cfg, tasks, budget, images, out_json, log)
     extra_meta = tables.pop("meta", {})
@@ -282,11 +285,9 @@ def reproduce(cfg: ReproduceConfig | None = None, log=print, **overrides) -> dic
         tables["notes"].append(f"Summary: {', '.join(left_out)} not evaluated in this run (--tasks).")
 
     paper = yaml.safe_load(config_dir("paper", "results.yaml").read_text())
-    from dsr.assets import git_commit
-
     res = {"meta": {"command": cfg.command(), "mode": "assets" if cfg.assets else "runs", "profile": cfg.profile,
                     "budget": cfg.budget, "budget_values": budget, "runs": str(cfg.runs), "out": str(cfg.out),
-                    "readme": str(cfg.readme), "git_commit": git_commit(),
+                    "readme": str(cfg.readme), "git_commit": commit,
                     "date": time.strftime("%Y-%m-%d %H:%M:%S"), "wall_s": None, "tasks": tasks, **extra_meta},
            **tables}
     res["meta"]["wall_s"] = time.perf_counter() - t_all
