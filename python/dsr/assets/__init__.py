@@ -169,11 +169,11 @@ def git_commit(repo=None) -> str:
     """The commit of the checkout (with ``-dirty`` when it has changes), or '' outside a git checkout."""
     repo = Path(repo) if repo else _PACKAGE_DIR
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, timeout=10)
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, timeout=60)
         if sha.returncode != 0:
             return ""
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo,
-                               capture_output=True, text=True, timeout=10)
+                               capture_output=True, text=True, timeout=60)
         return sha.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         return ""
