@@ -158,7 +158,7 @@ def reference_playback_frames(env, ref: dict, frames_t, width: int, height: int)
     import mujoco
 
     T = ref["wrist_pos"].shape[0]
-    q = np.array(env.q_home, dtype=np.float64)
+    q = np.array(env.q_start, dtype=np.float64)  # the environment's start IK warm start
     arm_q = np.empty((T, 7))
     for t in range(T):  # warm-started frame to frame: the IK follows the continuous branch
         res = env.arm.ik(np.ascontiguousarray(ref["wrist_pos"][t:t + 1]), np.ascontiguousarray(ref["wrist_quat"][t:t + 1]),

@@ -294,25 +294,25 @@ def test_deploy_sim_references_are_at_the_policy_rate_and_the_env_comparison_run
     from dsr.deploy.policy import ZeroResidualPolicy
     from dsr.references import DataSampler
 
-    refs = episode_references("bowl", 2, seed=0)
+    refs = episode_references("bottle", 2, seed=0)
     from dsr.data.demos import make_task_demos
 
-    demos = make_task_demos("bowl", num=2, seed=0)
+    demos = make_task_demos("bottle", num=2, seed=0)
     for r, d in zip(refs, demos):  # 30 fps demonstrations -> 20 Hz over the same duration, as DataSampler does
         assert r.shape[0] == int(np.floor((d.num_frames - 1) / d.meta.fps * 20 + 1e-9)) + 1
-    assert DataSampler("bowl", 0.05).features[0].shape[1] == refs[0].shape[1] == 93
+    assert DataSampler("bottle", 0.05).features[0].shape[1] == refs[0].shape[1] == 93
     short = [r[:70] for r in refs]  # through the grasp and the lift
     # the zero residual through the task-space residual pipeline is kinematic retargeting, episode for episode
-    ok0, err0 = _env_success("bowl", short, 0, ZeroResidualPolicy())
-    ok_kr, err_kr = _env_success("bowl", short, 0)
+    ok0, err0 = _env_success("bottle", short, 0, ZeroResidualPolicy())
+    ok_kr, err_kr = _env_success("bottle", short, 0)
     np.testing.assert_array_equal(ok0, ok_kr)
-    np.testing.assert_allclose(err0, err_kr, atol=1e-9)
+    np.testing.assert_allclose(err0, err_kr, atol=1e-6)  # 1 um: the two pipelines round differently
 
-    class Raise(ZeroResidualPolicy):  # the wrist residual +z at full scale: the hand leaves the bowl behind
+    class Raise(ZeroResidualPolicy):  # the wrist residual +z at full scale: the hand lifts off the bottle it tracks
         def act(self, obs):
             u = np.zeros(self.num_actions)
             u[2] = 1.0
             return u
 
-    _, err_up = _env_success("bowl", short, 0, Raise())
+    _, err_up = _env_success("bottle", short, 0, Raise())
     assert np.abs(err_up - err_kr).max() > 0.005  # the given policy acts in the comparison

@@ -27,6 +27,7 @@ from dsr.sim.config import ActionConfig
 from dsr.kernels.batched_kinematics import BatchedKinematics
 from dsr.sim.observations import proprioception_blocks
 from dsr.sim.reference import ReferenceBank
+from dsr.sim.start import start_configuration, start_ik
 
 __all__ = ["ReferenceProvider", "FixedReference", "PriorReference", "SamplerReference", "PolicyRuntime",
            "TASK_SPACE_REPRESENTATIONS", "pose_to_matrix", "output_problem"]
@@ -158,6 +159,7 @@ class PolicyRuntime:
         self.hand = hand or HandKinematics.from_description(desc)
         self.kin = BatchedKinematics(self.arm, self.hand, num_threads=1)  # the environment's fused kinematics
         self.q_home = np.asarray(desc.arm.q_home, dtype=np.float64)
+        self.q_start = start_configuration(self.arm, self.q_home)  # the environment's start IK warm start
         self.action_cfg = action or ActionConfig()
         if self.action_cfg.representation not in TASK_SPACE_REPRESENTATIONS:
             raise ValueError(f"action.representation: {self.action_cfg.representation!r} is not streamed in task "
@@ -190,8 +192,9 @@ class PolicyRuntime:
     def start(self, object_pose) -> dict:
         """Queries the reference for the object pose (7,) [position, quat wxyz] and starts the episode.
 
-        Returns the start: ``q`` (23,) the IK of frame 0 (arm from q_home, hand from the fingertips) and frame 0's
-        ``wrist_pos`` (3,), ``wrist_quat`` (4,), ``tips_wrist`` (12,) -- where move-to-start must bring the robot.
+        Returns the start: ``q`` (23,) the IK of frame 0 (the arm from q_start as in the environment,
+        dsr.sim.start; the hand from the fingertips) and frame 0's ``wrist_pos`` (3,), ``wrist_quat`` (4,),
+        ``tips_wrist`` (12,) -- where move-to-start must bring the robot.
         """
         self.refs.assign([0], [self.provider.reference(pose_to_matrix(object_pose))])
         self._rest_from = 0
@@ -202,7 +205,7 @@ class PolicyRuntime:
         self._filled = False
         self.policy.reset()
         fr = self.refs.frame(np.zeros(1, np.int64))
-        arm_q = self.arm.ik(fr["wrist_pos"], fr["wrist_quat"], self.q_home[None]).q
+        arm_q = start_ik(self.arm, self.q_start, self.q_home, fr["wrist_pos"], fr["wrist_quat"])
         hand_q, _ = self.hand.ik(fr["tips_wrist"].reshape(1, 4, 3))
         self.action.reset([0], ReferenceFrame(fr["wrist_pos"], fr["wrist_quat"], fr["tips_wrist"], arm_q, hand_q),
                           arm_q, hand_q)

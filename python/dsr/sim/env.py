@@ -45,6 +45,7 @@ from dsr.sim.kernel_set import EpisodeStart, HostKernels
 from dsr.sim.layout import SceneLayout
 from dsr.sim.observations import OBS_DIMS, observation_blocks
 from dsr.sim.randomization import DomainRandomizer
+from dsr.sim.start import start_configuration, start_ik
 from dsr.sim.reference import ReferenceBank
 
 __all__ = ["DexEnv", "OBS_DIMS", "reward_inputs", "terminations", "step_info"]
@@ -110,8 +111,8 @@ class DexEnv:
             dsr.sim.device_env.TorchKernels).
 
     The host side (NumPy, public): ``model`` (a copy with the physics timestep), ``index``, ``layout``,
-    ``backend``, ``description``, ``arm`` / ``hand`` (the C++ kinematics; start poses), ``q_home``, ``refs``
-    (ReferenceBank), ``randomizer``, ``rng``, ``reference_sampler``, ``success_fn``, ``task_config``,
+    ``backend``, ``description``, ``arm`` / ``hand`` (the C++ kinematics; start poses), ``q_home``, ``q_start``
+    (the start IK's warm start, dsr.sim.start), ``refs`` (ReferenceBank), ``randomizer``, ``rng``, ``reference_sampler``, ``success_fn``, ``task_config``,
     ``success_tracker``. The step state, in the kernel set's namespace (``ops``; ``device``, ``dtype``): ``t`` (N,)
     int64, ``latch`` (N,) uint8, ``episode_return`` (N,), ``joint_target`` (N, 23), ``arm_warm`` (N, 7), ``ctrl``
     (N, S, nu), ``obs`` (the blocks), ``num_diverged_total``. ``phys`` is the backend as the kernel set sees it.
@@ -140,6 +141,7 @@ class DexEnv:
         self.arm = ArmKinematics.wrist(desc, (lay.base_pos, lay.base_quat))
         self.hand = HandKinematics.from_description(desc)
         self.q_home = np.asarray(desc.arm.q_home, dtype=np.float64)
+        self.q_start = start_configuration(self.arm, self.q_home)
         self.randomizer = DomainRandomizer(cfg.randomization, self.model, lay, n)
         self.rng = np.random.default_rng(cfg.seed)
         self.refs = ReferenceBank(n, keep_features=cfg.requery.enabled)
@@ -287,8 +289,8 @@ class DexEnv:
     # -- episodes (host) ---------------------------------------------------------------------------------------
     def _start(self, ids: np.ndarray, sample_reference: bool = True) -> None:
         """Starts the episodes of ids (M,) int64: references (sampled when ``sample_reference`` and a sampler is
-        set), randomization, the start pose (the IK of the reference's frame 0, the object at its reference pose,
-        at rest) on the host and in the backend, then the step state of those rows."""
+        set), randomization, the start pose (the IK of the reference's frame 0 from ``q_start``, the object at its
+        reference pose, at rest) on the host and in the backend, then the step state of those rows."""
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         if ids.size == 0:
             return
@@ -302,7 +304,7 @@ class DexEnv:
         m, refs, lay = ids.size, self.refs, self.layout
         wrist_pos, wrist_quat = refs.wrist_pos[ids, 0], refs.wrist_quat[ids, 0]
         tips = refs.tips_wrist[ids, 0]
-        arm_q = self.arm.ik(_rows(wrist_pos), _rows(wrist_quat), np.repeat(self.q_home[None], m, axis=0)).q
+        arm_q = start_ik(self.arm, self.q_start, self.q_home, _rows(wrist_pos), _rows(wrist_quat))
         hand_q, _ = self.hand.ik(_rows(tips.reshape(m, 4, 3)))
         qpos = np.repeat(self.qpos0[None], m, axis=0)
         qpos[:, lay.arm_qpos_adr] = arm_q

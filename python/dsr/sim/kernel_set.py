@@ -261,10 +261,12 @@ class HostKernels:
             T = refs.max_len
             self.ref_joints = (np.zeros((self.num_envs, T, 7)), np.zeros((self.num_envs, T, 16)))
         T, m = refs.max_len, ids.size
-        pos = refs.wrist_pos[ids].reshape(-1, 3)
-        quat = refs.wrist_quat[ids].reshape(-1, 4)
-        res = env.arm.ik(pos, quat, np.repeat(env.q_home[None], m * T, axis=0))
-        self.ref_joints[0][ids] = res.q.reshape(m, T, 7)
+        # frame by frame, each solve warm-started from the previous frame's: the IK follows one continuous branch
+        q = np.repeat(env.q_start[None], m, axis=0)
+        for t in range(T):
+            q = env.arm.ik(np.ascontiguousarray(refs.wrist_pos[ids, t]), np.ascontiguousarray(refs.wrist_quat[ids, t]),
+                           q).q
+            self.ref_joints[0][ids, t] = q
         q_hand, _ = env.hand.ik(refs.tips_wrist[ids].reshape(-1, 4, 3))
         self.ref_joints[1][ids] = q_hand.reshape(m, T, 16)
 
