@@ -30,7 +30,8 @@ def main(argv=None) -> None:
     q_start = start_configuration(arm, q_home)
     print(f"q_start {np.round(q_start, 3).tolist()} ({np.abs(q_start - q_home).max():.2f} rad from q_home)")
     for task, bank in args.task:
-        cfg = load_rl_config("cpu", task=task, action="kinematic_retargeting", references={"source": "bank", "bank": bank})
+        cfg = load_rl_config("cpu", task=task, action="kinematic_retargeting",
+                             references={"source": "bank", "bank": bank})
         x = make_reference_sampler(cfg, None, make_sim_config(cfg).physics.policy_dt).features[:, 0]  # (M, 93)
         quat = kernels.matrix_to_quat(np.ascontiguousarray(kernels.rot6d_to_matrix(np.ascontiguousarray(x[:, 3:9]))))
         q_from_home = arm.ik(np.ascontiguousarray(x[:, 0:3]), quat, np.repeat(q_home[None], len(x), axis=0)).q

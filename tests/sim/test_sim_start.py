@@ -54,8 +54,8 @@ def test_starts_near_the_canonical_pose_stay_on_its_branch(arm):
 
 
 def test_a_solve_from_q_home_does_not_keep_the_branch(arm):
-    """Why the start IK warm-starts near starts at the start configuration: solved from q_home (2.9 rad away), some of the
-    same nearby starts end on other branches. If this ever stops holding, the start configuration is still
+    """Why near starts are warm-started at the start configuration: solved from q_home (2.9 rad away), some of
+    the same nearby starts end on other branches. If this ever stops holding, the start configuration is still
     correct, but this test documents the failure it prevents."""
     desc = load_description()
     q_start = start_configuration(arm, desc.arm.q_home)
@@ -113,7 +113,7 @@ def test_a_start_far_from_the_canonical_pose_is_solved_from_q_home(arm):
     np.testing.assert_array_equal(q_far, arm.ik(pos[:1], quat[None], desc.arm.q_home[None]).q)
     q_near = start_ik(arm, q_start, desc.arm.q_home, pos[1:], quat[None])
     np.testing.assert_array_equal(q_near, arm.ik(pos[1:], quat[None], q_start[None]).q)
-    turned = kernels.matrix_to_quat(np.ascontiguousarray(
-        kernels.axis_angle_to_matrix(np.array([[0.0, 0.0, np.deg2rad(NEAR_START_DEG + 5)]])) @ canonical_start_pose()[1]))
+    R_turn = kernels.axis_angle_to_matrix(np.array([[0.0, 0.0, np.deg2rad(NEAR_START_DEG + 5)]]))
+    turned = kernels.matrix_to_quat(np.ascontiguousarray(R_turn @ canonical_start_pose()[1]))
     np.testing.assert_array_equal(start_ik(arm, q_start, desc.arm.q_home, pos[1:], turned),
                                   arm.ik(pos[1:], turned, desc.arm.q_home[None]).q)
