@@ -112,7 +112,8 @@ class DexEnv:
 
     The host side (NumPy, public): ``model`` (a copy with the physics timestep), ``index``, ``layout``,
     ``backend``, ``description``, ``arm`` / ``hand`` (the C++ kinematics; start poses), ``q_home``, ``q_start``
-    (the start IK's warm start, dsr.sim.start), ``refs`` (ReferenceBank), ``randomizer``, ``rng``, ``reference_sampler``, ``success_fn``, ``task_config``,
+    (the start IK's warm start, dsr.sim.start), ``refs`` (ReferenceBank), ``randomizer``, ``rng``,
+    ``reference_sampler``, ``success_fn``, ``task_config``,
     ``success_tracker``. The step state, in the kernel set's namespace (``ops``; ``device``, ``dtype``): ``t`` (N,)
     int64, ``latch`` (N,) uint8, ``episode_return`` (N,), ``joint_target`` (N, 23), ``arm_warm`` (N, 7), ``ctrl``
     (N, S, nu), ``obs`` (the blocks), ``num_diverged_total``. ``phys`` is the backend as the kernel set sees it.

@@ -52,9 +52,8 @@ def start_ik(arm, q_start: np.ndarray, q_home: np.ndarray, wrist_pos: np.ndarray
     wrist_pos = np.ascontiguousarray(wrist_pos, dtype=np.float64).reshape(-1, 3)
     wrist_quat = np.ascontiguousarray(wrist_quat, dtype=np.float64).reshape(-1, 4)
     p, R = canonical_start_pose()
-    quat_c = kernels.matrix_to_quat(np.ascontiguousarray(R[None]))[0]
-    cos_half = np.abs(wrist_quat @ quat_c) / np.linalg.norm(wrist_quat, axis=1)
-    angle_deg = np.degrees(2.0 * np.arccos(np.clip(cos_half, 0.0, 1.0)))
+    R_wrist = kernels.quat_to_matrix(wrist_quat)
+    angle_deg = np.degrees(kernels.geodesic_angle(np.broadcast_to(R, R_wrist.shape), R_wrist))
     near = (np.linalg.norm(wrist_pos - p, axis=1) <= NEAR_START_M) & (angle_deg <= NEAR_START_DEG)
     q0 = np.where(near[:, None], np.asarray(q_start, dtype=np.float64).reshape(1, 7),
                   np.asarray(q_home, dtype=np.float64).reshape(1, 7))
