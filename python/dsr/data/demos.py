@@ -121,6 +121,58 @@ BOOK_GRASP = dict(pitch_deg=25.0, heading_deg=-40.0, axis_x=0.07, axis_z=0.135, 
                   thumb_deg=155.0, thumb_y=0.04, finger_spread=0.045)
 
 
+#: The bowl's grasp from above, a span pinch across it as the book's: the hand pitched down by ``pitch_deg``, the
+#: fingers heading ``heading_deg`` (about world z in the script's frame), index, middle and ring on the outer
+#: wall's far side and the thumb on its near side, ``thumb_y`` to the thumb side. ``pinch_z``: the pinch line's
+#: height in the object frame (the rim's top is at +0.03); ``axis_x``, ``axis_z``: the bowl's axis at that height
+#: in the wrist frame. The fingers sit on the wall's circle ``finger_spread`` apart. Chosen by kinematic
+#: retargeting on augmented demonstrations (docs/tasks.md): a pinch 0.6 cm below the rim lifts the bowl where
+#: one 1.8 cm below it tips it, and the arm keeps the pitched hand at headings about -60 deg, not at the book's -40.
+BOWL_GRASP = dict(pitch_deg=25.0, heading_deg=-60.0, pinch_z=0.024, axis_x=0.07, axis_z=0.126, thumb_y=0.04,
+                  finger_spread=0.04)
+
+#: The share of its grasp closure by which a finger's tip reaches the pre-shape, per script (default 0.5: when the
+#: wrist arrives at the grasp pose). The bowl's and the watering can's fingers come down beside a rim or a handle,
+#: so they take the pre-shape by the pre-grasp (0.15, the closure there): half-way between the open hand and the
+#: pre-shape they land on it.
+PRESHAPE_AT = {"bowl": 0.15, "watering_can": 0.15}
+
+
+def _bowl_wall(z: float) -> tuple[float, float]:
+    """The bowl's outer wall at object height ``z`` [m]: its radius [m] and its lean out from vertical [rad]
+    (the geometry of dsr.tasks.objects' bowl at scale 1)."""
+    r0, r1, z0, z1, wall = 0.045, 0.08, -0.03, 0.03, 0.003
+    zw = z0 + 2.5 * wall
+    r0w = r0 + (r1 - r0) * (zw - z0) / (z1 - z0)
+    tilt = np.arctan2(r1 - r0w, z1 - zw)
+    return r0w + (r1 - r0w) * (z - zw) / (z1 - zw) + wall / np.cos(tilt), float(tilt)
+
+
+def _bowl_tips(o_p: np.ndarray, w: tuple, grasp: dict) -> np.ndarray:
+    """(2, 4, 3) the bowl grasp's pre-shape and contacts in the wrist frame (thumb, index, middle, ring), for the
+    bowl at rest at ``o_p`` (upright) and the wrist pose ``w`` (p, R)."""
+    h = np.deg2rad(grasp["heading_deg"])
+    radius, tilt = _bowl_wall(grasp["pinch_z"])
+    centre = o_p + np.array([0.0, 0.0, grasp["pinch_z"]])
+    u = np.array([np.cos(h), np.sin(h), 0.0])  # the fingers' heading, the pinch line
+    v = w[1][:, 1] - np.dot(w[1][:, 1], u) * u  # the wrist's thumb side, horizontal
+    v /= np.linalg.norm(v)
+    s, ty = grasp["finger_spread"], grasp["thumb_y"]
+    # on the wall's circle: the thumb on the near side, the fingers on the far side (lateral offset, along u)
+    sites = [(ty, -1.0), (s, 1.0), (0.0, 1.0), (-s, 1.0)]
+    pre, contact = [], []
+    for lateral, side in sites:
+        radial = side * np.sqrt(radius**2 - lateral**2) * u + lateral * v
+        n = np.cos(tilt) * radial / radius - np.sin(tilt) * np.array([0.0, 0.0, 1.0])  # outward and down
+        # the tips close horizontally, not along the normal: a squeeze along it pushes the bowl up out of the
+        # pinch, and a closing with an upward part drags the wall up and tips the bowl; the horizontal one stays
+        # 30 deg off the normal, inside the fingertips' friction cone (45 deg)
+        touch = centre + radial + TIP_RADIUS * n
+        pre.append(touch + GRASP_CLEARANCE * radial / radius)
+        contact.append(touch - GRASP_SQUEEZE * radial / radius)
+    return np.stack([(np.asarray(tips) - w[0]) @ w[1] for tips in (pre, contact)])  # world -> wrist: R^T (p - w)
+
+
 def _planned_tips(grasp: dict) -> np.ndarray:
     """(2, 4, 3) the pre-shape (GRASP_CLEARANCE off the surface) and the contacts of a pinch grasp dict (the
     ``cylinder_pinch_tips`` keys; others are ignored)."""
@@ -255,7 +307,8 @@ def _script(task, rng: np.random.Generator):
         # palm down on the top handle, fingers forward over its far side and under it, the thumb on the near side
         R_w = _frame([1, 0, 0], [0, 0, -1])
         w = (o[0] + handle - R_w @ np.array([g["axis_x"], 0.0, g["axis_z"]]), R_w)
-        return o, w, closure, keys, np.array([0, 0, 0.10]), _planned_tips(g)
+        # the pre-grasp 4 cm beyond the handle: from straight above, the arm's lag puts the fingers on its top
+        return o, w, closure, keys, np.array([0.04, 0.0, 0.10]), _planned_tips(g)
     if task == "book":
         g = BOOK_GRASP
         h, a = np.deg2rad(g["heading_deg"]), np.deg2rad(g["pitch_deg"])
@@ -275,13 +328,19 @@ def _script(task, rng: np.random.Generator):
         approach = rot_z(h)[0] @ np.array([-0.03, 0.0, 0.10])
         return o, w, closure, keys, approach, _planned_tips(g)
     if task == "bowl":
+        g = BOWL_GRASP
+        h, a = np.deg2rad(g["heading_deg"]), np.deg2rad(g["pitch_deg"])
         o = (np.array([x0, y0, 0.03]), I)
-        # fingertips hooked just inside the rim (r 8 cm, top z 6 cm), the thumb against the outer wall
-        w = (np.array([x0 - 0.185, y0 + 0.0, 0.065]), _frame([1, 0, -0.8], [0.55, 0, -1]))
-        closure = np.array([0.62, 0.55, 0.57, 0.6, 0.62])
+        # the palm over the rim's near side, the fingers along the heading and pitched down across the bowl
+        R_w = _frame([np.cos(h) * np.cos(a), np.sin(h) * np.cos(a), -np.sin(a)],
+                     [-np.cos(h) * np.sin(a), -np.sin(h) * np.sin(a), -np.cos(a)])
+        w = (o[0] + [0.0, 0.0, g["pinch_z"]] - R_w @ np.array([g["axis_x"], 0.0, g["axis_z"]]), R_w)
+        closure = np.array([0.75, 0.45, 0.45, 0.47, 0.5])
+        lift = o[0] + [-0.03 + j(0.01), 0.04 + j(0.01), 0.14 + j(0.01)]
         place = o[0] + [-0.04 + j(0.01), 0.25 + j(0.01), 0]
-        keys = [(0.9, o[0] + [-0.03, 0.04, 0.14 + j(0.01)], I), (1.1, place + [0, 0, 0.06], I), (0.6, place, I)]
-        return o, w, closure, keys, np.array([-0.04, 0, 0.10]), None
+        keys = [(0.9, lift, I), (1.1, place + [0, 0, 0.06], I), (0.6, place, I)]
+        approach = rot_z(h)[0] @ np.array([-0.03, 0.0, 0.10])
+        return o, w, closure, keys, approach, _bowl_tips(o[0], w, g)
     raise ValueError(f"{cfg.path or cfg.name}: demo.script: expected one of the scripts, got {task!r}")
 
 
@@ -360,7 +419,8 @@ def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float
         # onto its contact, so that no finger comes down on the object on the way in
         fingers = np.array([0, 1, 2, 3])  # thumb, index, middle, ring: the closure columns of the four tips
         frac = np.clip(clo[:, fingers] / closure[fingers], 0.0, 1.0)[..., None]
-        to_pre, to_contact = np.clip(2.0 * frac, 0.0, 1.0), np.clip(2.0 * frac - 1.0, 0.0, 1.0)
+        at = PRESHAPE_AT.get(spec.demo.script, 0.5)
+        to_pre, to_contact = np.clip(frac / at, 0.0, 1.0), np.clip(2.0 * frac - 1.0, 0.0, 1.0)
         pre, contact = grasp_tips
         tips = (1.0 - to_pre) * kp[:, FINGERTIP_KEYPOINTS] + to_pre * pre
         kp[:, FINGERTIP_KEYPOINTS] = (1.0 - to_contact) * tips + to_contact * contact
