@@ -1,5 +1,5 @@
-"""The demonstrator's planned pinch grasps (bottle, hammer, watering can, book): geometry, reachability, and that the
-robot lifts the objects with them."""
+"""The demonstrator's planned pinch grasps (bottle, hammer, watering can, book, bowl): geometry, reachability, and
+that the robot lifts the objects with them."""
 import numpy as np
 import pytest
 import torch
@@ -48,14 +48,77 @@ def test_planned_grasp_is_opposed(task):
                                atol=1e-12)
 
 
-@pytest.mark.parametrize("task", ["bottle", "watering_can"])
+def _bowl_plan_in_world():
+    """The bowl grasp's pre-shape and contacts (2, 4, 3) in the script's frame, and the bowl's rest position."""
+    (op, _), (wp, wR), *_, tips = demos._script("bowl", np.random.default_rng(0))
+    return tips @ wR.T + wp, op
+
+
+def test_bowl_grasp_closes_horizontally_onto_the_outer_wall():
+    """Each tip closes horizontally toward the bowl's axis (a squeeze along the leaning wall's normal would push
+    the bowl up), by GRASP_CLEARANCE + GRASP_SQUEEZE, and ends GRASP_SQUEEZE inside the point where the tip sphere
+    touches the outer wall; the thumb stands on the far side of the axis from the fingers."""
+    (pre, contact), op = _bowl_plan_in_world()
+    step = pre - contact
+    np.testing.assert_allclose(step[:, 2], 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(step, axis=1), demos.GRASP_CLEARANCE + demos.GRASP_SQUEEZE,
+                               atol=1e-12)
+    g = demos.BOWL_GRASP
+    radial = contact[:, :2] - op[:2]
+    assert np.all(np.einsum("ij,ij->i", step[:, :2], radial) > 0)  # outward from the axis
+    radius, tilt = demos._bowl_wall(g["pinch_z"])
+    touch = contact + demos.GRASP_SQUEEZE * np.c_[radial / np.linalg.norm(radial, axis=1, keepdims=True),
+                                                  np.zeros(4)]
+    # the touching tip's centre stands TIP_RADIUS off the wall along its normal (outward, leaning down by tilt)
+    height = touch[:, 2] - op[2] + demos.TIP_RADIUS * np.sin(tilt)
+    np.testing.assert_allclose(height, g["pinch_z"], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(touch[:, :2] - op[:2], axis=1),
+                               radius + demos.TIP_RADIUS * np.cos(tilt), atol=1e-12)
+    assert np.all(radial[1:] @ radial[0] < 0)
+
+
+def _boxes(shape):
+    """The (half sizes, pos, R) of an ObjectShape's box geoms, from their MJCF attributes."""
+    import re
+
+    out = []
+    for g in shape.geoms:
+        if 'type="box"' in g:
+            attr = {k: np.array(v.split(), float) for k, v in re.findall(r'(\w+)="([^"]*)"', g) if k != "type"}
+            out.append((attr["size"], attr["pos"], kernels.quat_to_matrix(attr["quat"])))
+    return out
+
+
+@pytest.mark.parametrize("z", [0.0, 0.02, 0.027])
+def test_bowl_wall_matches_the_object(z):
+    """_bowl_wall's outer surface is the bowl's (dsr.tasks.objects): at a wall box's middle, a point 0.5 mm
+    outside it is in no box and one 0.5 mm inside it is in a box."""
+    from dsr.tasks.objects import object_shape
+
+    radius, tilt = demos._bowl_wall(z)
+    assert np.isclose(np.degrees(tilt), 30.3, atol=0.1)
+    boxes = _boxes(object_shape("bowl"))
+    assert len(boxes) == 16
+
+    def in_a_box(p):
+        return any(np.all(np.abs(R.T @ (p - pos)) <= half) for half, pos, R in boxes)
+
+    a = 2 * np.pi * 3 / 16  # a box's middle (boxes overlap at their edges)
+    d = np.array([np.cos(a), np.sin(a), 0.0])
+    centre = np.array([0.0, 0.0, z])
+    assert not in_a_box(centre + (radius + 5e-4) * d)
+    assert in_a_box(centre + (radius - 5e-4) * d)
+
+
+@pytest.mark.parametrize("task", ["bottle", "watering_can", "bowl"])
 def test_contacts_are_reachable_by_the_hand(task):
     """The planned contacts are within 3 mm of the hand IK's reach, and the object's surface there within 5 mm."""
     hand = kernels.HandKinematics.compiled_default()
     _, reach_error = hand.ik(demos._script(task, np.random.default_rng(0))[-1][1])
     assert reach_error.max() < 3e-3
-    _, reach_error = hand.ik(demos.cylinder_pinch_tips(**GRASPS[task], squeeze=0.0))
-    assert reach_error.max() < 5e-3
+    if task in GRASPS:
+        _, reach_error = hand.ik(demos.cylinder_pinch_tips(**GRASPS[task], squeeze=0.0))
+        assert reach_error.max() < 5e-3
 
 
 @pytest.mark.parametrize("task", list(GRASPS))
@@ -107,6 +170,12 @@ def test_kinematic_retargeting_lifts_the_hammer():
 def test_kinematic_retargeting_lifts_and_places_the_book():
     lift, success = _kinematic_lift("book")
     assert np.median(lift) > 0.10  # the reference lifts it 15 cm
+    assert success.mean() > 0.5
+
+
+def test_kinematic_retargeting_lifts_and_places_the_bowl():
+    lift, success = _kinematic_lift("bowl")
+    assert np.median(lift) > 0.08  # the reference lifts it 14 cm
     assert success.mean() > 0.5
 
 
