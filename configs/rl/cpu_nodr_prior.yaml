@@ -4,7 +4,7 @@
 # learned (docs/rl.md, "The falling return").
 #   dsr rl bank --prior PRIOR --task hammer --num 1024 --seed 0 --out BANK
 #   dsr rl train --task hammer --profile cpu_nodr_prior --bank BANK --threads 1
-# 200 iterations (614,400 env steps); the bowl goes on learning to 600 (--iterations 600).
+# 200 iterations (614,400 env steps), every task.
 base: cpu_nodr_zero_warm
 profile: cpu_nodr_prior
 iterations: 200
