@@ -168,6 +168,13 @@ def _stream(rt, pose_at, steps):
     return np.array(wrist), safety, chk
 
 
+def _rest_end(cfg, ref) -> int:
+    """The last frame at which the reference's object rests (dsr.sim.requery), at the runtime's frame rate."""
+    rt = PolicyRuntime(ZeroResidualPolicy(), PoseProvider(ref), requery=cfg)
+    rt.start(_object_pose(ref))
+    return rt.rest_end
+
+
 def test_requery_on_drift_is_continuous_and_the_stream_stays_safe():
     """The object moves 5 cm at step 10 before the grasp: one re-query for the moved pose, spliced in at the
     current frame (the training environment's rule and splice); the wrist targets step no farther than without
@@ -189,7 +196,7 @@ def test_requery_on_drift_is_continuous_and_the_stream_stays_safe():
     base, _, _ = _stream(PolicyRuntime(ZeroResidualPolicy(), PoseProvider(ref), safety=SafetyLayer()), moved, 30)
     np.testing.assert_array_equal(wrist[:10], base[:10])  # the same until the move
     step, step_base = (np.linalg.norm(np.diff(w, axis=0), axis=1) for w in (wrist, base))
-    arrive = 68  # the bowl demonstration's object rests until frame 68
+    arrive = _rest_end(cfg, ref)  # the frame the bowl demonstration's object rests until
     assert step.max() <= step_base.max() + 1.875 * np.linalg.norm(PUSH[:3]) / (arrive - 10) + 1e-9
     assert np.abs(wrist[-1] - base[-1]).max() > 1e-3  # the targets did change
 
@@ -199,13 +206,15 @@ def test_requery_is_off_by_default_and_never_after_the_grasp():
 
     ref = demo_ref(100)
     pose0 = _object_pose(ref)
-    for requery, move_at in ((None, 10), (RequeryConfig(enabled=True, lead_steps=10), 59)):
+    cfg = RequeryConfig(enabled=True, lead_steps=10)
+    after_grasp = _rest_end(cfg, ref) - cfg.lead_steps + 1  # from this step on, t + lead > the rest end
+    assert 10 < after_grasp < 90
+    for requery, move_at in ((None, 10), (cfg, after_grasp)):
         prov = PoseProvider(ref)
         rt = PolicyRuntime(ZeroResidualPolicy(), prov, requery=requery)
         q = rt.start(pose0)["q"]
-        for k in range(70):
+        for k in range(after_grasp + 11):
             rt.step(q[:7], q[7:], q, pose0 + (PUSH if k >= move_at else 0.0))
-        # from step 59 on, t + lead > 68 = the reference's rest end: after the grasp
         assert rt.requeries == 0 and len(prov.calls) == 1
 
 

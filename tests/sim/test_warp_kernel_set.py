@@ -8,11 +8,14 @@ Tolerances:
 - float64 kernels: those of the torch kernel set (1e-9 on every observation block, reward, term, history and
   return): the same operations in the same order as dsr.torch_kernels (measured ~1e-13).
 - float32 kernels against float64 DexEnv: the arm IK stops anywhere inside its convergence ball (|e_pos| <
-  1e-5 m, |e_rot| < 1e-4 rad), so float32 and float64 joint targets differ by up to ~|J^+| x tol ~ 5e-5 rad
-  (measured 3.3e-5): ``ctrl`` and the joint blocks within 2e-4 rad; the float64 physics turns such a target
-  difference into joint velocity differences of up to ~ dq / dt_physics (8.3 ms): ``priv`` (it holds the joint
-  velocities) within 2e-3 (measured 2e-4); the penalty term's contact forces within 2e-2 N (measured 1.9e-3);
-  the reward within 1e-4 relative (measured 5e-6); contact bits, dones and successes equal.
+  1e-5 m, |e_rot| < 1e-4 rad), and the 7-joint arm is redundant: warm-started from their own previous
+  solutions, the two precisions settle at points of the solution set that drift apart along its null space
+  (measured 1.3e-3 rad on the bowl's references, with the arm targets' wrist positions within 1e-7 m). So the
+  arm targets' wrist pose (FK) is held to the IK's tolerance, and ``ctrl`` and the joint blocks to 2e-3 rad; the
+  float64 physics turns such a target difference into joint velocity differences of up to ~ dq / dt_physics
+  (8.3 ms): ``priv`` (it holds the joint velocities) within 2e-2 (measured 8.6e-3); the contact blocks within
+  1e-3; the penalty term's contact forces within 2e-2 N and the other terms within 5e-3 (measured 2.5e-3); the
+  reward within 5e-3 relative (measured 2.3e-3); contact bits, dones and successes equal.
 
 Compile time: the first run compiles the kernels (the controls kernel ~16 s per precision with Warp's bundled
 clang on 2 shared cores; 85 s for both Warp test files); later runs load them from the kernel cache
@@ -33,8 +36,9 @@ from dsr.sim.scene import build_scene, contact_settings_from_dict  # noqa: E402
 from tests.sim.test_device_env import (EPISODE, N, PARITY_STEPS, TOL, HostReadGuard,  # noqa: E402
                                        guard_backend_boundary, make_pair, max_diff, run_parity)
 
-F32 = {"ctrl": 2e-4, "p_arm": 2e-4, "p_hand": 2e-4, "tau_hat": 2e-4, "f": 1e-4, "priv": 2e-3, "e": 1e-6,
-       "history": 2e-4, "object_pos_err": 1e-4, "object_rot_err": 1e-4, "latch": 0.0, "b": 0.0}
+F32 = {"ctrl": 2e-3, "p_arm": 2e-3, "p_hand": 1e-3, "tau_hat": 2e-3, "f": 1e-3, "priv": 2e-2, "e": 1e-6,
+       "history": 2e-3, "object_pos_err": 1e-4, "object_rot_err": 1e-4, "latch": 0.0, "b": 0.0,
+       "arm_target_wrist_pos": 2e-5, "arm_target_wrist_rot": 2e-4}
 
 
 @pytest.fixture(scope="module", params=["bowl", "hammer"])
@@ -76,14 +80,20 @@ def test_float32_matches_dexenv(task_setup):
             worst[k] = max(worst.get(k, 0.0), v)
         reward_rel = max(reward_rel, max_diff(ra, rb) / max(1.0, float(np.abs(ra).max())))
         terms = np.maximum(terms, np.abs(ia["reward_terms"] - ib["reward_terms"].double().numpy()).max(0))
+        # the arm targets' wrist poses agree to the IK's tolerance wherever their joints drift in the null space
+        p_a, q_a = a.arm.fk(np.asarray(a.ctrl)[:, -1, a.kernels.act_arm])
+        p_b, q_b = a.arm.fk(b.ctrl.double().numpy()[:, -1, b.kernels.act_arm])
+        worst["arm_target_wrist_pos"] = max(worst.get("arm_target_wrist_pos", 0.0), float(np.abs(p_a - p_b).max()))
+        worst["arm_target_wrist_rot"] = max(worst.get("arm_target_wrist_rot", 0.0),
+                                            float(np.max(2.0 * np.arccos(np.clip(np.abs((q_a * q_b).sum(-1)), 0, 1)))))
         np.testing.assert_array_equal(da, db.numpy(), err_msg=f"done at step {s}")
         for k in ("time_outs", "terminated", "success"):
             np.testing.assert_array_equal(ia[k], ib[k].numpy(), err_msg=f"{k} at step {s}")
     print(task_setup[0].task, {k: f"{v:.1e}" for k, v in worst.items()}, f"reward {reward_rel:.1e}", terms)
     bad = {k: v for k, v in worst.items() if not v <= F32[k]}
     assert not bad, bad
-    assert reward_rel <= 1e-4
-    assert terms[4] <= 2e-2 and np.delete(terms, 4).max() <= 1e-4  # p_col [N]; the others
+    assert reward_rel <= 5e-3
+    assert terms[4] <= 2e-2 and np.delete(terms, 4).max() <= 5e-3  # p_col [N]; the others
 
 
 def test_matches_the_torch_kernel_set(task_setup):
