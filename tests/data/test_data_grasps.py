@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from dsr import kernels
 from dsr.data import demos
 from dsr.data.hand import FINGERTIP_KEYPOINTS, hand_keypoints
+from dsr.tasks.objects import bowl_outer_wall
 
 
 def _direction(deg: float) -> np.ndarray:
@@ -66,7 +67,7 @@ def test_bowl_grasp_closes_horizontally_onto_the_outer_wall():
     g = demos.BOWL_GRASP
     radial = contact[:, :2] - op[:2]
     assert np.all(np.einsum("ij,ij->i", step[:, :2], radial) > 0)  # outward from the axis
-    radius, tilt = demos._bowl_wall(g["pinch_z"])
+    radius, tilt = bowl_outer_wall(g["pinch_z"])
     touch = contact + demos.GRASP_SQUEEZE * np.c_[radial / np.linalg.norm(radial, axis=1, keepdims=True),
                                                   np.zeros(4)]
     # the touching tip's centre stands TIP_RADIUS off the wall along its normal (outward, leaning down by tilt)
@@ -91,11 +92,11 @@ def _boxes(shape):
 
 @pytest.mark.parametrize("z", [0.0, 0.02, 0.027])
 def test_bowl_wall_matches_the_object(z):
-    """_bowl_wall's outer surface is the bowl's (dsr.tasks.objects): at a wall box's middle, a point 0.5 mm
+    """bowl_outer_wall is the bowl's outer surface (its wall boxes): at a wall box's middle, a point 0.5 mm
     outside it is in no box and one 0.5 mm inside it is in a box."""
     from dsr.tasks.objects import object_shape
 
-    radius, tilt = demos._bowl_wall(z)
+    radius, tilt = bowl_outer_wall(z)
     assert np.isclose(np.degrees(tilt), 30.3, atol=0.1)
     boxes = _boxes(object_shape("bowl"))
     assert len(boxes) == 16

@@ -29,6 +29,7 @@ import torch
 
 pytest.importorskip("warp", reason="warp-lang is not installed (pip install '.[warp]')")
 
+from dsr import kernels  # noqa: E402
 from dsr.references import DataSampler  # noqa: E402
 from dsr.rl.config import load_rl_config, make_sim_config  # noqa: E402
 from dsr.sim.device_env import OBS_DIMS, DeviceDexEnv  # noqa: E402
@@ -83,9 +84,9 @@ def test_float32_matches_dexenv(task_setup):
         # the arm targets' wrist poses agree to the IK's tolerance wherever their joints drift in the null space
         p_a, q_a = a.arm.fk(np.asarray(a.ctrl)[:, -1, a.kernels.act_arm])
         p_b, q_b = a.arm.fk(b.ctrl.double().numpy()[:, -1, b.kernels.act_arm])
+        rot = kernels.geodesic_angle(kernels.quat_to_matrix(q_a), kernels.quat_to_matrix(q_b))
         worst["arm_target_wrist_pos"] = max(worst.get("arm_target_wrist_pos", 0.0), float(np.abs(p_a - p_b).max()))
-        worst["arm_target_wrist_rot"] = max(worst.get("arm_target_wrist_rot", 0.0),
-                                            float(np.max(2.0 * np.arccos(np.clip(np.abs((q_a * q_b).sum(-1)), 0, 1)))))
+        worst["arm_target_wrist_rot"] = max(worst.get("arm_target_wrist_rot", 0.0), float(np.max(rot)))
         np.testing.assert_array_equal(da, db.numpy(), err_msg=f"done at step {s}")
         for k in ("time_outs", "terminated", "success"):
             np.testing.assert_array_equal(ia[k], ib[k].numpy(), err_msg=f"{k} at step {s}")

@@ -40,6 +40,14 @@ def _frame(fingers, palm_normal) -> np.ndarray:
     return np.stack([x, np.cross(z, x), z], axis=-1)
 
 
+def _pitched_frame(heading: float, pitch: float) -> np.ndarray:
+    """Wrist rotation of a hand over an object: the fingers at ``heading`` [rad] about world z and ``pitch``
+    [rad] below the horizontal, the palm facing down and back toward the wrist (the book's and the bowl's)."""
+    h, a = heading, pitch
+    return _frame([np.cos(h) * np.cos(a), np.sin(h) * np.cos(a), -np.sin(a)],
+                  [-np.cos(h) * np.sin(a), -np.sin(h) * np.sin(a), -np.cos(a)])
+
+
 def _axis_rot(axis, angle) -> np.ndarray:
     from dsr import kernels
 
@@ -138,21 +146,13 @@ BOWL_GRASP = dict(pitch_deg=25.0, heading_deg=-60.0, pinch_z=0.024, axis_x=0.07,
 PRESHAPE_AT = {"bowl": 0.15, "watering_can": 0.15}
 
 
-def _bowl_wall(z: float) -> tuple[float, float]:
-    """The bowl's outer wall at object height ``z`` [m]: its radius [m] and its lean out from vertical [rad]
-    (the geometry of dsr.tasks.objects' bowl at scale 1)."""
-    r0, r1, z0, z1, wall = 0.045, 0.08, -0.03, 0.03, 0.003
-    zw = z0 + 2.5 * wall
-    r0w = r0 + (r1 - r0) * (zw - z0) / (z1 - z0)
-    tilt = np.arctan2(r1 - r0w, z1 - zw)
-    return r0w + (r1 - r0w) * (z - zw) / (z1 - zw) + wall / np.cos(tilt), float(tilt)
-
-
 def _bowl_tips(o_p: np.ndarray, w: tuple, grasp: dict) -> np.ndarray:
     """(2, 4, 3) the bowl grasp's pre-shape and contacts in the wrist frame (thumb, index, middle, ring), for the
     bowl at rest at ``o_p`` (upright) and the wrist pose ``w`` (p, R)."""
+    from dsr.tasks.objects import bowl_outer_wall
+
     h = np.deg2rad(grasp["heading_deg"])
-    radius, tilt = _bowl_wall(grasp["pinch_z"])
+    radius, tilt = bowl_outer_wall(grasp["pinch_z"])
     centre = o_p + np.array([0.0, 0.0, grasp["pinch_z"]])
     u = np.array([np.cos(h), np.sin(h), 0.0])  # the fingers' heading, the pinch line
     v = w[1][:, 1] - np.dot(w[1][:, 1], u) * u  # the wrist's thumb side, horizontal
@@ -316,8 +316,7 @@ def _script(task, rng: np.random.Generator):
         R0 = rot_z(h + np.pi / 2)[0]
         o = (np.array([x0, y0, 0.015]), R0)
         # the palm over the book, the fingers along its short axis and pitched down onto the far side face
-        R_w = _frame([np.cos(h) * np.cos(a), np.sin(h) * np.cos(a), -np.sin(a)],
-                     [-np.cos(h) * np.sin(a), -np.sin(h) * np.sin(a), -np.cos(a)])
+        R_w = _pitched_frame(h, a)
         w = (o[0] - R_w @ np.array([g["axis_x"], 0.0, g["axis_z"]]), R_w)
         closure = np.array([0.75, 0.45, 0.45, 0.47, 0.5])
         lift = o[0] + [-0.03 + j(0.01), 0.05 + j(0.01), 0.15 + j(0.01)]
@@ -332,8 +331,7 @@ def _script(task, rng: np.random.Generator):
         h, a = np.deg2rad(g["heading_deg"]), np.deg2rad(g["pitch_deg"])
         o = (np.array([x0, y0, 0.03]), I)
         # the palm over the rim's near side, the fingers along the heading and pitched down across the bowl
-        R_w = _frame([np.cos(h) * np.cos(a), np.sin(h) * np.cos(a), -np.sin(a)],
-                     [-np.cos(h) * np.sin(a), -np.sin(h) * np.sin(a), -np.cos(a)])
+        R_w = _pitched_frame(h, a)
         w = (o[0] + [0.0, 0.0, g["pinch_z"]] - R_w @ np.array([g["axis_x"], 0.0, g["axis_z"]]), R_w)
         closure = np.array([0.75, 0.45, 0.45, 0.47, 0.5])
         lift = o[0] + [-0.03 + j(0.01), 0.04 + j(0.01), 0.14 + j(0.01)]

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["ObjectShape", "object_shape", "mesh_object", "task_object", "object_bounds", "SHAPES", "MESH_SUFFIXES",
-           "BOWL_WALL_SEGMENTS"]
+           "BOWL_WALL_SEGMENTS", "bowl_outer_wall"]
 
 BOWL_WALL_SEGMENTS = 16
 #: The built-in primitive shapes (``object.shape`` of a task YAML).
@@ -97,14 +97,11 @@ def object_shape(task: str, scale: float = 1.0) -> ObjectShape:
     if task == "book":
         return ObjectShape((_box(np.array([0.12, 0.085, 0.015]) * s),), (1.0,), np.array([0.0, 0.0, 0.015 * s]), I)
     if task == "bowl":
-        r0, r1, z0, z1, wall = 0.045 * s, 0.08 * s, -0.03 * s, 0.03 * s, 0.003 * s
+        r0, z0, wall = _BOWL_FOOT_R * s, _BOWL_FOOT_Z * s, _BOWL_WALL * s
         geoms = [_cyl(r0, wall, (0.0, 0.0, z0 + wall))]
-        zw = z0 + 2.5 * wall  # the walls start just above the foot: only the disc rests on the table
-        r0w = r0 + (r1 - r0) * (zw - z0) / (z1 - z0)
         foot_z = z0
-        r0, z0 = r0w, zw
+        r0, z0, r1, z1, tilt = _bowl_wall_line(s)
         slant = np.hypot(r1 - r0, z1 - z0)
-        tilt = np.arctan2(r1 - r0, z1 - z0)  # the wall leans out by this from vertical
         rm = 0.5 * (r0 + r1)
         half_width = np.pi * rm / BOWL_WALL_SEGMENTS * 1.1  # a little overlap: no gap between the boxes
         for k in range(BOWL_WALL_SEGMENTS):
@@ -117,6 +114,27 @@ def object_shape(task: str, scale: float = 1.0) -> ObjectShape:
         n = len(geoms)
         return ObjectShape(tuple(geoms), (0.2,) + (0.8 / (n - 1),) * (n - 1), np.array([0.0, 0.0, -foot_z]), I)
     raise ValueError(f"object.shape: expected one of {list(SHAPES)}, got {task!r}")
+
+
+#: The bowl (object frame, scale 1): the bottom disc's radius and underside height, the rim's radius and height,
+#: the wall's half thickness [m].
+_BOWL_FOOT_R, _BOWL_FOOT_Z, _BOWL_RIM_R, _BOWL_RIM_Z, _BOWL_WALL = 0.045, -0.03, 0.08, 0.03, 0.003
+
+
+def _bowl_wall_line(s: float = 1.0) -> tuple[float, float, float, float, float]:
+    """The bowl's wall mid-surface at scale ``s``: (r0, z0) at its foot, (r1, z1) at the rim [m] and its lean out
+    from vertical [rad]. The walls start just above the foot, so that only the disc rests on the table."""
+    r0, r1, z0, z1, wall = _BOWL_FOOT_R * s, _BOWL_RIM_R * s, _BOWL_FOOT_Z * s, _BOWL_RIM_Z * s, _BOWL_WALL * s
+    zw = z0 + 2.5 * wall
+    r0w = r0 + (r1 - r0) * (zw - z0) / (z1 - z0)
+    return r0w, zw, r1, z1, float(np.arctan2(r1 - r0w, z1 - zw))
+
+
+def bowl_outer_wall(z: float, scale: float = 1.0) -> tuple[float, float]:
+    """The built-in bowl's outer wall surface at object height ``z`` [m]: its radius [m] and its lean out from
+    vertical [rad]."""
+    r0, z0, r1, z1, tilt = _bowl_wall_line(scale)
+    return r0 + (r1 - r0) * (z - z0) / (z1 - z0) + _BOWL_WALL * scale / np.cos(tilt), tilt
 
 
 def task_object(cfg) -> ObjectShape:
