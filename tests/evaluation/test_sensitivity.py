@@ -80,3 +80,99 @@ def test_term_sensitivity_pins_every_term_outside_its_row_and_can_sample_table9s
         for p in set(PARAM_NAMES) - {"object_mass"}:  # every other term pinned: a zero-width range
             assert rows["object_mass"][p][0] == rows["object_mass"][p][1]
         assert rows["nominal"]["object_mass"][0] == rows["nominal"]["object_mass"][1]
+
+
+def test_sweep_values_spread_a_group_over_its_ranges_at_one_fraction():
+    from dsr.evaluation.sensitivity import sweep_values
+
+    ranges = {"object_static_friction": [0.2, 0.6], "object_dynamic_friction": [0.1, 0.5], "object_mass": [0.1, 1.0]}
+    rows = sweep_values("object_friction", ranges, 3)
+    np.testing.assert_allclose([r["object_static_friction"] for r in rows], [[0.2, 0.2], [0.4, 0.4], [0.6, 0.6]])
+    np.testing.assert_allclose([r["object_dynamic_friction"] for r in rows], [[0.1, 0.1], [0.3, 0.3], [0.5, 0.5]])
+    assert all(set(r) == {"object_static_friction", "object_dynamic_friction"} for r in rows)
+    with pytest.raises(ValueError, match="at least 2 points"):
+        sweep_values("object_mass", ranges, 1)
+    with pytest.raises(ValueError, match="unknown term group 'mass'"):
+        sweep_values("mass", ranges, 3)
+
+
+def test_term_sweep_pins_one_group_at_each_value_and_adds_kinematic_retargeting(tiny_full_teacher, monkeypatch):
+    from dsr.evaluation import harness as ev
+    from dsr.evaluation.harness import EvalResult
+    from dsr.evaluation.sensitivity import nominal_parameters, term_sweep
+    from dsr.sim.config import PARAM_NAMES
+
+    seen = []
+
+    def fake(task, method, checkpoint=None, sim=None, references=None, label="", **k):
+        seen.append((label, method, checkpoint, references, sim["randomization"]))
+        mass = sim["randomization"]["object_mass"][0]
+        return EvalResult(task or "t", method or "task_residual", sr=1.0 - mass, ote_m=0.0, ooe_deg=0.0, episodes=2,
+                          num_envs=2, trials=1, seeds=[0], label=label)
+
+    monkeypatch.setattr(ev, "evaluate", fake)
+    nominal = nominal_parameters(tiny_full_teacher)
+    pts = term_sweep([tiny_full_teacher], groups=["object_mass", "gravity"], points=3, kinematic_retargeting=True,
+                     table9_ranges=True, progress=False)
+    assert len(pts) == 2 * 2 * 3 and len(seen) == len(pts)
+    assert [p.value for p in pts if p.group == "object_mass"][:3] == pytest.approx([0.1, 0.55, 1.0])
+    for (label, method, ck, refs, rnd), p in zip(seen, pts):
+        assert rnd["enabled"] and p.result.sr == pytest.approx(1.0 - rnd["object_mass"][0])
+        for name in PARAM_NAMES:  # a zero-width range everywhere: the swept value or the nominal model's
+            assert rnd[name][0] == rnd[name][1]
+            if name not in ({"object_mass"} if p.group == "object_mass" else {"gravity_z_offset"}):
+                assert rnd[name][0] == pytest.approx(nominal[name])
+        if label == "kinematic_retargeting":  # the reference alone, on the checkpoint's own references
+            assert ck is None and method == "kinematic_retargeting" and refs is not None
+        else:
+            assert ck == tiny_full_teacher and refs is None
+
+
+def test_cli_sensitivity_sweep_writes_a_curve_per_policy(tiny_full_teacher, tmp_path):
+    from dsr.cli import main
+
+    out = tmp_path / "sweep"
+    assert main(["rl", "sensitivity", str(tiny_full_teacher), "--sweep", "2", "--groups", "object_mass",
+                 "--kinematic-retargeting", "--num-envs", "2", "--trials", "1", "--out", str(out),
+                 "--no-progress"]) == 0
+    rows = json.loads(out.with_suffix(".json").read_text())
+    assert [(r["policy"] == "kinematic_retargeting", r["group"]) for r in rows] == \
+        [(False, "object_mass")] * 2 + [(True, "object_mass")] * 2
+    assert out.with_suffix(".csv").read_text().splitlines()[0].startswith("policy,group,param,value,sr")
+    md = out.with_suffix(".md").read_text()
+    assert "| object_mass (object_mass) |" in md and "kinematic_retargeting" in md
+    assert out.with_suffix(".png").stat().st_size > 0
+    with pytest.raises(ValueError, match="--sweep: expected at least 2"):
+        main(["rl", "sensitivity", str(tiny_full_teacher), "--sweep", "1", "--no-progress"])
+    with pytest.raises(ValueError, match="add --sweep"):
+        main(["rl", "sensitivity", str(tiny_full_teacher), "--kinematic-retargeting", "--no-progress"])
+    with pytest.raises(ValueError, match="choose one"):
+        main(["rl", "sensitivity", str(tiny_full_teacher), "--sweep", "2", "--leave-one-out", "--no-progress"])
+
+
+def test_leave_one_out_rows_randomize_every_term_but_one_group(tiny_full_teacher, monkeypatch, tmp_path):
+    from dsr.evaluation import harness as ev
+    from dsr.evaluation.harness import EvalResult
+    from dsr.evaluation.sensitivity import TERM_GROUPS, term_sensitivity, write_sensitivity
+    from dsr.sim.config import PARAM_NAMES
+
+    seen = {}
+
+    def fake(task, method, label="", sim=None, **k):
+        seen[label] = sim["randomization"]
+        pinned = sum(1 for p in PARAM_NAMES if p in sim["randomization"])
+        return EvalResult("bowl", "task_residual", sr=pinned / len(PARAM_NAMES), ote_m=0.0, ooe_deg=0.0, episodes=2,
+                          num_envs=2, trials=1, seeds=[0], label=label)
+
+    monkeypatch.setattr(ev, "evaluate", fake)
+    results = term_sensitivity(tiny_full_teacher, groups=["object_mass", "robot_friction"], progress=False,
+                               leave_one_out=True)
+    assert [r.label for r in results] == ["nominal", "all", "all but object_mass", "all but robot_friction"]
+    assert set(seen["all"]) & set(PARAM_NAMES) == set()  # every range the run's own
+    for g in ("object_mass", "robot_friction"):
+        row = seen[f"all but {g}"]
+        assert {p for p in PARAM_NAMES if p in row} == set(TERM_GROUPS[g])
+        assert all(row[p][0] == row[p][1] for p in TERM_GROUPS[g])
+    md = write_sensitivity(results, tmp_path / "loo")
+    every = results[1].sr
+    assert f"| all but object_mass | {100 * results[2].sr:.1f} | {100 * (results[2].sr - every):+.1f} |" in md

@@ -43,12 +43,15 @@ def nominal_values(task: str) -> dict:
     return {k: float(np.mean(v)) for k, v in nominal.items()}
 
 
-def randomized_instance(task: str, rule: str, term: str, value: float) -> tuple[mujoco.MjModel, SceneLayout]:
+def randomized_instance(task: str, rule: str, term: str, value: float,
+                        extra: dict | None = None) -> tuple[mujoco.MjModel, SceneLayout]:
     """The model of one instance randomized by DomainRandomizer.randomize with ``term`` pinned to ``value`` (all
     three axes for the COM offset) and every other range pinned to its nominal value, under contact rule
-    ``rule``; and the scene's layout. The config goes through load_sim_config's checks, as a YAML profile would."""
+    ``rule`` (``extra``: further randomization keys, e.g. other pinned terms); and the scene's layout. The config
+    goes through load_sim_config's checks, as a YAML profile would."""
     model, index = scene(task)
-    ranges = {**randomize_only((), nominal_values(task)), term: [value, value], "contact_combine": rule}
+    ranges = {**randomize_only((), nominal_values(task)), term: [value, value], "contact_combine": rule,
+              **(extra or {})}
     cfg = load_sim_config(task=task, num_envs=1, randomization=ranges)
     layout = SceneLayout.from_index(model, index)
     backend = RolloutBackend(model, 1, nthread=0)
@@ -235,6 +238,8 @@ ONE_COULOMB = "MuJoCo has one Coulomb coefficient: the dynamic friction is sampl
 MORE_DAMPED = ("MuJoCo gives a contact the elementwise smaller direct solref of its two geoms, the more damped "
                "side: the other side's nominal e = 0 wins")
 ZERO_FRICTIONLOSS = "the robot's nominal dof_frictionloss is 0, and a scale of 0 is 0"
+HAND_DAMPED = ("restitution_contacts: object_desk (the default) keeps the hand's contacts at the nominal damping; "
+               "with 'all' the robot's restitution acts (test_restitution_on_the_object_desk_contacts_only...)")
 
 
 @dataclass(frozen=True)
@@ -255,7 +260,7 @@ TERMS = (
     Term("robot_mass_scale", "book", arm_lag, +1, 0.004),
     Term("robot_static_friction", "bowl", palm_slip, -1, 0.02),
     Term("robot_dynamic_friction", "bowl", palm_slip, -1, 0.02, {r: ONE_COULOMB for r in CONTACT_COMBINE_RULES}),
-    Term("robot_restitution", "bowl", palm_rebound, +1, 0.05, {"mujoco": MORE_DAMPED}),
+    Term("robot_restitution", "bowl", palm_rebound, +1, 0.05, {r: HAND_DAMPED for r in CONTACT_COMBINE_RULES}),
     Term("joint_stiffness_scale", "book", arm_lag, -1, 0.02),
     Term("joint_damping_scale", "book", hand_overshoot, -1, 0.02),
     Term("joint_limit_scale", "book", finger_stop, +1, 0.04),
@@ -318,3 +323,24 @@ def test_the_probes_measure_the_values_the_terms_set(rule):
     for s in (0.95, 1.05):  # the limit is a soft constraint: the joint presses a few mrad into it
         assert finger_stop(*randomized_instance("book", rule, "joint_limit_scale", s)) == \
             pytest.approx(mid + s * half_width, abs=0.01)
+
+
+@pytest.mark.parametrize("rule", CONTACT_COMBINE_RULES)
+def test_restitution_on_the_object_desk_contacts_only_leaves_the_hands_contacts_damped(rule):
+    """restitution_contacts "object_desk": the object rebounds from the desk by the restitution as under "all",
+    and the hand's contacts keep the nominal damping whatever the robot's and the object's restitution (a grasp's
+    contacts stay below PhysX's bounce threshold)."""
+    bouncy = {f"{side}_restitution": [0.4, 0.4] for side in ("robot", "object", "desk")}
+
+    def probe(fn, contacts, ranges):
+        return fn(*randomized_instance("bowl", rule, "object_mass", nominal_values("bowl")["object_mass"],
+                                       {**ranges, "restitution_contacts": contacts}))
+
+    nominal_palm = probe(palm_rebound, "all", {})
+    assert probe(palm_rebound, "all", bouncy) - nominal_palm >= 0.05
+    assert probe(palm_rebound, "object_desk", bouncy) == pytest.approx(nominal_palm, abs=1e-9)
+    drop = {contacts: probe(desk_drop_rebound, contacts, bouncy) for contacts in ("all", "object_desk")}
+    assert drop["object_desk"] - probe(desk_drop_rebound, "object_desk", {}) >= 0.1
+    assert drop["object_desk"] == pytest.approx(drop["all"], abs=1e-9)
+    with pytest.raises(ValueError, match="restitution_contacts.*object_desk"):
+        load_sim_config(task="bowl", num_envs=1, randomization={"restitution_contacts": "hand"})

@@ -149,9 +149,12 @@ def test_dexenv_on_both_backends_gives_the_same_observations_rewards_and_dones(s
         # object_com_offset and object_mass pinned: the backends disagree on them (docs/warp_backend.md, "Known
         # differences"): the CPU backend ignores a changed body_ipos of the object (MuJoCo skips body_ipos for a
         # body compiled with body_sameframe = 1), and a changed object mass settles to different penetrations
+        # restitution on every contact: the robot's sampled solrefs go through the same sync as the default
+        # object_desk's e = 0 ones, and with the hand's contacts at e = 0 the float32 and float64 pushes drift
+        # apart past these tolerances (a finger 0.014 rad at step 21)
         cfg = load_sim_config(task="bottle", num_envs=n, seed=3,
                               randomization={"enabled": True, "object_com_offset": [0.0, 0.0],
-                                             "object_mass": [0.2, 0.2]}, physics={"nthread": 0})
+                                             "object_mass": [0.2, 0.2], "restitution_contacts": "all"}, physics={"nthread": 0})
         be = WarpBackend(model, n, device="cpu") if backend == "warp" else None
         envs.append(DexEnv(cfg, refs, model=model, index=index, backend=be))
     cpu_env, warp_env = envs

@@ -165,12 +165,41 @@ def _sensitivity(args) -> int:
         if unknown:
             raise ValueError(f"--groups: unknown term groups {unknown}; known: {list(TERM_GROUPS)}")
     sim = {"randomization": {"contact_combine": args.contact_combine}} if args.contact_combine else None
+    if args.sweep is not None:
+        if args.leave_one_out:
+            raise ValueError("--leave-one-out gives rows and --sweep curves: choose one")
+        return _sensitivity_sweep(args, ckpt, groups, sim)
+    if args.compare or args.kinematic_retargeting:
+        raise ValueError("--compare and --kinematic-retargeting are curves of a sweep: add --sweep K")
+    title = ("SR with every Table 9 term randomized but one group" if args.leave_one_out
+             else "SR with one group of Table 9 terms randomized")
     results = term_sensitivity(ckpt, references=_reference_overrides(args) or None, groups=groups,
                                num_envs=args.num_envs, trials=args.trials, seeds=range(args.seeds), sim=sim,
-                               progress=not args.no_progress, table9_ranges=args.table9_ranges)
+                               progress=not args.no_progress, table9_ranges=args.table9_ranges,
+                               leave_one_out=args.leave_one_out)
     out = Path(args.out or ckpt.parent / "sensitivity")
     atomic_write_json(out.with_suffix(".json"), [r.to_json() for r in results])
-    print(write_sensitivity(results, out, title=f"{ckpt}: SR with one group of Table 9 terms randomized"))
+    print(write_sensitivity(results, out, title=f"{ckpt.parent.name}/{ckpt.name}: {title}"))
+    print(f"wrote {out.with_suffix('.md')}, .csv, .json and .png")
+    return 0
+
+
+def _sensitivity_sweep(args, ckpt: Path, groups, sim) -> int:
+    from dsr.evaluation.sensitivity import nominal_parameters, term_sweep, write_sweep
+    from dsr.io_utils import atomic_write_json
+
+    if args.sweep < 2:
+        raise ValueError(f"--sweep: expected at least 2 values per term, got {args.sweep}")
+    checkpoints = [ckpt] + [_run_checkpoint(c, "sensitivity --compare") for c in args.compare]
+    points = term_sweep(checkpoints, references=_reference_overrides(args) or None, groups=groups,
+                        points=args.sweep, num_envs=args.num_envs, trials=args.trials, seeds=range(args.seeds),
+                        sim=sim, kinematic_retargeting=args.kinematic_retargeting,
+                        table9_ranges=args.table9_ranges, progress=not args.no_progress)
+    out = Path(args.out or ckpt.parent / "sensitivity_sweep")
+    atomic_write_json(out.with_suffix(".json"), [{"policy": p.policy, "group": p.group, "param": p.param,
+                                                  "value": p.value, **p.result.to_json()} for p in points])
+    print(write_sweep(points, out, nominal=nominal_parameters(ckpt),
+                      title=f"{ckpt.parent.name}/{ckpt.name}: SR against each Table 9 term (the rest nominal)"))
     print(f"wrote {out.with_suffix('.md')}, .csv, .json and .png")
     return 0
 
@@ -304,7 +333,17 @@ def register_rl(rs) -> None:
     sn.add_argument("--bank", default=None)
     sn.add_argument("--data", default=None, metavar="FOLDER", help="evaluate on this folder's demonstrations")
     sn.add_argument("--threads", type=int, default=1)
-    sn.add_argument("--out", default=None, help="writes OUT.md, .csv, .json and .png (default RUN/sensitivity)")
+    sn.add_argument("--leave-one-out", action="store_true",
+                    help="rows of every term randomized but one group (held nominal), against 'all'")
+    sn.add_argument("--sweep", type=int, default=None, metavar="K",
+                    help="curves, not rows: SR with each group pinned at K values over its range (the run's, or "
+                         "with --table9-ranges Table 9's), every other term nominal")
+    sn.add_argument("--compare", nargs="+", default=[], metavar="RUN",
+                    help="with --sweep: further runs or checkpoints of the same task (e.g. the student), a curve each")
+    sn.add_argument("--kinematic-retargeting", action="store_true",
+                    help="with --sweep: add the reference alone (zero residual), on the same references")
+    sn.add_argument("--out", default=None, help="writes OUT.md, .csv, .json and .png (default RUN/sensitivity, "
+                                                "with --sweep RUN/sensitivity_sweep)")
     sn.add_argument("--no-progress", action="store_true")
     sn.set_defaults(func=_sensitivity)
 

@@ -95,6 +95,11 @@ class RandomizationConfig:
     #: the object's friction range [0.2, 0.6] never acts while a robot or desk side is above it; "average" gives
     #: the hand-object and object-desk contacts the mean of their sides, PhysX's default combine rule
     contact_combine: str = "mujoco"
+    #: which contacts the restitution acts on (with restitution_via_damping): "object_desk", only where the
+    #: object meets the desk and partition, the hand's contacts keeping the nominal damping, or "all". PhysX
+    #: applies restitution only to impacts faster than its bounce threshold (0.2 m/s in Isaac Gym), which a
+    #: grasp's contacts do not reach; the damping mapping acts at every speed and softens held grasps
+    restitution_contacts: str = "object_desk"
     robot_mass_scale: tuple = _r(0.5, 1.5)
     robot_static_friction: tuple = _r(0.2, 1.0)
     robot_dynamic_friction: tuple = _r(0.2, 1.0)
@@ -152,6 +157,9 @@ class PushConfig:
 
 #: The sampled Table 9 parameters, in the order of RandomizationConfig (object_com_offset is 3 values).
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(RandomizationConfig) if isinstance(f.default, tuple))
+
+#: RandomizationConfig.restitution_contacts values.
+RESTITUTION_CONTACTS = ("all", "object_desk")
 
 #: RandomizationConfig.contact_combine values.
 CONTACT_COMBINE_RULES = ("mujoco", "average")
@@ -247,6 +255,9 @@ def validate(cfg: SimConfig, where: str = "sim") -> None:
     r, w = cfg.randomization, f"{where}.randomization"
     if r.contact_combine not in CONTACT_COMBINE_RULES:
         _fail(f"{w}.contact_combine", f"expected one of {list(CONTACT_COMBINE_RULES)}, got {r.contact_combine!r}")
+    if r.restitution_contacts not in RESTITUTION_CONTACTS:
+        _fail(f"{w}.restitution_contacts", f"expected one of {list(RESTITUTION_CONTACTS)}, "
+              f"got {r.restitution_contacts!r}")
     for name, (lo_b, hi_b) in _RANGE_BOUNDS.items():
         v = getattr(r, name)
         if len(v) != 2 or not all(math.isfinite(x) for x in v):

@@ -9,6 +9,10 @@ Mapping onto MuJoCo (whose contact model has one Coulomb coefficient and no rest
   linear spring-damper that rebounds with coefficient e, zeta = -ln e / sqrt(pi^2 + ln^2 e) (restitution_solref).
   Lowering MuJoCo's positive dampratio instead also raises the stiffness (k ~ 1 / dampratio^2), which
   destabilized grasps at this time step;
+  ``restitution_contacts: object_desk`` (the default) maps it onto the object's contacts with the desk and
+  partition only, the robot side kept at e = 0 so that the hand's contacts keep the nominal damping (PhysX
+  applies restitution only above a bounce-threshold speed that a grasp's contacts never reach); ``all`` onto
+  every contact;
 - joint stiffness -> the position actuators' kp (``gainprm[0]``, ``biasprm[1]``); damping -> ``dof_damping``;
   joint friction -> ``dof_frictionloss``; armature -> ``dof_armature``; joint limits -> the range's half width
   about its middle;
@@ -181,18 +185,28 @@ class DomainRandomizer:
         sides = ("robot", "object", "desk")
         friction = [p[f"{pre}_static_friction"] for pre in sides]
         solref = [None] * 3
+        restitution = [p[f"{pre}_restitution"] for pre in sides]
+        if self.cfg.restitution_contacts == "object_desk":
+            # the robot side at e = 0, the most damped: both rules then give the hand-object contact the nominal
+            # damping, and the object-desk contact its own restitution
+            restitution[0] = np.zeros_like(np.asarray(restitution[0], dtype=np.float64))
         if self.cfg.contact_combine == "average":
             friction = averaged_friction_sides(*friction)
             tc = nom.geom_solref[self.object_geoms[:1], 0]
-            solref = averaged_solref_sides(*(p[f"{pre}_restitution"] for pre in sides),
-                                           float(tc[0]) if tc.size and tc[0] > 0.0 else NOMINAL_TIMECONST)
-        for geoms, pre, mu, ref in zip((self.robot_geoms, self.object_geoms, self.desk_geoms), sides, friction, solref):
+            timeconst = float(tc[0]) if tc.size and tc[0] > 0.0 else NOMINAL_TIMECONST
+            solref = averaged_solref_sides(*restitution, timeconst)
+            if self.cfg.restitution_contacts == "object_desk":
+                # the mean would give the hand-object contact e_obj / 2; the robot side at e = 0 and the object
+                # side at the object-desk value keep it at e = 0 under the elementwise minimum
+                solref = (restitution_solref(0.0, timeconst), solref[2], solref[2])
+        for geoms, e, mu, ref in zip((self.robot_geoms, self.object_geoms, self.desk_geoms), restitution, friction,
+                                     solref):
             if len(geoms):
                 m.geom_friction[geoms, 0] = mu
                 if self.cfg.restitution_via_damping:
                     if ref is None:
                         tc = nom.geom_solref[geoms, 0]
-                        ref = restitution_solref(p[f"{pre}_restitution"], np.where(tc > 0.0, tc, NOMINAL_TIMECONST))
+                        ref = restitution_solref(e, np.where(tc > 0.0, tc, NOMINAL_TIMECONST))
                     m.geom_solref[geoms] = ref
         act = lay.actuator_ids
         m.actuator_gainprm[act, 0] = nom.actuator_gainprm[act, 0] * p["joint_stiffness_scale"]
