@@ -146,6 +146,11 @@ def test_cli_sensitivity_sweep_writes_a_curve_per_policy(tiny_full_teacher, tmp_
         main(["rl", "sensitivity", str(tiny_full_teacher), "--sweep", "1", "--no-progress"])
     with pytest.raises(ValueError, match="add --sweep"):
         main(["rl", "sensitivity", str(tiny_full_teacher), "--kinematic-retargeting", "--no-progress"])
+    other = tmp_path / "other_task.pt"
+    ck = torch.load(tiny_full_teacher, weights_only=False)
+    torch.save({**ck, "dsr_config": {**ck["dsr_config"], "task": "hammer"}}, other)
+    with pytest.raises(ValueError, match="'hammer' policy.*compare policies of one task"):
+        main(["rl", "sensitivity", str(tiny_full_teacher), "--sweep", "2", "--compare", str(other), "--no-progress"])
     with pytest.raises(ValueError, match="choose one"):
         main(["rl", "sensitivity", str(tiny_full_teacher), "--sweep", "2", "--leave-one-out", "--no-progress"])
 

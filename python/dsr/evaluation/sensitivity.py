@@ -58,6 +58,15 @@ def nominal_parameters(checkpoint) -> dict:
     return {k: float(np.mean(v)) for k, v in nominal.items()}
 
 
+def _checked_groups(groups, where: str) -> list:
+    """``groups`` (names of TERM_GROUPS; None: all of them) as a list, or a ValueError naming the unknown ones."""
+    groups = list(TERM_GROUPS) if groups is None else list(groups)
+    unknown = [g for g in groups if g not in TERM_GROUPS]
+    if unknown:
+        raise ValueError(f"{where}: unknown term groups {unknown}; known: {list(TERM_GROUPS)}")
+    return groups
+
+
 def randomize_only(terms, nominal: dict) -> dict:
     """The randomization section (for ``evaluate(sim={"randomization": ...})``) that samples only ``terms``
     (parameter names of PARAM_NAMES) in their configured ranges and pins every other term to ``nominal``."""
@@ -79,10 +88,7 @@ def term_sensitivity(checkpoint, references: dict | None = None, groups=None, nu
     randomization)."""
     from dsr.evaluation.harness import evaluate
 
-    groups = list(TERM_GROUPS) if groups is None else list(groups)
-    unknown = [g for g in groups if g not in TERM_GROUPS]
-    if unknown:
-        raise ValueError(f"term_sensitivity: unknown term groups {unknown}; known: {list(TERM_GROUPS)}")
+    groups = _checked_groups(groups, "term_sensitivity")
     nominal = nominal_parameters(checkpoint)
     extra = dict((sim or {}).get("randomization", {}))
     if table9_ranges:
@@ -202,11 +208,13 @@ def term_sweep(checkpoints, references: dict | None = None, groups=None, points:
     checkpoints = [Path(c) for c in checkpoints]
     if not checkpoints:
         raise ValueError("sweep: give at least one checkpoint (its task, scene and nominal model)")
-    groups = list(TERM_GROUPS) if groups is None else list(groups)
-    unknown = [g for g in groups if g not in TERM_GROUPS]
-    if unknown:
-        raise ValueError(f"term_sweep: unknown term groups {unknown}; known: {list(TERM_GROUPS)}")
+    groups = _checked_groups(groups, "term_sweep")
     base = torch.load(checkpoints[0], map_location="cpu", weights_only=False)["dsr_config"]
+    for c in checkpoints[1:]:
+        task = torch.load(c, map_location="cpu", weights_only=False)["dsr_config"]["task"]
+        if task != base["task"]:
+            raise ValueError(f"sweep: {c} is a {task!r} policy; the sweep's first checkpoint "
+                             f"({checkpoints[0]}) is {base['task']!r}: compare policies of one task")
     if table9_ranges:
         rnd_cfg = RandomizationConfig()
     else:
