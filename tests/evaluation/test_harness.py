@@ -66,6 +66,83 @@ def test_tables_refuse_two_results_for_one_cell_and_the_cli_keeps_them_apart(tmp
     assert one[0].label == "task_residual"  # a label nobody else has is left as it is
 
 
+def test_a_blinded_full_teacher_acts_for_every_e_as_at_its_mean_e_and_only_a_full_teacher_is_blinded(
+        tiny_full_teacher, tmp_path):
+    import torch
+
+    from dsr.evaluation.harness import evaluate, load_policy
+    from dsr.rl.train import make_env
+
+    env, vec = make_env(_tiny(sim={"randomization": {"enabled": True}}))
+    obs = vec.get_observations()
+    moved, at_mean = obs.clone(), obs.clone()
+    moved["e"] = obs["e"] + torch.randn_like(obs["e"])
+    e_mean = torch.load(tiny_full_teacher, weights_only=False)["actor_state_dict"]["obs_normalizer._mean"][0, :8]
+    at_mean["e"] = e_mean.expand_as(obs["e"]).clone()
+    seeing, blind = load_policy(tiny_full_teacher, vec), load_policy(tiny_full_teacher, vec, blind_intrinsics=True)
+    with torch.inference_mode():
+        assert torch.allclose(blind(moved), seeing(at_mean), atol=1e-6)
+        assert torch.allclose(blind(obs), seeing(at_mean), atol=1e-6)
+    env.close()
+    r = evaluate(None, None, checkpoint=tiny_full_teacher, num_envs=2, trials=1, seeds=[0], progress=False,
+                 sim={"randomization": {"enabled": True}}, blind_intrinsics=True)
+    assert r.blind_intrinsics and r.label.endswith("(e at its mean)") and r.episodes == 2
+    no_dynamics = train(_tiny(iterations=1), tmp_path / "nd", ablation="no_dynamics", progress=False)
+    with pytest.raises(ValueError, match="'no_dynamics' teacher; expected a 'full' teacher"):
+        evaluate(None, None, checkpoint=no_dynamics, num_envs=2, trials=1, seeds=[0], progress=False,
+                 blind_intrinsics=True)
+    with pytest.raises(ValueError, match="blind_intrinsics needs a Full teacher checkpoint"):
+        evaluate("bowl", "kinematic_retargeting", num_envs=2, trials=1, seeds=[0], profile="tiny",
+                 progress=False, blind_intrinsics=True)
+
+
+def test_table3_pools_the_seeds_of_a_cell_with_their_spread_and_keeps_blinded_teachers_in_their_own_row(tmp_path):
+    from dsr.evaluation.harness import EvalResult, write_table3
+
+    def result(run, sr, ablation="full", stage="teacher", blind=False, z_rel=None):
+        return EvalResult(task="bowl", method="task_residual", label=run, stage=stage, ablation=ablation, sr=sr,
+                          ote_m=0.02 + sr / 10, ooe_deg=5.0, episodes=200, num_envs=100, trials=2, seeds=[0],
+                          checkpoint=f"runs/{run}/model_399.pt", blind_intrinsics=blind,
+                          adaptation={} if z_rel is None else {"f1_all": 0.8, "z_rel": z_rel})
+
+    runs = [result("s0", 0.6), result("s1", 0.7), result("s2", 0.8), result("nd0", 0.5, "no_dynamics"),
+            result("b0", 0.55, blind=True), result("b1", 0.65, blind=True),
+            result("st0", 0.6, stage="student", z_rel=0.4), result("st1", 0.7, stage="student", z_rel=0.8)]
+    md = write_table3(runs, tmp_path / "t3.md", tmp_path / "t3.csv", pool_runs=True)
+    assert "| Teacher | Full (Ours) | 70.0 (60.0 / 70.0 / 80.0; spread 20.0) | 0.090 | 5.0 |" in md
+    assert "| Teacher | Full (Ours), e at its mean | 60.0 (55.0 / 65.0; spread 10.0) |" in md
+    assert "| Teacher | w/o Dynamics | 50.0 | 0.070 | 5.0 |" in md  # one run: no spread
+    assert "| bowl | Full (Ours) | - | - | - | 0.800 | - | - | 0.600 |" in md  # the students' mean z_rel
+    assert "Up to 3 runs per cell" in md and "seeds per run" in md
+    assert len((tmp_path / "t3.csv").read_text().splitlines()) == 1 + len(runs)  # the CSV keeps every run
+    with pytest.raises(ValueError, match="two results"):
+        write_table3(runs, tmp_path / "t3.md")
+    from dsr.cli import main
+
+    (tmp_path / "r.json").write_text(json.dumps([r.to_json() for r in runs]))
+    assert main(["rl", "table", str(tmp_path / "r.json"), "--out", str(tmp_path / "cli"), "--style", "table3",
+                 "--pool-runs"]) == 0
+    assert (tmp_path / "cli.md").read_text() == md
+    with pytest.raises(ValueError, match="--pool-runs: expected --style table3"):
+        main(["rl", "table", str(tmp_path / "r.json"), "--out", str(tmp_path / "t2"), "--pool-runs"])
+
+
+@pytest.mark.parametrize("which, title", [
+    ("on", "Table 3 under Table 9 randomization: bowl, held-out prior references, cpu_dr_prior (400 iterations), "
+           "last checkpoints"),
+    ("off", "The same runs without randomization")])
+def test_the_shipped_randomization_table3_is_what_its_results_give(tmp_path, which, title):
+    """docs/table3_randomization/: the tables are write_table3's output on the shipped results."""
+    from dsr.evaluation.harness import load_results, write_table3
+
+    folder = Path(__file__).resolve().parents[2] / "docs" / "table3_randomization"
+    results = load_results(sorted(folder.glob(f"*_{which}.json")))
+    assert len(results) == (15 if which == "on" else 12)  # 3 seeds x (4 or 5 rows)
+    md = write_table3(results, tmp_path / "t.md", title=title, pool_runs=True)
+    name = "table3_bowl.md" if which == "on" else "table3_bowl_nominal.md"
+    assert (folder / name).read_text() == md
+
+
 def test_evaluation_scores_whole_episodes_and_merges_sim_sections():
     from dsr.evaluation.harness import _eval_sim_overrides
 

@@ -1,7 +1,9 @@
 """Adaptation metrics of a student, accumulated over evaluation steps: binary contact F1 per zone group
 (distal / medial / proximal, and over all 11 zones), contact accuracy, force MSE, and the dynamics latent error
 (MSE of z_hat_dyna against the teacher's z_dyna = mu(norm(e)), and that MSE relative to the variance of z_dyna
-over the same steps: 1 is what predicting the mean latent would score, 0 is exact)."""
+over the same steps: 1 is what predicting the mean latent would score, 0 is exact); and what the teacher's
+z_dyna encodes: the share of its variance over the randomization ranges that each component of e carries
+(``latent_variance_shares``)."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,7 +12,7 @@ import torch
 from dsr.student.distill import contact_counts, f1_from_counts
 from dsr.student.models import ZONE_GROUPS
 
-__all__ = ["AdaptationMonitor"]
+__all__ = ["AdaptationMonitor", "latent_variance_shares", "teacher_latent_shares"]
 
 
 class AdaptationMonitor:
@@ -71,3 +73,59 @@ class AdaptationMonitor:
             constant = var <= 1e-9 * float((mean ** 2).mean()) + 1e-30
             out["z_rel"] = float("nan") if constant else mse / var
         return out
+
+
+def latent_variance_shares(encoder, low, high, normalize, samples: int = 20000, seed: int = 0) -> np.ndarray:
+    """(K,) the share of z = encoder(normalize(e))'s variance that each component of e carries, for e uniform in
+    the box [low, high] (K,): for component k, E|z(e) - z(e with e_k at the box's midpoint)|^2 over the trace of
+    z's covariance. For a linear encoder z = W e these are |W_k|^2 Var(e_k) / sum_j |W_j|^2 Var(e_j), which sum
+    to 1; a component with no range (low = high) carries 0. A student can infer z only through the components
+    that act on the physics it senses, so a large share on one that does not bounds its z_rel from below."""
+    low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    if low.shape != high.shape or low.ndim != 1 or np.any(high < low):
+        raise ValueError(f"latent_variance_shares: expected low <= high, both (K,), got {low.shape} and {high.shape}")
+    gen = torch.Generator().manual_seed(int(seed))
+    lo, hi = torch.as_tensor(low), torch.as_tensor(high)
+    e = lo + (hi - lo) * torch.rand(int(samples), low.size, generator=gen, dtype=torch.float64)
+    with torch.inference_mode():
+        z = encoder(normalize(e)).double()
+        total = float(((z - z.mean(0)) ** 2).sum(1).mean())
+        shares = np.zeros(low.size)
+        for k in range(low.size):
+            held = e.clone()
+            held[:, k] = 0.5 * (lo[k] + hi[k])
+            shares[k] = float(((z - encoder(normalize(held)).double()) ** 2).sum(1).mean()) / max(total, 1e-30)
+    return shares
+
+
+def teacher_latent_shares(checkpoint, samples: int = 20000, seed: int = 0) -> dict:
+    """{INTRINSIC_NAMES[k]: share} of a Full teacher checkpoint's z_dyna = mu(norm(e)) over its run's Table 9
+    ranges (latent_variance_shares), through the actor's own observation normalizer and encoder."""
+    from rsl_rl.modules import MLP
+
+    from dsr.rl.config import make_sim_config, rl_config_from_dict
+    from dsr.rl.train import ACTOR_GROUPS
+    from dsr.sim.observations import OBS_DIMS
+    from dsr.sim.randomization import INTRINSIC_NAMES, intrinsics_of
+
+    ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    if ck.get("dsr_kind") == "student" or ck.get("dsr_ablation", "full") != "full" or "actor_state_dict" not in ck:
+        raise ValueError(f"{checkpoint}: expected a Full teacher checkpoint (its actor encodes e)")
+    cfg = rl_config_from_dict(ck["dsr_config"], f"{checkpoint}: dsr_config")
+    actor = ck["actor_state_dict"]
+    prefix = "intrinsic_encoder."
+    layers = sorted({int(k[len(prefix):].split(".")[0]) for k in actor if k.startswith(prefix)})
+    widths = [actor[f"{prefix}{i}.weight"].shape[0] for i in layers]
+    width_e = actor[f"{prefix}{layers[0]}.weight"].shape[1]
+    encoder = MLP(width_e, widths[-1], widths[:-1], cfg.network.activation).double()
+    encoder.load_state_dict({k[len(prefix):]: v.double() for k, v in actor.items() if k.startswith(prefix)})
+    lo = sum(OBS_DIMS[g] for g in ACTOR_GROUPS[:ACTOR_GROUPS.index("e")])
+    mean, std = (actor[f"obs_normalizer._{n}"][0, lo:lo + width_e].double() for n in ("mean", "std"))
+    rnd = make_sim_config(cfg).randomization
+    ends = [{name: (np.full(3, getattr(rnd, name)[i]) if name == "object_com_offset" else getattr(rnd, name)[i])
+             for name in ("object_mass", "object_static_friction", "object_dynamic_friction", "object_restitution",
+                          "object_com_offset", "object_scale")} for i in (0, 1)]
+    low, high = intrinsics_of(ends[0]), intrinsics_of(ends[1])
+    # rsl-rl's EmpiricalNormalization: (x - mean) / (std + 1e-2)
+    shares = latent_variance_shares(encoder, low, high, lambda e: (e - mean) / (std + 1e-2), samples, seed)
+    return dict(zip(INTRINSIC_NAMES, shares.tolist()))

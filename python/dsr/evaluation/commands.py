@@ -90,13 +90,15 @@ def _eval(args) -> int:
         from dsr.rl.config import RlConfigError
 
         profile_path("rl", args.profile, RlConfigError, "--profile")
+    if args.blind_intrinsics and not checkpoints:
+        raise ValueError("--blind-intrinsics: expected Full teacher runs to blind (it does not apply to --baseline)")
     if args.ensemble and len(checkpoints) < 2:
         raise ValueError(f"--ensemble: expected two or more teacher runs, got {len(checkpoints)}")
     groups = [checkpoints] if args.ensemble else [[c] for c in checkpoints]
     for first, *rest in groups:
         results.append(evaluate(None, None, checkpoint=first, ensemble=rest, num_envs=args.num_envs,
                                 trials=args.trials, seeds=range(args.seeds), references=refs or None,
-                                progress=not args.no_progress, sim=sim))
+                                progress=not args.no_progress, sim=sim, blind_intrinsics=args.blind_intrinsics))
     for method in args.baseline or []:
         if not args.task:
             raise ValueError("--baseline needs --task")
@@ -207,9 +209,31 @@ def _sensitivity_sweep(args, ckpt: Path, groups, sim) -> int:
 def _table(args) -> int:
     from dsr.evaluation.harness import load_results, write_table3, write_tables
 
-    writer = write_table3 if args.style == "table3" else write_tables
-    print(writer(load_results(args.results), Path(args.out).with_suffix(".md"),
-                       Path(args.out).with_suffix(".csv"), title=args.title or ""))
+    results, out = load_results(args.results), Path(args.out)
+    if args.pool_runs and args.style != "table3":
+        raise ValueError("--pool-runs: expected --style table3 (a Table 2 cell holds one result)")
+    if args.style == "table3":
+        print(write_table3(results, out.with_suffix(".md"), out.with_suffix(".csv"), title=args.title or "",
+                           pool_runs=args.pool_runs))
+    else:
+        print(write_tables(results, out.with_suffix(".md"), out.with_suffix(".csv"), title=args.title or ""))
+    return 0
+
+
+def _latent(args) -> int:
+    from dsr.evaluation.adaptation import teacher_latent_shares
+    from dsr.io_utils import atomic_write_json
+
+    if args.samples < 2:
+        raise ValueError(f"--samples: expected an integer >= 2, got {args.samples}")
+    ckpt = _run_checkpoint(args.run, "latent")
+    shares = teacher_latent_shares(ckpt, samples=args.samples, seed=args.seed)
+    print(f"share of z_dyna's variance over the Table 9 ranges carried by each component of e ({ckpt}):")
+    for name, share in shares.items():
+        print(f"  {name:<26} {share:6.3f}")
+    if args.out:
+        atomic_write_json(Path(args.out).with_suffix(".json"), {"checkpoint": str(ckpt), "shares": shares,
+                                                              "samples": args.samples, "seed": args.seed})
     return 0
 
 
@@ -292,6 +316,9 @@ def register_rl(rs) -> None:
     e.add_argument("--requery", action="store_true",
                    help="re-query the reference sampler when the object drifts before the grasp (sim.requery; a "
                         "bank or prior reference source)")
+    e.add_argument("--blind-intrinsics", action="store_true",
+                   help="Full teachers act with e held at its training mean, whatever object is drawn: with "
+                        "--randomization on, what reading e is worth to them")
     e.add_argument("--out", default=None, help="writes OUT.json, OUT.md and OUT.csv")
     e.add_argument("--table3", action="store_true",
                    help="also OUT_table3.md/.csv: teacher/student x Full/w/o Contact/w/o Dynamics, adaptation metrics")
@@ -347,12 +374,23 @@ def register_rl(rs) -> None:
     sn.add_argument("--no-progress", action="store_true")
     sn.set_defaults(func=_sensitivity)
 
+    lt = rs.add_parser("latent", help="what a Full teacher's z_dyna encodes: the share of its variance over the "
+                                      "run's Table 9 ranges that each component of e carries")
+    lt.add_argument("run", help="a Full teacher run folder (its last checkpoint) or checkpoint")
+    lt.add_argument("--samples", type=int, default=20000, help="draws of e (default 20000)")
+    lt.add_argument("--seed", type=int, default=0)
+    lt.add_argument("--out", default=None, help="writes OUT.json")
+    lt.set_defaults(func=_latent)
+
     tb = rs.add_parser("table", help="merge eval .json results into one Table 2-style md/csv")
     tb.add_argument("results", nargs="+")
     tb.add_argument("--out", required=True)
     tb.add_argument("--title", default=None)
     tb.add_argument("--style", choices=("table2", "table3"), default="table2",
                     help="table2: methods x tasks; table3: teacher/student x ablations, adaptation metrics")
+    tb.add_argument("--pool-runs", action="store_true",
+                    help="table3: a cell holds all the runs given for it (seeds of one recipe): their mean SR, each "
+                         "run's SR and the spread")
     tb.set_defaults(func=_table)
 
     py = rs.add_parser("play", help="render one rollout of a run's policy to mp4 (where rendering works)",

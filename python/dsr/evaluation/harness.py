@@ -57,20 +57,30 @@ class EvalResult:
     #: re-queries (``sim.requery``)
     pushed: float = 0.0
     requeries_per_episode: float = 0.0
+    #: the Full teacher acted with e held at its training mean (load_policy's ``blind_intrinsics``)
+    blind_intrinsics: bool = False
 
     def to_json(self) -> dict:
         return asdict(self)
 
 
-def load_policy(checkpoint, vec_env, device: str = "cpu"):
-    """The deterministic actor of a teacher checkpoint, for an environment built from the same config."""
+def load_policy(checkpoint, vec_env, device: str = "cpu", blind_intrinsics: bool = False):
+    """The deterministic actor of a teacher checkpoint, for an environment built from the same config.
+
+    ``blind_intrinsics``: a Full teacher acts as if every object had the mean e of its training (its observation
+    normalizer's mean; dsr.rl.models.blind_intrinsics), whatever e the environment draws. Its SR under
+    randomization against the SR with e observed is what reading e is worth to it."""
     from dsr.rl.config import rl_config_from_dict
     from dsr.rl.train import ppo_train_cfg
 
     from rsl_rl.runners import OnPolicyRunner
 
     ck = torch.load(checkpoint, map_location=device, weights_only=False)
-    if ck.get("dsr_kind") == "student":
+    stage, ablation = ("student" if ck.get("dsr_kind") == "student" else "teacher"), ck.get("dsr_ablation", "full")
+    if blind_intrinsics and (stage, ablation) != ("teacher", "full"):
+        raise ValueError(f"blind_intrinsics: {checkpoint} is a {ablation!r} {stage}; expected a 'full' teacher "
+                         "(only it reads the intrinsics e)")
+    if stage == "student":
         from dsr.student.distill import load_student
 
         return load_student(ck, device)[0].act
@@ -78,9 +88,17 @@ def load_policy(checkpoint, vec_env, device: str = "cpu"):
         raise ValueError(f"{checkpoint}: not a dsr teacher checkpoint (no 'dsr_config')")
     cfg = rl_config_from_dict(ck["dsr_config"], f"{checkpoint}: dsr_config")
     with contextlib.redirect_stdout(io.StringIO()):
-        runner = OnPolicyRunner(vec_env, ppo_train_cfg(cfg, ck.get("dsr_ablation", "full")), log_dir=None,
-                                device=device)
-    runner.alg.actor.load_state_dict(ck["actor_state_dict"])
+        runner = OnPolicyRunner(vec_env, ppo_train_cfg(cfg, ablation), log_dir=None, device=device)
+    actor = ck["actor_state_dict"]
+    if blind_intrinsics:
+        from dsr.rl.models import blind_intrinsics as blind
+        from dsr.rl.train import ACTOR_GROUPS
+
+        obs = vec_env.get_observations()
+        lo = sum(obs[g].shape[-1] for g in ACTOR_GROUPS[:ACTOR_GROUPS.index("e")])
+        cols = (lo, lo + obs["e"].shape[-1])
+        actor = blind(actor, actor["obs_normalizer._mean"][0, cols[0]:cols[1]], cols, "intrinsic_encoder.")
+    runner.alg.actor.load_state_dict(actor)
     return runner.get_inference_policy(device)
 
 
@@ -153,13 +171,14 @@ def _reference_key(env, i: int) -> bytes:
 
 def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trials: int = 10, seeds=range(10),
              references: dict | None = None, profile: str = "cpu", progress: bool = True, label: str = "",
-             sim: dict | None = None, ensemble=()) -> EvalResult:
+             sim: dict | None = None, ensemble=(), blind_intrinsics: bool = False) -> EvalResult:
     """Evaluates a checkpoint (its config gives the task, action representation and references) or, with
     ``ensemble`` (further teacher checkpoints of the same task, action and ablation), the mean action of all of
     them (dsr.rl.models.MeanActionEnsemble; the environment is the first one's), or, with
     ``checkpoint=None``, the action representation ``method`` with zero actions (``kinematic_retargeting``:
     the reference through IK). ``references`` overrides the config's references section (e.g. the bank the
-    teacher was trained on, so that every method sees the same references)."""
+    teacher was trained on, so that every method sees the same references). ``blind_intrinsics``: Full teachers
+    act with e held at its training mean (load_policy)."""
     import time
 
     from dsr.rl.config import load_rl_config, rl_config_from_dict, rl_config_to_dict
@@ -169,6 +188,8 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
     ensemble = [Path(c) for c in ensemble]
     if ensemble and checkpoint is None:
         raise ValueError("evaluate: an ensemble needs a first checkpoint (checkpoint=...)")
+    if blind_intrinsics and checkpoint is None:
+        raise ValueError("evaluate: blind_intrinsics needs a Full teacher checkpoint (checkpoint=...)")
     if checkpoint is not None:
         ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
         base = ck["dsr_config"]  # a student's is its environment: the teacher's
@@ -204,11 +225,12 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
         cfg = rl_config_from_dict(d, "eval")
         env, vec = make_env(cfg, run_dir=Path(checkpoint).parent if checkpoint else None, groups=groups)
         torch.manual_seed(int(s))
-        policy = load_policy(checkpoint, vec) if checkpoint is not None else None
+        policy = load_policy(checkpoint, vec, blind_intrinsics=blind_intrinsics) if checkpoint is not None else None
         if ensemble:
             from dsr.rl.models import MeanActionEnsemble
 
-            policy = MeanActionEnsemble([policy] + [load_policy(c, vec) for c in ensemble])
+            policy = MeanActionEnsemble([policy] + [load_policy(c, vec, blind_intrinsics=blind_intrinsics)
+                                                    for c in ensemble])
         out = run_episodes(env, vec, policy, trials, monitor=monitor)
         env.close()
         for k in res:
@@ -231,11 +253,13 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
                       checkpoint=" + ".join(str(c) for c in [checkpoint, *ensemble]) if checkpoint else "",
                       diverged=diverged, wall_s=time.perf_counter() - t0, env_steps=steps,
                       label=label or _default_label(cfg.action, stage, ablation)
-                      + (f" (mean of {1 + len(ensemble)} teachers)" if ensemble else ""),
+                      + (f" (mean of {1 + len(ensemble)} teachers)" if ensemble else "")
+                      + (" (e at its mean)" if blind_intrinsics else ""),
                       stage=stage, ablation=ablation, adaptation=monitor.summary() if monitor is not None else {},
                       conditions={k: float(np.concatenate(v).mean()) for k, v in conditions.items()},
                       distinct_references=len(scored_refs), pushed=float(np.concatenate(res["pushed"]).mean()),
-                      requeries_per_episode=float(np.concatenate(res["requeries"]).mean()))
+                      requeries_per_episode=float(np.concatenate(res["requeries"]).mean()),
+                      blind_intrinsics=blind_intrinsics)
 
 
 def select_checkpoint(run_dir, references: dict, num_envs: int = 100, trials: int = 1, seeds=range(1),
@@ -396,50 +420,77 @@ ABLATION_ORDER = ("full", "no_contact", "no_dynamics")
 ABLATION_NAMES = {"full": "Full (Ours)", "no_contact": "w/o Contact", "no_dynamics": "w/o Dynamics"}
 
 
-def write_table3(results: list[EvalResult], out_md, out_csv=None, title: str = "") -> str:
-    """The Table 3 layout (rows: teacher / student x Full, w/o Contact, w/o Dynamics; columns: per task SR / OTE /
-    OOE), then the students' adaptation metrics (contact F1 per zone group, dynamics latent error), and a
-    long-format CSV. Results without a stage (no policy) are left out."""
+def write_table3(results: list[EvalResult], out_md, out_csv=None, title: str = "", pool_runs: bool = False) -> str:
+    """The Table 3 layout (rows: teacher / student x Full, w/o Contact, w/o Dynamics, and Full with e held at its
+    mean where evaluated so (``blind_intrinsics``); columns: per task SR / OTE / OOE), then the students'
+    adaptation metrics (contact F1 per zone group, dynamics latent error), and a long-format CSV. Results without
+    a stage (no policy) are left out.
+
+    ``pool_runs``: a cell holds every run given for it (the seeds of one recipe): its SR is their mean, then each
+    run's SR and their spread (max - min); OTE, OOE and the adaptation metrics are means over the runs. Without
+    it, two results for one cell are a ValueError."""
     from dsr.io_utils import atomic_write_text
 
     rs = [r for r in results if r.stage in ("teacher", "student")]
     if not rs:
         raise ValueError("write_table3: no teacher or student results")
     tasks = _table_tasks(rs)
-    by = _one_per(rs, lambda r: (r.stage, r.ablation, r.task), "write_table3: stage, adaptation and task")
+    cell_of = lambda r: (r.stage, r.ablation, r.blind_intrinsics, r.task)  # noqa: E731
+    if pool_runs:
+        by: dict = {}
+        for r in rs:
+            by.setdefault(cell_of(r), []).append(r)
+    else:
+        by = {k: [r] for k, r in _one_per(rs, cell_of, "write_table3: stage, adaptation and task").items()}
     head = "| stage | adaptation | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |"
     lines = ([title, ""] if title else []) + [head, "|---|---|" + "---:|" * (3 * len(tasks))]
-    for stage in ("teacher", "student"):
-        for ab in ABLATION_ORDER:
-            if not any((stage, ab, t) in by for t in tasks):
+    rows = [(stage, ab, blind) for stage in ("teacher", "student") for ab in ABLATION_ORDER for blind in (False, True)
+            if any((stage, ab, blind, t) in by for t in tasks)]
+
+    def name(ab, blind):
+        return ABLATION_NAMES[ab] + (", e at its mean" if blind else "")
+
+    for stage, ab, blind in rows:
+        cells = []
+        for t in tasks:
+            group = by.get((stage, ab, blind, t))
+            if not group:
+                cells += ["-", "-", "-"]
                 continue
-            cells = []
-            for t in tasks:
-                r = by.get((stage, ab, t))
-                cells += [f"{100 * r.sr:.1f}", f"{r.ote_m:.3f}", f"{r.ooe_deg:.1f}"] if r else ["-", "-", "-"]
-            lines.append(f"| {stage.capitalize()} | {ABLATION_NAMES[ab]} | " + " | ".join(cells) + " |")
-    students = [r for r in rs if r.stage == "student"]
+            sr = [100 * r.sr for r in group]
+            runs = f" ({' / '.join(f'{v:.1f}' for v in sr)}; spread {max(sr) - min(sr):.1f})" if len(sr) > 1 else ""
+            cells += [f"{np.mean(sr):.1f}{runs}", f"{np.mean([r.ote_m for r in group]):.3f}",
+                      f"{np.mean([r.ooe_deg for r in group]):.1f}"]
+        lines.append(f"| {stage.capitalize()} | {name(ab, blind)} | " + " | ".join(cells) + " |")
     keys = ("f1_distal", "f1_medial", "f1_proximal", "f1_all", "b_accuracy", "z_mse", "z_rel")
     fmt = lambda v: "-" if v is None or not np.isfinite(v) else f"{v:.3f}"  # noqa: E731
+    students = sorted((k for k in by if k[0] == "student"),
+                      key=lambda k: (tasks.index(k[3]), ABLATION_ORDER.index(k[1]), k[2]))
     if students:
         lines += ["", "Student adaptation (over all evaluation steps): binary contact F1 per zone group "
                   "(threshold 0.5), contact accuracy, dynamics latent MSE to the teacher's z_dyna and that MSE "
-                  "relative to z_dyna's variance (1 = predicting the mean).", "",
+                  "relative to z_dyna's variance (1 = predicting the mean)"
+                  + (", each the mean over the cell's runs." if pool_runs else "."), "",
                   "| task | adaptation | F1 distal | F1 medial | F1 proximal | F1 all | contact acc. | z MSE | z rel. |",
                   "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
-        for r in sorted(students, key=lambda r: (tasks.index(r.task), ABLATION_ORDER.index(r.ablation))):
-            lines.append(f"| {r.task} | {ABLATION_NAMES[r.ablation]} | "
-                         + " | ".join(fmt(r.adaptation.get(k)) for k in keys) + " |")
+        for k in students:
+            means = [np.mean([r.adaptation.get(m, np.nan) for r in by[k]]) for m in keys]
+            lines.append(f"| {k[3]} | {name(k[1], k[2])} | " + " | ".join(fmt(v) for v in means) + " |")
     a = rs[0]
-    lines += ["", f"{a.num_envs} environments x {a.trials} trials x {len(a.seeds)} seeds per cell "
-              f"({a.episodes} episodes{_distinct(results)}); OTE/OOE averaged over each episode, then over episodes."]
+    pooled = max(len(g) for g in by.values())
+    lines += ["", f"{a.num_envs} environments x {a.trials} trials x {len(a.seeds)} seeds per "
+              f"{'run' if pooled > 1 else 'cell'} "
+              f"({a.episodes} episodes{_distinct(results)}); OTE/OOE averaged over each episode, then over episodes."
+              + (f" Up to {pooled} runs per cell: the mean SR, each run's SR and their spread (max - min); OTE and OOE "
+                 "are the runs' means." if pooled > 1 else "")]
     md = "\n".join(lines) + "\n"
     atomic_write_text(out_md, md)
     if out_csv is not None:
-        cols = ["task", "stage", "ablation", "sr", "ote_m", "ooe_deg", *keys, "episodes", "diverged", "checkpoint"]
-        rows = [",".join(cols)]
+        cols = ["task", "stage", "ablation", "blind_intrinsics", "sr", "ote_m", "ooe_deg", *keys, "episodes",
+                "diverged", "checkpoint"]
+        out_rows = [",".join(cols)]
         for r in rs:
             d = {**r.to_json(), **{k: r.adaptation.get(k, float("nan")) for k in keys}}
-            rows.append(",".join(f"{d[c]:.6g}" if isinstance(d[c], float) else str(d[c]) for c in cols))
-        atomic_write_text(out_csv, "\n".join(rows) + "\n")
+            out_rows.append(",".join(f"{d[c]:.6g}" if isinstance(d[c], float) else str(d[c]) for c in cols))
+        atomic_write_text(out_csv, "\n".join(out_rows) + "\n")
     return md
