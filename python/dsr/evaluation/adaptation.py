@@ -104,8 +104,7 @@ def teacher_latent_shares(checkpoint, samples: int = 20000, seed: int = 0) -> di
     from rsl_rl.modules import MLP
 
     from dsr.rl.config import make_sim_config, rl_config_from_dict
-    from dsr.rl.train import ACTOR_GROUPS
-    from dsr.sim.observations import OBS_DIMS
+    from dsr.rl.train import intrinsics_columns
     from dsr.sim.randomization import INTRINSIC_NAMES, intrinsics_of
 
     ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
@@ -119,8 +118,8 @@ def teacher_latent_shares(checkpoint, samples: int = 20000, seed: int = 0) -> di
     width_e = actor[f"{prefix}{layers[0]}.weight"].shape[1]
     encoder = MLP(width_e, widths[-1], widths[:-1], cfg.network.activation).double()
     encoder.load_state_dict({k[len(prefix):]: v.double() for k, v in actor.items() if k.startswith(prefix)})
-    lo = sum(OBS_DIMS[g] for g in ACTOR_GROUPS[:ACTOR_GROUPS.index("e")])
-    mean, std = (actor[f"obs_normalizer._{n}"][0, lo:lo + width_e].double() for n in ("mean", "std"))
+    lo, hi = intrinsics_columns()
+    mean, std = (actor[f"obs_normalizer._{n}"][0, lo:hi].double() for n in ("mean", "std"))
     rnd = make_sim_config(cfg).randomization
     ends = [{name: (np.full(3, getattr(rnd, name)[i]) if name == "object_com_offset" else getattr(rnd, name)[i])
              for name in ("object_mass", "object_static_friction", "object_dynamic_friction", "object_restitution",

@@ -92,12 +92,10 @@ def load_policy(checkpoint, vec_env, device: str = "cpu", blind_intrinsics: bool
     actor = ck["actor_state_dict"]
     if blind_intrinsics:
         from dsr.rl.models import blind_intrinsics as blind
-        from dsr.rl.train import ACTOR_GROUPS
+        from dsr.rl.train import intrinsics_columns
 
-        obs = vec_env.get_observations()
-        lo = sum(obs[g].shape[-1] for g in ACTOR_GROUPS[:ACTOR_GROUPS.index("e")])
-        cols = (lo, lo + obs["e"].shape[-1])
-        actor = blind(actor, actor["obs_normalizer._mean"][0, cols[0]:cols[1]], cols, "intrinsic_encoder.")
+        lo, hi = intrinsics_columns()
+        actor = blind(actor, actor["obs_normalizer._mean"][0, lo:hi], (lo, hi), "intrinsic_encoder.")
     runner.alg.actor.load_state_dict(actor)
     return runner.get_inference_policy(device)
 

@@ -37,7 +37,8 @@ from dsr.rl.config import (RlConfig, load_rl_config, make_sim_config, reference_
 from dsr.sim.randomization import intrinsics_of
 
 __all__ = ["ppo_train_cfg", "make_env", "uses_device_env", "TeacherRunner", "train", "train_teacher",
-           "latest_checkpoint", "ACTOR_GROUPS", "CRITIC_GROUPS", "PROGRESS_COLUMNS", "ablation_groups"]
+           "latest_checkpoint", "ACTOR_GROUPS", "CRITIC_GROUPS", "PROGRESS_COLUMNS", "ablation_groups",
+           "intrinsics_columns"]
 
 ACTOR_GROUPS = ("e", "p_hand", "p_arm", "b", "f", "tau_hat")
 CRITIC_GROUPS = ("priv", "p_hand", "p_arm", "b", "f", "tau_hat", "e")
@@ -45,6 +46,18 @@ PROGRESS_COLUMNS = ("iteration", "env_steps", "wall_s", "episodes", "success_rat
                     "reward_per_step", "r_obj", "r_hand", "r_wrist", "r_contact", "p_col", "p_reg", "action_std",
                     "diverged", "collect_s", "learn_s", "learning_rate", "value_loss", "surrogate_loss", "entropy",
                     "policy_kl")
+
+
+def intrinsics_columns(groups=ACTOR_GROUPS) -> tuple[int, int]:
+    """(lo, hi): the columns of the intrinsics e in the observation vector of these groups, concatenated in
+    order (dsr.sim.observations.OBS_DIMS)."""
+    from dsr.sim.observations import OBS_DIMS
+
+    groups = tuple(groups)
+    if "e" not in groups:
+        raise ValueError(f"intrinsics_columns: no 'e' among the groups {groups}")
+    lo = sum(OBS_DIMS[g] for g in groups[:groups.index("e")])
+    return lo, lo + OBS_DIMS["e"]
 
 
 def ablation_groups(ablation: str) -> tuple[tuple, tuple]:
@@ -279,15 +292,8 @@ class TeacherRunner:
     def _intrinsics_layout(self):
         """(e: (8,) the nominal object's e, the one a teacher trained without randomization saw, and
         cols(groups) -> e's (lo, hi) in that group order)."""
-        obs = self.vec_env.get_observations()
         e = torch.as_tensor(intrinsics_of(self.env.randomizer.nominal), dtype=torch.float32)
-
-        def cols(groups):
-            widths = [obs[g].shape[-1] for g in groups]
-            lo = sum(widths[:groups.index("e")])
-            return lo, lo + obs["e"].shape[-1]
-
-        return e, cols
+        return e, intrinsics_columns
 
     def _blind_intrinsics(self, ck: dict) -> dict:
         """ck with its actor's encoder and its critic blind to e (dsr.rl.models.blind_intrinsics)."""
