@@ -2,6 +2,8 @@
 linear encoder, zero for a component without a range, and the checkpoint path with its bad input."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -34,3 +36,10 @@ def test_a_full_teachers_shares_cover_e_and_other_checkpoints_are_refused(tiny_f
     no_dynamics = train(tiny_rl_config(iterations=1), tmp_path / "nd", ablation="no_dynamics", progress=False)
     with pytest.raises(ValueError, match="expected a Full teacher"):
         teacher_latent_shares(no_dynamics)
+    from dsr.cli import main
+
+    out = tmp_path / "shares"
+    assert main(["rl", "latent", str(tiny_full_teacher), "--samples", "500", "--out", str(out)]) == 0
+    assert set(json.loads(out.with_suffix(".json").read_text())["shares"]) == set(INTRINSIC_NAMES)
+    with pytest.raises(ValueError, match="--samples: expected an integer >= 2"):
+        main(["rl", "latent", str(tiny_full_teacher), "--samples", "1"])
