@@ -507,9 +507,43 @@ def test_a_blinded_full_teacher_ignores_e_and_acts_as_its_source_at_the_initial_
     lo, hi = load_rl_config("tiny").sim.get("randomization", {}).get("object_mass", (0.1, 1.0))
     assert seen["e_std"][0].item() == pytest.approx((hi - lo) / np.sqrt(12.0), rel=1e-6)  # Table 9's mass range
     assert torch.allclose(seen["moved"], seen["blind"], atol=1e-6)
-    with pytest.raises(ValueError, match="init_blind_intrinsics"):
-        train(_tiny(iterations=1, init_checkpoint=str(src), init_blind_intrinsics=True), tmp_path / "nd",
-              ablation="no_dynamics", progress=False)
+    # the same profile starts a w/o dynamics run from the fold at the same e: the blinded Full run's start
+    train(_tiny(iterations=1, init_checkpoint=str(src), init_blind_intrinsics=True), tmp_path / "nd",
+          ablation="no_dynamics", progress=False)
+    assert torch.allclose(seen["blind"], seen["source"], atol=1e-5)
+
+
+def test_an_actor_learning_rate_of_its_own_moves_the_actor_alone_and_survives_a_resume(tiny_full_teacher,
+                                                                                     tmp_path, monkeypatch):
+    from dsr.rl.train import TeacherRunner
+
+    seen, real = {}, TeacherRunner.learn
+
+    def spy(self, iterations, **kw):
+        alg = self.runner.alg
+        seen["groups"] = [(g.get("name"), g["lr"], len(g["params"])) for g in alg.optimizer.param_groups]
+        seen["n"] = (len(list(alg.actor.parameters())), len(list(alg.critic.parameters())))
+        before = [p.detach().clone() for p in (*alg.actor.parameters(), *alg.critic.parameters())]
+        out = real(self, iterations, **kw)
+        after = [p.detach() for p in (*alg.actor.parameters(), *alg.critic.parameters())]
+        moved = [float((a - b).abs().max()) for a, b in zip(after, before)]
+        seen["actor_moved"], seen["critic_moved"] = max(moved[:seen["n"][0]]), max(moved[seen["n"][0]:])
+        return out
+
+    monkeypatch.setattr(TeacherRunner, "learn", spy)
+    cfg = _tiny(iterations=2, init_checkpoint=str(tiny_full_teacher), critic_warmup_iterations=0,
+                ppo={"schedule": "fixed", "actor_learning_rate": 1e-10})
+    train(cfg, tmp_path / "run", progress=False)
+    n_actor, n_critic = seen["n"]
+    groups = [("critic", cfg.ppo.learning_rate, n_critic), ("actor", 1e-10, n_actor)]
+    assert seen["groups"] == groups
+    assert seen["critic_moved"] > 1e-5 and seen["actor_moved"] < 1e-7  # Adam's step is about lr per update
+    train(dataclasses.replace(cfg, iterations=3), tmp_path / "run", progress=False)  # resumes the run
+    assert seen["groups"] == groups
+    with pytest.raises(RlConfigError, match=r"ppo\.actor_learning_rate.*schedule: fixed"):
+        _tiny(ppo={"actor_learning_rate": 1e-5})  # the adaptive schedule sets one rate for every parameter
+    with pytest.raises(RlConfigError, match=r"ppo\.actor_learning_rate"):
+        _tiny(ppo={"schedule": "fixed", "actor_learning_rate": -1.0})
 
 
 def test_the_penalty_curriculum_reweights_the_reward_on_its_schedule(tmp_path, monkeypatch):

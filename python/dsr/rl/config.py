@@ -58,6 +58,11 @@ class PPOConfig:
     lam: float = 0.95
     desired_kl: float = 0.01
     max_grad_norm: float = 1.0
+    #: the actor's own Adam rate, the critic's staying ``learning_rate``; 0: one rate for both (rsl-rl's
+    #: optimizer). Needs ``schedule: fixed`` (the adaptive schedule sets one rate for every parameter). For a
+    #: fine-tune of a trained actor: a fresh critic learns at the full rate while the actor moves little per
+    #: update (docs/experiments.md, "Randomized fine-tunes")
+    actor_learning_rate: float = 0.0
 
 
 @dataclass
@@ -158,7 +163,8 @@ class RlConfig:
     #: with init_checkpoint (ignored without), for a Full run: make the actor's encoder and the critic blind to
     #: e (dsr.rl.models.blind_intrinsics) at the run's initial e, and start e's normalizer at the randomization
     #: ranges' std. For a randomized fine-tune of a teacher trained without randomization, so that it starts as
-    #: its w/o dynamics counterpart does (docs/student.md)
+    #: its w/o dynamics counterpart does (docs/student.md); a no_dynamics run, folded at the same e, starts so
+    #: already
     init_blind_intrinsics: bool = False
 
 
@@ -226,6 +232,12 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
         bad("ppo.num_learning_epochs/num_mini_batches", ">= 1", (p.num_learning_epochs, p.num_mini_batches))
     if p.schedule not in PPO_SCHEDULES:
         bad("ppo.schedule", " or ".join(repr(x) for x in PPO_SCHEDULES), p.schedule)
+    if not (math.isfinite(p.actor_learning_rate) and p.actor_learning_rate >= 0):
+        bad("ppo.actor_learning_rate", "a finite rate >= 0 (0: the actor learns at ppo.learning_rate)",
+            p.actor_learning_rate)
+    if p.actor_learning_rate > 0 and p.schedule != "fixed":
+        bad("ppo.actor_learning_rate", "0 with schedule 'adaptive', which sets one rate for every parameter "
+            "(use schedule: fixed)", p.actor_learning_rate)
     r = cfg.references
     if r.source not in REFERENCE_SOURCES:
         bad("references.source", f"one of {list(REFERENCE_SOURCES)}", r.source)

@@ -209,6 +209,8 @@ class TeacherRunner:
         with contextlib.redirect_stdout(io.StringIO()):
             self.runner = _Runner(vec_env, ppo_train_cfg(cfg, ablation), log_dir=str(self.run_dir), device=cfg.device)
         self.is_main = self.runner.gpu_global_rank == 0  # the rank that writes the run folder
+        if cfg.ppo.actor_learning_rate > 0:
+            self._split_learning_rates()
         self.rows: list[dict] = []
         self._t0 = time.perf_counter()
         self._wall_before = 0.0
@@ -264,11 +266,8 @@ class TeacherRunner:
         elif source != self.ablation:
             raise ValueError(f"init_checkpoint: {checkpoint} is a {source!r} teacher; this run's ablation is "
                              f"{self.ablation!r} (a 'full' teacher can start a 'no_dynamics' run)")
-        if self.cfg.init_blind_intrinsics:
-            if self.ablation != "full":
-                raise ValueError(f"init_blind_intrinsics: a run of ablation {self.ablation!r} has no e to blind; "
-                                 "expected a 'full' run")
-            ck = self._blind_intrinsics(ck)
+        if self.cfg.init_blind_intrinsics and self.ablation == "full":
+            ck = self._blind_intrinsics(ck)  # a no_dynamics run was folded at the same e: the same start
         has_critic = "critic_state_dict" in ck
         try:
             self.runner.alg.load(ck, {"actor": True, "critic": has_critic}, strict=True)
@@ -334,10 +333,20 @@ class TeacherRunner:
         return out
 
     def set_learning_rate(self, lr: float) -> None:
+        """PPO's rate: every parameter's, or with ppo.actor_learning_rate the critic's (the actor keeps its own)."""
         alg = self.runner.alg
         alg.learning_rate = lr
         for group in alg.optimizer.param_groups:
-            group["lr"] = lr
+            group["lr"] = self.cfg.ppo.actor_learning_rate if group.get("name") == "actor" else lr
+
+    def _split_learning_rates(self) -> None:
+        """rsl-rl's Adam over actor and critic, rebuilt as two groups: the critic at ppo.learning_rate (first, so
+        that rsl-rl's logged and resumed rate is the critic's), the actor at ppo.actor_learning_rate."""
+        alg, p = self.runner.alg, self.cfg.ppo
+        alg.optimizer = type(alg.optimizer)([
+            {"params": list(alg.critic.parameters()), "lr": p.learning_rate, "name": "critic"},
+            {"params": list(alg.actor.parameters()), "lr": p.actor_learning_rate, "name": "actor"}],
+            lr=p.learning_rate)
 
     def _set_actor_frozen(self, frozen: bool) -> None:
         """Freezes (or thaws) the actor's parameters for the critic warm-up.
