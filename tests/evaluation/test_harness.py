@@ -143,6 +143,31 @@ def test_the_shipped_randomization_table3_is_what_its_results_give(tmp_path, whi
     assert (folder / name).read_text() == md
 
 
+FINETUNE_TITLES = {
+    "on": "Table 3 under Table 9 randomization: randomized fine-tunes of the shipped teachers (cpu_dr_finetune, "
+          "200 iterations), held-out prior references, last checkpoints",
+    "off": "The same runs without randomization"}
+
+
+@pytest.mark.parametrize("which", ["on", "off"])
+def test_the_shipped_finetune_table3_is_what_its_results_give(tmp_path, which):
+    """docs/table3_randomization/finetune/: Full and w/o Dynamics on the same seeds per task, and the table
+    write_table3 makes of them."""
+    from dsr.evaluation.harness import load_results, write_table3
+
+    folder = Path(__file__).resolve().parents[2] / "docs" / "table3_randomization" / "finetune"
+    tasks = sorted(d.name for d in folder.iterdir() if d.is_dir())
+    results = load_results(sorted(folder.glob(f"*/*_{which}.json")))
+    seeds = {(t, a): sorted(r.checkpoint for r in results if (r.task, r.ablation, r.stage) == (t, a, "teacher")
+                            and not r.blind_intrinsics) for t in tasks for a in ("full", "no_dynamics")}
+    for t in tasks:  # both rows of a task on the same seeds, each run once
+        full, no_dyn = seeds[(t, "full")], seeds[(t, "no_dynamics")]
+        assert full and len(set(full)) == len(full) == len(no_dyn), (t, full, no_dyn)
+    md = write_table3(results, tmp_path / "t.md", title=FINETUNE_TITLES[which], pool_runs=True)
+    name = "table3_finetune.md" if which == "on" else "table3_finetune_nominal.md"
+    assert (folder / name).read_text() == md
+
+
 def test_evaluation_scores_whole_episodes_and_merges_sim_sections():
     from dsr.evaluation.harness import _eval_sim_overrides
 
