@@ -101,9 +101,8 @@ def latent_variance_shares(encoder, low, high, normalize, samples: int = 20000, 
 def teacher_latent_shares(checkpoint, samples: int = 20000, seed: int = 0) -> dict:
     """{INTRINSIC_NAMES[k]: share} of a Full teacher checkpoint's z_dyna = mu(norm(e)) over its run's Table 9
     ranges (latent_variance_shares), through the actor's own observation normalizer and encoder."""
-    from rsl_rl.modules import MLP
-
     from dsr.rl.config import make_sim_config, rl_config_from_dict
+    from dsr.rl.models import intrinsic_encoder
     from dsr.rl.train import intrinsics_columns
     from dsr.sim.randomization import INTRINSIC_NAMES, intrinsics_of
 
@@ -112,12 +111,7 @@ def teacher_latent_shares(checkpoint, samples: int = 20000, seed: int = 0) -> di
         raise ValueError(f"{checkpoint}: expected a Full teacher checkpoint (its actor encodes e)")
     cfg = rl_config_from_dict(ck["dsr_config"], f"{checkpoint}: dsr_config")
     actor = ck["actor_state_dict"]
-    prefix = "intrinsic_encoder."
-    layers = sorted({int(k[len(prefix):].split(".")[0]) for k in actor if k.startswith(prefix)})
-    widths = [actor[f"{prefix}{i}.weight"].shape[0] for i in layers]
-    width_e = actor[f"{prefix}{layers[0]}.weight"].shape[1]
-    encoder = MLP(width_e, widths[-1], widths[:-1], cfg.network.activation).double()
-    encoder.load_state_dict({k[len(prefix):]: v.double() for k, v in actor.items() if k.startswith(prefix)})
+    encoder = intrinsic_encoder(actor, cfg.network).double()
     lo, hi = intrinsics_columns()
     mean, std = (actor[f"obs_normalizer._{n}"][0, lo:hi].double() for n in ("mean", "std"))
     rnd = make_sim_config(cfg).randomization

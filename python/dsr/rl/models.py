@@ -14,7 +14,7 @@ from rsl_rl.models import MLPModel
 from rsl_rl.modules import MLP
 from tensordict import TensorDict
 
-__all__ = ["TeacherModel", "MeanActionEnsemble", "check_ensemble_members", "fold_intrinsics",
+__all__ = ["TeacherModel", "MeanActionEnsemble", "check_ensemble_members", "fold_intrinsics", "intrinsic_encoder",
            "blind_intrinsics"]
 
 
@@ -105,6 +105,19 @@ def check_ensemble_members(members) -> None:
             raise ValueError(f"ensemble: {m[0]} is {m[1]}/{m[2]}/{m[3]} but {first[0]} is "
                              f"{first[1]}/{first[2]}/{first[3]}; expected one task, action representation and "
                              "ablation (task/action/ablation)")
+
+
+def intrinsic_encoder(actor_state: dict, network) -> torch.nn.Module:
+    """A Full teacher's encoder mu (e -> z_dyna) as a stand-alone MLP, loaded from its actor state dict
+    (TeacherModel's ``intrinsic_encoder.*``); ``network`` is the run's NetworkConfig (widths and activation)."""
+    prefix = "intrinsic_encoder."
+    weights = {k[len(prefix):]: v for k, v in actor_state.items() if k.startswith(prefix)}
+    if not weights:
+        raise ValueError("intrinsic_encoder: the actor has no intrinsic_encoder (not a Full teacher)")
+    width_e = weights["0.weight"].shape[1]
+    encoder = MLP(width_e, network.latent_dim, list(network.encoder_hidden_dims), network.activation)
+    encoder.load_state_dict(weights)
+    return encoder
 
 
 def _normalized_intrinsics(state: dict, e, cols: tuple[int, int], eps: float, who: str):

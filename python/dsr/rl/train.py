@@ -316,17 +316,12 @@ class TeacherRunner:
     def _fold_intrinsics(self, ck: dict) -> dict:
         """A Full teacher's networks without e, at the nominal e: with randomization off they act exactly as the
         Full teacher (dsr.rl.models.fold_intrinsics)."""
-        from rsl_rl.modules import MLP
-
-        from dsr.rl.models import fold_intrinsics
+        from dsr.rl.models import fold_intrinsics, intrinsic_encoder
 
         e, cols = self._intrinsics_layout()
-        cfg = self.cfg.network
         actor = ck["actor_state_dict"]
-        encoder = MLP(e.shape[-1], cfg.latent_dim, list(cfg.encoder_hidden_dims), cfg.activation)
-        encoder.load_state_dict({k[len("intrinsic_encoder."):]: v for k, v in actor.items()
-                                 if k.startswith("intrinsic_encoder.")})
         out = dict(ck)
+        encoder = intrinsic_encoder(actor, self.cfg.network)
         out["actor_state_dict"] = fold_intrinsics(actor, e, cols(ACTOR_GROUPS), encoder)
         if "critic_state_dict" in ck:
             out["critic_state_dict"] = fold_intrinsics(ck["critic_state_dict"], e, cols(CRITIC_GROUPS))
