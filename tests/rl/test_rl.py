@@ -546,6 +546,42 @@ def test_an_actor_learning_rate_of_its_own_moves_the_actor_alone_and_survives_a_
         _tiny(ppo={"schedule": "fixed", "actor_learning_rate": -1.0})
 
 
+def test_an_encoder_learning_rate_of_its_own_moves_the_intrinsic_encoder_alone(tiny_full_teacher, tmp_path,
+                                                                              monkeypatch):
+    from dsr.rl.train import TeacherRunner
+
+    seen, real = {}, TeacherRunner.learn
+
+    def spy(self, iterations, **kw):
+        alg = self.runner.alg
+        seen["groups"] = [(g.get("name"), g["lr"], len(g["params"])) for g in alg.optimizer.param_groups]
+        named = dict(alg.actor.named_parameters())
+        before = {n: q.detach().clone() for n, q in named.items()}
+        out = real(self, iterations, **kw)
+        moved = {n: float((named[n].detach() - b).abs().max()) for n, b in before.items()}
+        seen["encoder_moved"] = max(v for n, v in moved.items() if n.startswith("intrinsic_encoder."))
+        seen["rest_moved"] = max(v for n, v in moved.items() if not n.startswith("intrinsic_encoder."))
+        seen["n"] = (len(list(alg.critic.parameters())), len(named),
+                     sum(n.startswith("intrinsic_encoder.") for n in named))
+        return out
+
+    monkeypatch.setattr(TeacherRunner, "learn", spy)
+    cfg = _tiny(iterations=2, init_checkpoint=str(tiny_full_teacher), critic_warmup_iterations=0,
+                ppo={"schedule": "fixed", "actor_learning_rate": 1e-10, "encoder_learning_rate": 1e-3})
+    train(cfg, tmp_path / "run", progress=False)
+    n_critic, n_actor, n_encoder = seen["n"]
+    assert n_encoder > 0
+    assert seen["groups"] == [("critic", cfg.ppo.learning_rate, n_critic), ("actor", 1e-10, n_actor - n_encoder),
+                              ("encoder", 1e-3, n_encoder)]
+    assert seen["encoder_moved"] > 1e-5 and seen["rest_moved"] < 1e-7
+    train(dataclasses.replace(cfg, iterations=3), tmp_path / "run", progress=False)  # resumes with the three groups
+    assert seen["groups"][2] == ("encoder", 1e-3, n_encoder)
+    with pytest.raises(RlConfigError, match=r"ppo\.encoder_learning_rate.*actor_learning_rate > 0"):
+        _tiny(ppo={"schedule": "fixed", "encoder_learning_rate": 1e-3})
+    with pytest.raises(RlConfigError, match=r"ppo\.encoder_learning_rate"):
+        _tiny(ppo={"schedule": "fixed", "actor_learning_rate": 1e-5, "encoder_learning_rate": float("nan")})
+
+
 def test_the_penalty_curriculum_reweights_the_reward_on_its_schedule(tmp_path, monkeypatch):
     import dataclasses
 

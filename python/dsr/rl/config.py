@@ -63,6 +63,10 @@ class PPOConfig:
     #: fine-tune of a trained actor: a fresh critic learns at the full rate while the actor moves little per
     #: update (docs/experiments.md, "Randomized fine-tunes")
     actor_learning_rate: float = 0.0
+    #: the Adam rate of the actor's intrinsic encoder mu(e), beside the rest of the actor's; 0: the actor's rate.
+    #: Needs ``actor_learning_rate`` > 0. For a randomized fine-tune from a blind start (``init_blind_intrinsics``):
+    #: the encoder has to learn what e means while the policy it feeds moves little per update
+    encoder_learning_rate: float = 0.0
 
 
 @dataclass
@@ -238,6 +242,12 @@ def _check(cfg: RlConfig, where: str) -> RlConfig:
     if p.actor_learning_rate > 0 and p.schedule != "fixed":
         bad("ppo.actor_learning_rate", "0 with schedule 'adaptive', which sets one rate for every parameter "
             "(use schedule: fixed)", p.actor_learning_rate)
+    if not (math.isfinite(p.encoder_learning_rate) and p.encoder_learning_rate >= 0):
+        bad("ppo.encoder_learning_rate", "a finite rate >= 0 (0: the encoder learns at the actor's rate)",
+            p.encoder_learning_rate)
+    if p.encoder_learning_rate > 0 and p.actor_learning_rate <= 0:
+        bad("ppo.encoder_learning_rate", "0 unless ppo.actor_learning_rate > 0 (the encoder's rate is one of the "
+            "actor's groups)", p.encoder_learning_rate)
     r = cfg.references
     if r.source not in REFERENCE_SOURCES:
         bad("references.source", f"one of {list(REFERENCE_SOURCES)}", r.source)

@@ -331,17 +331,24 @@ class TeacherRunner:
         """PPO's rate: every parameter's, or with ppo.actor_learning_rate the critic's (the actor keeps its own)."""
         alg = self.runner.alg
         alg.learning_rate = lr
+        rates = {"actor": self.cfg.ppo.actor_learning_rate, "encoder": self.cfg.ppo.encoder_learning_rate}
         for group in alg.optimizer.param_groups:
-            group["lr"] = self.cfg.ppo.actor_learning_rate if group.get("name") == "actor" else lr
+            group["lr"] = rates.get(group.get("name"), lr)
 
     def _split_learning_rates(self) -> None:
-        """rsl-rl's Adam over actor and critic, rebuilt as two groups: the critic at ppo.learning_rate (first, so
-        that rsl-rl's logged and resumed rate is the critic's), the actor at ppo.actor_learning_rate."""
+        """rsl-rl's Adam over actor and critic, rebuilt as groups: the critic at ppo.learning_rate (first, so that
+        rsl-rl's logged and resumed rate is the critic's), the actor at ppo.actor_learning_rate, and with
+        ppo.encoder_learning_rate the actor's intrinsic encoder at that rate."""
         alg, p = self.runner.alg, self.cfg.ppo
-        alg.optimizer = type(alg.optimizer)([
-            {"params": list(alg.critic.parameters()), "lr": p.learning_rate, "name": "critic"},
-            {"params": list(alg.actor.parameters()), "lr": p.actor_learning_rate, "name": "actor"}],
-            lr=p.learning_rate)
+        named = list(alg.actor.named_parameters())
+        own_encoder_rate = p.encoder_learning_rate > 0
+        encoder = [q for n, q in named if own_encoder_rate and n.startswith("intrinsic_encoder.")]
+        groups = [{"params": list(alg.critic.parameters()), "lr": p.learning_rate, "name": "critic"},
+                  {"params": [q for n, q in named if not (own_encoder_rate and n.startswith("intrinsic_encoder."))],
+                   "lr": p.actor_learning_rate, "name": "actor"}]
+        if encoder:
+            groups.append({"params": encoder, "lr": p.encoder_learning_rate, "name": "encoder"})
+        alg.optimizer = type(alg.optimizer)(groups, lr=p.learning_rate)
 
     def _set_actor_frozen(self, frozen: bool) -> None:
         """Freezes (or thaws) the actor's parameters for the critic warm-up.
