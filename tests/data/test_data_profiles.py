@@ -24,10 +24,11 @@ def test_cpu_is_the_defaults_and_the_others_change_only_their_keys():
     cpu = load_config("cpu")
     assert cpu == DataConfig() == load_config(None) == load_config()
     diff = {name: config_diff(_as_dict(cpu), _as_dict(load_config(name)))
-            for name in ("tiny", "paper", "augment_5cm")}
+            for name in ("tiny", "paper", "augment_5cm", "noise_free")}
     assert diff == {"tiny": ["augment.num_per_task: 300 != 4"],
                     "paper": ["augment.goal_in_region: True != False"],
-                    "augment_5cm": ["augment.d_range_m: 0.2 != 0.05"]}
+                    "augment_5cm": ["augment.d_range_m: 0.2 != 0.05"],
+                    "noise_free": ["demos.keypoint_noise_m: 0.0005 != 0.0"]}
     paper = load_config("paper").augment
     assert (paper.num_per_task, paper.num_frames, paper.d_range_m) == (300, 220, 0.20)  # App. A
 
@@ -45,6 +46,27 @@ def test_augment_profile_tiny_end_to_end(tmp_path):
     assert load_config(out / "demos" / DATA_CONFIG_FILE).demos == tiny.demos
     assert "profile tiny" in (out / "augmented" / DATA_CONFIG_FILE).read_text().splitlines()[0]
     assert main(["data", "validate", str(out)]) == 0
+
+
+def test_noise_free_demos_are_the_twins_of_the_noisy_ones(tmp_path):
+    """`noise_free` changes the keypoints' noise only: every pose, the timing and the augmentation draws are the
+    same, and the keypoints differ by the noise's std."""
+    from dsr.data.demos import KEYPOINT_NOISE_M, make_demo
+    from dsr.prior.dataset import load_augmented
+
+    for name in ("cpu", "noise_free"):
+        assert main(["data", "demos", "--out", str(tmp_path / name), "--task", "hammer", "--profile", name]) == 0
+        assert main(["data", "augment", "--out", str(tmp_path / name), "--task", "hammer", "--profile", name,
+                     "--num-per-task", "6", "--seed", "1"]) == 0
+    noisy, clean = (load_augmented(tmp_path / name) for name in ("cpu", "noise_free"))
+    np.testing.assert_array_equal(noisy.x[..., :18], clean.x[..., :18])  # wrist and object poses
+    np.testing.assert_array_equal(noisy.o0, clean.o0)
+    a, b = make_demo("hammer", 0.1, seed=3), make_demo("hammer", 0.1, seed=3, keypoint_noise_m=0.0)
+    np.testing.assert_array_equal(a.wrist_pos, b.wrist_pos)
+    assert np.std(a.keypoints - b.keypoints) == pytest.approx(KEYPOINT_NOISE_M, rel=0.05)
+    assert not np.array_equal(noisy.x[..., 18:], clean.x[..., 18:])
+    with pytest.raises(ValueError, match="keypoint_noise_m: expected a finite std >= 0"):
+        make_demo("hammer", 0.1, seed=3, keypoint_noise_m=-1e-3)
 
 
 def test_command_line_flags_override_the_profile(tmp_path):
@@ -100,5 +122,5 @@ def test_a_bad_profile_name_lists_the_shipped_ones(tmp_path, monkeypatch, capsys
     assert run() == 2
     err = capsys.readouterr().err
     assert err.startswith("dsr: error: data config 'gpu9000' not found: not a shipped profile; known profiles: "
-                          "['augment_5cm', 'cpu', 'paper', 'tiny']") and "Traceback" not in err
+                          "['augment_5cm', 'cpu', 'noise_free', 'paper', 'tiny']") and "Traceback" not in err
     assert not any(tmp_path.iterdir())

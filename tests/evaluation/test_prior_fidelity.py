@@ -201,6 +201,35 @@ def test_fidelity_cli_end_to_end_on_a_tiny_prior(tiny_prior, two_demo_sets, tmp_
     assert "WARNING" in capsys.readouterr().out
 
 
+def test_the_signal_is_scored_against_the_noise_free_twin_and_a_foreign_twin_is_refused(tiny_prior, two_demo_sets,
+                                                                                         tmp_path):
+    from dsr.prior.api import Prior
+    from dsr.prior.dataset import load_augmented
+
+    twin = tmp_path / "twin"
+    assert main(["data", "demos", "--out", str(twin), "--task", "hammer", "--seed", "0", "--profile", "noise_free"]) == 0
+    assert main(["data", "augment", "--out", str(twin), "--task", "hammer", "--num-per-task", "21", "--seed", "0",
+                 "--profile", "noise_free"]) == 0
+    out = tmp_path / "fid"
+    assert main(["prior", "fidelity", str(tiny_prior), "--data", str(two_demo_sets[0]), "--clean-data", str(twin),
+                 "--out", str(out), "--no-feasibility", "--grid-xy-step-cm", "20", "--grid-yaw-step-deg", "30"]) == 0
+    rec = json.loads((out / "fidelity.json").read_text())
+    clean = rec["reconstruction_clean"]
+    assert set(clean["rows"]) == {"model", "bspline22_projection", "model, noise-free input"}
+    noisy, quiet = load_augmented(two_demo_sets[0]), load_augmented(twin)
+    prior = Prior.load(tiny_prior)
+    noise = float(((prior.norm.norm_x(noisy.x) - prior.norm.norm_x(quiet.x)) ** 2).mean())
+    assert clean["noise_nmse"] == pytest.approx(noise, rel=1e-9) and noise > 0
+    # the noisy input scored against itself and against its twin differ by the noise
+    assert clean["rows"]["model"]["overall"]["nmse"] != rec["reconstruction"]["model"]["overall"]["nmse"]
+    md = (out / "fidelity.md").read_text()
+    assert "## Reconstruction of the signal" in md and f"--clean-data {twin}" in md
+    with pytest.raises(ValueError, match="not the held-out data's noise-free twin"):
+        main(["prior", "fidelity", str(tiny_prior), "--data", str(two_demo_sets[0]), "--clean-data",
+              str(two_demo_sets[1]), "--out", str(tmp_path / "bad"), "--no-feasibility"])
+    assert not (tmp_path / "bad" / "fidelity.json").exists()
+
+
 def test_a_shipped_prior_keeps_its_records_and_samples_as_the_run_checkpoint(tiny_prior, tmp_path):
     from dsr.assets import strip_checkpoint
     from dsr.prior.api import Prior

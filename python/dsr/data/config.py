@@ -25,6 +25,9 @@ class DemoConfig:
     num_per_task: int = 7          #: demonstrations per task
     seed: int = 0
     yaw_range_deg: float = 30.0    #: initial object yaws spread over +/- this
+    #: std of the keypoints' sensor noise [m], i.i.d. per frame and coordinate. 0 gives the noise-free twin of the
+    #: same demonstrations (the same random stream: every other draw is unchanged; the `noise_free` profile)
+    keypoint_noise_m: float = 0.0005
 
 
 @dataclass

@@ -23,9 +23,11 @@ from dsr.data.poses import compose, interp_poses, invert, minimum_jerk, rot_z
 from dsr.data.schema import Trajectory, TrajectoryMeta
 from dsr.tasks.registry import TASK_NAMES, task_spec
 
-__all__ = ["TASK_NAMES", "OBJECT_XY", "FPS", "canonical_start_pose", "make_demo", "make_task_demos"]
+__all__ = ["TASK_NAMES", "OBJECT_XY", "FPS", "KEYPOINT_NOISE_M", "canonical_start_pose", "make_demo", "make_task_demos"]
 
 FPS = 30.0
+#: the keypoints' sensor noise std [m] (dsr.data.config.DemoConfig.keypoint_noise_m)
+KEYPOINT_NOISE_M = 0.0005
 OBJECT_XY = np.array([0.55, 0.0])
 
 
@@ -342,9 +344,13 @@ def _script(task, rng: np.random.Generator):
     raise ValueError(f"{cfg.path or cfg.name}: demo.script: expected one of the scripts, got {task!r}")
 
 
-def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float = FPS) -> Trajectory:
+def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float = FPS,
+              keypoint_noise_m: float = KEYPOINT_NOISE_M) -> Trajectory:
     """One synthetic demonstration of ``task`` (a registered task with a ``demo.script``) with initial object yaw
-    ``yaw`` [rad], deterministic in ``seed``."""
+    ``yaw`` [rad], deterministic in ``seed``; its keypoints carry i.i.d. Gaussian noise of std
+    ``keypoint_noise_m`` [m] (0: the noise-free twin, every other draw the same)."""
+    if not (np.isfinite(keypoint_noise_m) and keypoint_noise_m >= 0):
+        raise ValueError(f"keypoint_noise_m: expected a finite std >= 0 [m], got {keypoint_noise_m!r}")
     rng = np.random.default_rng(seed)
     spec = task_spec(task)
     if spec.demo.script is None:
@@ -422,7 +428,7 @@ def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float
         pre, contact = grasp_tips
         tips = (1.0 - to_pre) * kp[:, FINGERTIP_KEYPOINTS] + to_pre * pre
         kp[:, FINGERTIP_KEYPOINTS] = (1.0 - to_contact) * tips + to_contact * contact
-    kp = kp + rng.normal(0.0, 0.0005, (T, 25, 3))
+    kp = kp + keypoint_noise_m * rng.standard_normal((T, 25, 3))  # drawn at any std: the stream stays the same
     meta = TrajectoryMeta(task_text=spec.text, object_name=spec.object_name, fps=fps,
                           symmetry_axis=None if spec.symmetry_axis is None else np.array(spec.symmetry_axis, float),
                           source="scripted-demonstrator", synthetic=True,
@@ -432,11 +438,14 @@ def make_demo(task: str, yaw: float, seed: int, offset_xy=(0.0, 0.0), fps: float
     return Trajectory(w_p, w_R, o_p, o_R, kp, meta)
 
 
-def make_task_demos(task: str, num: int = 7, seed: int = 0, yaw_range_deg: float = 30.0) -> list[Trajectory]:
+def make_task_demos(task: str, num: int = 7, seed: int = 0, yaw_range_deg: float = 30.0,
+                    keypoint_noise_m: float = KEYPOINT_NOISE_M) -> list[Trajectory]:
     """``num`` demonstrations with initial yaws spread over +/- yaw_range_deg (jittered), deterministic in seed
-    (and in the task's seed stream: its benchmark index, else a number from its name)."""
+    (and in the task's seed stream: its benchmark index, else a number from its name); ``keypoint_noise_m``: as
+    in make_demo."""
     rng = np.random.default_rng([seed, task_spec(task).seed_stream])
     yaws = np.deg2rad(np.linspace(-yaw_range_deg, yaw_range_deg, num) + rng.uniform(-3, 3, num))
     offsets = rng.uniform(-0.02, 0.02, (num, 2))
     seeds = rng.integers(0, 2**31, num)
-    return [make_demo(task, float(y), int(sd), tuple(off)) for y, sd, off in zip(yaws, seeds, offsets)]
+    return [make_demo(task, float(y), int(sd), tuple(off), keypoint_noise_m=keypoint_noise_m)
+            for y, sd, off in zip(yaws, seeds, offsets)]

@@ -38,7 +38,7 @@ def write_demos(out="data", task: str = "all", seed: int | None = None, profile=
     t0 = time.perf_counter()
     tasks = TASK_NAMES if task == "all" else (task,)
     for name in tasks:
-        for i, tr in enumerate(make_task_demos(name, cfg.num_per_task, seed, cfg.yaw_range_deg)):
+        for i, tr in enumerate(make_task_demos(name, cfg.num_per_task, seed, cfg.yaw_range_deg, cfg.keypoint_noise_m)):
             save_trajectory(Path(out) / "demos" / name / f"demo_{i:02d}.npz", tr)
     save_data_config("demos", replace(cfg, seed=seed), Path(out) / "demos" / DATA_CONFIG_FILE, profile)
     log(f"wrote {cfg.num_per_task} synthetic demonstrations x {len(tasks)} tasks to {Path(out) / 'demos'} "

@@ -270,7 +270,7 @@ def _fidelity(args) -> int:
 
         teachers = {t: str(p) for t in TASK_NAMES if (p := find("teacher", t, required=False)) is not None}
     rec = run_fidelity(args.checkpoint, args.data, args.out, train_data_dir=args.train_data, baselines=args.baselines,
-                       teachers=teachers, num_envs=args.num_envs, trials=args.trials,
+                       teachers=teachers, clean_data_dir=args.clean_data, num_envs=args.num_envs, trials=args.trials,
                        grid_xy_step_cm=args.grid_xy_step_cm, grid_yaw_step_deg=args.grid_yaw_step_deg,
                        feasibility=not args.no_feasibility, seed=args.seed, device=args.device)
     print(format_fidelity(rec))
@@ -416,6 +416,9 @@ def register_prior(sub) -> None:
     f.add_argument("--data", required=True, help="held-out augmented data (a data root holding augmented/)")
     f.add_argument("--out", required=True, help="output folder: fidelity.json, fidelity.md, the figures")
     f.add_argument("--train-data", default=None, help="the data the checkpoint was trained on (PCA baseline, memorization)")
+    f.add_argument("--clean-data", default=None, metavar="FOLDER",
+                   help="the held-out data's noise-free twin (the same commands under the noise_free data profile): "
+                        "the reconstruction of the signal, without the keypoints' sensor noise")
     f.add_argument("--baselines", nargs="*", default=[], help="further prior checkpoints (TC-VAE, DiT-Full) to measure beside it")
     f.add_argument("--teacher", type=_teachers, default=None,
                    help="TASK=CHECKPOINT[,...] teachers for the feasibility section (default: the shipped teachers)")

@@ -8,6 +8,9 @@ Sections (``run_fidelity``):
   against the held-out data's own projection onto the decoder's B-spline basis (the error no smooth decoder of
   that basis can go below): normalized MSE (the checkpoint's per-feature statistics), wrist position [mm], wrist
   rotation [deg], fingertip [mm], object position [mm] and rotation [deg], means over frames and trajectories.
+- **Reconstruction of the signal** (with ``clean_data_dir``, the held-out data's noise-free twin: the
+  ``noise_free`` data profile): the same rows, from the noisy held-out input, against the twin; and the
+  autoencoder fed the twin itself.
 - **Smoothness**: wrist jerk (RMS, ``dsr.prior.metrics.jerk_summary``) of prior samples for exactly the held-out
   trajectories' initial object poses, over the jerk of those trajectories.
 - **Table 1 (left)**: the first-frame wrist error against the canonical start on the full x-y-yaw grid of the
@@ -34,7 +37,7 @@ from dsr.data.features import FEATURE_SLICES as FS
 from dsr.prior.fingerprint import compare_fingerprints, demo_signatures
 
 __all__ = ["physical_errors", "PCABaseline", "nearest_distances", "extrapolation_offsets", "task_groups",
-           "task_validity", "run_fidelity", "format_fidelity", "goals"]
+           "task_validity", "run_fidelity", "format_fidelity", "goals", "check_twin"]
 
 
 def physical_errors(x_ref: np.ndarray, x: np.ndarray) -> dict:
@@ -128,6 +131,40 @@ def _recon(prior, xn: np.ndarray, u: np.ndarray, o0n: np.ndarray) -> np.ndarray 
         else:
             return None
     return out.float().cpu().numpy().astype(np.float64)
+
+
+def check_twin(data, clean, where) -> None:
+    """Raises ValueError unless ``clean`` is ``data``'s noise-free twin: the same trajectories in the same order
+    (tasks, initial poses, wrist and object poses to 1e-9), keypoints free to differ."""
+    if len(clean) != len(data) or list(clean.tasks) != list(data.tasks):
+        raise ValueError(f"{where}: expected the noise-free twin of the held-out data ({len(data)} trajectories of "
+                         f"the same tasks in the same order), got {len(clean)}")
+    poses = FS["wrist_pos"].start, FS["object_rot6d"].stop
+    gap = float(np.abs(clean.x[..., poses[0]:poses[1]] - data.x[..., poses[0]:poses[1]]).max())
+    if gap > 1e-9 or not np.allclose(clean.o0, data.o0, atol=1e-9):
+        raise ValueError(f"{where}: not the held-out data's noise-free twin: its wrist and object poses differ by up "
+                         f"to {gap:.3g} (expected the same demonstrations and augmentation seed under the "
+                         "`noise_free` data profile)")
+
+
+def _clean_reconstruction(prior, data, clean, rows: dict, u, groups, where) -> dict:
+    """The reconstruction rows (from the noisy held-out input) scored against the noise-free twin, and the
+    autoencoder fed the twin itself ("model, noise-free input"); ``clean`` passed :func:`check_twin`."""
+    norm = prior.norm
+    xc = norm.norm_x(clean.x)
+    scored = dict(rows)
+    r = _recon(prior, xc, u, norm.norm_o0(clean.o0))
+    if r is not None:
+        scored["model, noise-free input"] = r
+    out = {}
+    for name, r in scored.items():
+        x_phys = norm.denorm_x(r)
+        entry = {"overall": {"nmse": float(((r - xc) ** 2).mean()), **physical_errors(clean.x, x_phys)},
+                 "per_task": {t: {"nmse": float(((r[i] - xc[i]) ** 2).mean()), **physical_errors(clean.x[i], x_phys[i])}
+                              for t, i in groups.items()}}
+        out[name] = entry
+    noise = float(((norm.norm_x(data.x) - xc) ** 2).mean())
+    return {"data": str(where), "noise_nmse": noise, "rows": out}
 
 
 def task_groups(data) -> dict:
@@ -228,6 +265,7 @@ def task_validity(x: np.ndarray, groups: dict, fps_of, policy_dt: float = 0.05) 
 
 
 def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), teachers: dict | None = None,
+                 clean_data_dir=None,
                  num_envs: int | None = None, trials: int = 1, grid_xy_step_cm: float = 5.0,
                  grid_yaw_step_deg: float = 10.0, extrapolation_xy_cm: float = 30.0, extrapolation_yaw_deg: float = 45.0,
                  feasibility: bool = True, profile: str = "cpu", seed: int = 0, device: str = "cpu", log=print) -> dict:
@@ -236,7 +274,9 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
     ``train_data_dir``: the data the checkpoint was trained on (its training split fits the PCA baseline and is the
     memorization reference); without it those two sections are skipped. ``baselines``: further prior checkpoints
     (TC-VAE, DiT-Full) measured on smoothness and Table 1 with the same poses and seeds. ``teachers``: {task:
-    policy checkpoint} for the feasibility section. Returns the JSON record (also written to ``out``)."""
+    policy checkpoint} for the feasibility section. ``clean_data_dir``: the noise-free twin of ``data_dir``
+    (:func:`check_twin`) for the reconstruction of the signal. Returns the JSON record (also written to
+    ``out``)."""
     from dsr.io_utils import atomic_write_json, atomic_write_text
     from dsr.prior.api import Prior
     from dsr.prior.dataset import load_augmented
@@ -253,6 +293,10 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
     if unknown:
         raise ValueError(f"{data_dir}: task(s) {unknown} are not training tasks of {checkpoint} ({sorted(known)})")
     groups = task_groups(data)
+    clean = None
+    if clean_data_dir is not None:  # checked before any work
+        clean = load_augmented(clean_data_dir)
+        check_twin(data, clean, clean_data_dir)
     fp = compare_fingerprints(prior.ckpt.get("demo_fingerprint"), demo_signatures(data.x, data.tasks))
     if not fp["same_demonstrations"]:
         log(f"WARNING: {data_dir} " + ("cannot be matched to the checkpoint's training demonstrations (it records "
@@ -292,6 +336,10 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
                                        **physical_errors(data.x[idx], x_phys[idx])}
         recon[name] = entry
     rec["reconstruction"] = recon
+    if clean is not None:
+        rec["reconstruction_clean"] = _clean_reconstruction(prior, data, clean, rows, u, groups, clean_data_dir)
+        log("reconstruction against the noise-free twin: " + ", ".join(
+            f"{k} nMSE {v['overall']['nmse']:.4f}" for k, v in rec["reconstruction_clean"]["rows"].items()))
     log("reconstruction: " + ", ".join(f"{k} nMSE {v['overall']['nmse']:.4f} wrist {v['overall']['wrist_pos_mm']:.1f} mm"
                                        for k, v in recon.items()))
 
@@ -460,6 +508,19 @@ def format_fidelity(rec: dict) -> str:
     for t in per:
         L.append(f"| {t} | " + " | ".join(f"{e['per_task'][t]['nmse']:.4f} / {e['per_task'][t]['wrist_pos_mm']:.1f} / "
                                           f"{e['per_task'][t]['fingertip_mm']:.1f}" for e in rec["reconstruction"].values()) + " |")
+    if "reconstruction_clean" in rec:
+        c = rec["reconstruction_clean"]
+        L += ["", "## Reconstruction of the signal: against the held-out data's noise-free twin", "",
+              f"Twin: `{c['data']}`. The held-out data's own keypoint noise, in the same units: nMSE "
+              f"{c['noise_nmse']:.4f}.", "",
+              "| row | nMSE | wrist pos [mm] | wrist rot [deg] | fingertip [mm] | object pos [mm] | object rot [deg] |",
+              "|---|---:|---:|---:|---:|---:|---:|"]
+        for name, e in c["rows"].items():
+            o = e["overall"]
+            L.append(f"| {name} | {o['nmse']:.4f} | {o['wrist_pos_mm']:.2f} | {o['wrist_rot_deg']:.2f} | "
+                     f"{o['fingertip_mm']:.2f} | {o['object_pos_mm']:.2f} | {o['object_rot_deg']:.2f} |")
+        L += ["", "Every row but the last reconstructs the noisy held-out input and is scored against its twin; the last "
+              "feeds the autoencoder the twin itself.", ""]
     L += ["", "## Smoothness: wrist jerk of samples for the held-out initial poses, over the data's", "",
           "| prior | trans. RMS [m/s^3] | rot. RMS [rad/s^3] | trans. ratio | rot. ratio |", "|---|---:|---:|---:|---:|"]
     for k, s in rec["smoothness"].items():
@@ -506,6 +567,7 @@ def format_fidelity(rec: dict) -> str:
         L += ["", "Teachers: " + "; ".join(f"{t}: `{ck}`" for t, ck in teachers.items()) + "."]
     L += ["", f"Regenerate: `dsr prior fidelity {rec['checkpoint']} --data {rec['data']}"
           + (f" --train-data {rec['train_data']['path']}" if rec.get("train_data") else "")
+          + (f" --clean-data {rec['reconstruction_clean']['data']}" if rec.get("reconstruction_clean") else "")
           + (f" --baselines {' '.join(rec['baselines'])}" if rec.get("baselines") else "")
           + (f" --teacher {','.join(f'{t}={ck}' for t, ck in teachers.items())}" if teachers else "")
           + ("" if rec.get("feasibility") else " --no-feasibility") + " --out DIR`.", ""]
