@@ -10,7 +10,8 @@
 # The feasibility section's teachers are the shipped ones (python/dsr/assets, their commands in its manifest).
 #
 # The data commands are deterministic in their seeds: demonstrations seed 0; training augmentation seed 0 (300 per
-# task), held-out augmentation seed 1 (200 per task).
+# task), held-out augmentation seed 1 (200 per task), and the held-out set's noise-free twin (data profile
+# noise_free: the same draws without the keypoints' sensor noise).
 set -euo pipefail
 OUT=${1:?usage: prior_fidelity.sh OUT [--train]}
 MODE=${2:-}
@@ -23,6 +24,11 @@ if [ ! -d "$OUT/heldout/augmented" ]; then
   mkdir -p "$OUT/heldout"
   cp -r "$OUT/data/demos" "$OUT/heldout/demos"
   dsr data augment --out "$OUT/heldout" --seed 1 --num-per-task 200
+fi
+if [ ! -d "$OUT/heldout_clean/augmented" ]; then
+  # the held-out data's noise-free twin (the same draws, the keypoints without their sensor noise)
+  dsr data demos --out "$OUT/heldout_clean" --seed 0 --profile noise_free
+  dsr data augment --out "$OUT/heldout_clean" --seed 1 --num-per-task 200 --profile noise_free
 fi
 if [ "$MODE" = "--train" ]; then
   # two processes of one thread each: HOI-MMFP on one core, TC-VAE then DiT-Full on the other
@@ -37,4 +43,5 @@ else
   CKPT=$(python -c "from dsr.assets import find; print(find('prior'))")
   BASELINES=()
 fi
-dsr prior fidelity "$CKPT" --data "$OUT/heldout" --train-data "$OUT/data" --out "$OUT/fidelity" "${BASELINES[@]}"
+dsr prior fidelity "$CKPT" --data "$OUT/heldout" --train-data "$OUT/data" --clean-data "$OUT/heldout_clean" \
+  --out "$OUT/fidelity" "${BASELINES[@]}"

@@ -269,4 +269,5 @@ def test_the_pipeline_profiles_name_a_profile_of_every_stage():
     for name, stages in PROFILES.items():
         assert stages["data"] in known_profiles("data") and stages["prior"] in known_profiles("prior")
         assert stages["teacher"] in known_profiles("rl") and name in known_profiles("rl")
+        assert set(stages.get("teacher_per_task", {}).values()) <= set(known_profiles("rl"))
         assert name in known_profiles("student")

@@ -13,7 +13,7 @@ paper's sizes, whose teacher needs a CUDA device), a seed and a run folder ``R``
     <the student command of the manifest>                                                        (per task, if any)
 
 P is the profile's name in configs/data/ and configs/prior/, P' its teacher profile (``PROFILES``: cpu ->
-cpu_nodr_prior).
+cpu_nodr_prior, the watering can's cpu_nodr_prior_std01; ``teacher_profile``).
 
 The student's distillation is not part of this code base's fixed pipeline; its command string is taken from the
 existing manifest's student entries, with ``{teacher}`` (the new teacher run folder), ``{bank}``, ``{task}``,
@@ -32,14 +32,17 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["RetrainStep", "retrain_steps", "retrain", "PROFILES", "demos_step", "augment_step", "prior_step",
+__all__ = ["RetrainStep", "retrain_steps", "retrain", "PROFILES", "teacher_profile", "demos_step", "augment_step", "prior_step",
            "bank_step", "teacher_step", "check_teacher_device"]
 
 #: per profile: the data profile (configs/data/), the prior profile, the bank size and the teacher's RL profile
 #: (cpu: ``cpu_nodr_prior``, the shipped teachers' recipe, randomization off: from scratch with Table 9
 #: randomization on, the cpu budget does not learn the bowl; docs/experiments.md, "Randomization and sensitivity
 #: (Table 9)")
-PROFILES = {"cpu": {"data": "cpu", "prior": "cpu", "bank": 1024, "teacher": "cpu_nodr_prior"},
+#: ``teacher_per_task``: the few tasks whose teacher takes another profile, each with its reason in that profile's
+#: header (the watering can explores at std 0.1: at 0.25 its training episodes rarely succeed)
+PROFILES = {"cpu": {"data": "cpu", "prior": "cpu", "bank": 1024, "teacher": "cpu_nodr_prior",
+                    "teacher_per_task": {"watering_can": "cpu_nodr_prior_std01"}},
             "paper": {"data": "paper", "prior": "paper", "bank": 1024, "teacher": "paper"},
             "tiny": {"data": "tiny", "prior": "tiny", "bank": 16, "teacher": "tiny"}}
 
@@ -153,6 +156,12 @@ def check_teacher_device(rl_profile: str, profile: str) -> None:
                              "on a GPU machine, or use --profile cpu (the shipped checkpoints' profile)")
 
 
+def teacher_profile(profile: str, task: str) -> str:
+    """The RL profile of ``task``'s teacher under the pipeline profile ``profile`` (``PROFILES``)."""
+    p = PROFILES[profile]
+    return p.get("teacher_per_task", {}).get(task, p["teacher"])
+
+
 def _student_template(assets_root, task):
     from dsr.assets import AssetError, load_manifest
 
@@ -176,7 +185,7 @@ def retrain_steps(root, tasks, profile: str = "cpu", seed: int = 0, assets_root=
     for task in tasks:
         steps.append(bank_step(prior.produces["path"], task, p["bank"], seed, R / "banks" / f"{task}.npz"))
     for task in tasks:
-        steps.append(teacher_step(task, "task_residual", p["teacher"], seed, R / "banks" / f"{task}.npz",
+        steps.append(teacher_step(task, "task_residual", teacher_profile(profile, task), seed, R / "banks" / f"{task}.npz",
                                   R / "rl" / task, progress=progress))
     for task in tasks:
         tmpl = (students or {}).get(task) if students is not None else _student_template(assets_root, task)
@@ -206,7 +215,8 @@ def retrain(root="runs/retrain", tasks=None, profile: str = "cpu", seed: int = 0
 
     tasks = list(tasks or TASK_NAMES)
     steps = retrain_steps(root, tasks, profile, seed, assets_root, progress, students)
-    check_teacher_device(PROFILES[profile]["teacher"], profile)
+    for rl_profile in sorted({teacher_profile(profile, t) for t in tasks}):
+        check_teacher_device(rl_profile, profile)
     Path(root).mkdir(parents=True, exist_ok=True)
     times = []
     for i, st in enumerate(steps, 1):
