@@ -141,6 +141,39 @@ def test_pipeline_steps_call_what_their_recorded_command_lines_call(tmp_path, mo
         assert target == cli_target and args == cli_args, s.command
 
 
+def test_a_student_command_may_fine_tune_the_teacher_before_it_distills(tmp_path, monkeypatch):
+    """A student template may chain `dsr rl train` runs (a randomized fine-tune of the new teacher) before its
+    `dsr rl distill`: each part calls what its command line calls, and every part is parsed before any runs."""
+    import shlex
+
+    from dsr.retrain import retrain_steps
+
+    R = tmp_path / "R"
+    chain = ("dsr rl train --task bowl --profile tiny --init-from {teacher} --bank {bank} --seed {seed} "
+             "--out {root}/rl/bowl_ft && dsr rl distill --teacher {root}/rl/bowl_ft --profile {profile} --out {out}")
+    step = retrain_steps(R, ["bowl"], "tiny", seed=3, progress=False, students={"bowl": chain})[-1]
+    assert step.stage == "student" and step.produces["path"] == str(R / "student" / "bowl")
+    assert step.command == chain.format(teacher=R / "rl" / "bowl", bank=R / "banks" / "bowl.npz", seed=3, root=R,
+                                        profile="tiny", out=R / "student" / "bowl")
+    calls = _stage_call_recorder(monkeypatch, {"dsr.rl.train:train_teacher", "dsr.student.distill:distill_student"})
+    step.run(log=lambda *_: None)
+    ran = list(calls)
+    assert [t for t, _ in ran] == ["dsr.rl.train:train_teacher", "dsr.student.distill:distill_student"]
+    assert ran[0][1]["init_from"] == str(R / "rl" / "bowl") and ran[1][1]["teacher"] == [str(R / "rl" / "bowl_ft")]
+    for part, recorded in zip(step.command.split(" && "), ran):
+        calls.clear()
+        assert main(shlex.split(part)[1:]) == 0
+        assert calls == [recorded], part
+    calls.clear()
+    bad = retrain_steps(R, ["bowl"], "tiny", students={"bowl": chain.replace("--seed {seed}", "--colour red")})[-1]
+    with pytest.raises(ValueError, match="dsr rl train: unrecognized arguments: --colour red"):
+        bad.run(log=lambda *_: None)
+    bad = retrain_steps(R, ["bowl"], "tiny", students={"bowl": chain + " && dsr rl eval {out}"})[-1]
+    with pytest.raises(ValueError, match="not a `dsr rl distill` command, or a chain of `dsr rl train` commands"):
+        bad.run(log=lambda *_: None)
+    assert calls == []  # nothing ran: every part is checked first
+
+
 def test_retrain_student_step_runs_only_distill_commands(tmp_path):
     from dsr.retrain import retrain_steps
 

@@ -5,10 +5,13 @@
 #   over w/o Dynamics is what it learned from e.
 # - The critic is fresh (a shipped teacher has none): 50 warm-up iterations, then it keeps learning at 5e-4
 #   while the actor moves at 1e-5. With one adaptive rate (KL ~0.01 per update) every hammer fine-tune lost its
-#   grasp within 20 iterations of the warm-up's end; docs/experiments.md, "Randomized fine-tunes".
+#   grasp within 20 iterations of the warm-up's end; docs/experiments.md, "Randomized fine-tunes". A run
+#   folder's critic, trained without randomization, is not taken either (init_critic), so that a teacher's run
+#   folder starts the fine-tune as its shipped copy does.
 #   dsr rl train --task hammer --profile cpu_dr_finetune --init-from python/dsr/assets/teacher_hammer.pt --bank BANK
 base: cpu_dr_prior
 profile: cpu_dr_finetune
 iterations: 200
 init_blind_intrinsics: true
+init_critic: false
 ppo: {schedule: fixed, actor_learning_rate: 1.0e-5}

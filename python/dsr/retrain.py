@@ -58,7 +58,7 @@ class RetrainStep:
 
     @property
     def command(self) -> str:
-        return "dsr " + shlex.join(self.argv)
+        return " && ".join("dsr " + shlex.join(part) for part in split_chain(self.argv))
 
     def run(self, log=print):
         """Calls the stage function with the step's arguments; returns what it returns."""
@@ -128,16 +128,61 @@ def teacher_step(task: str, action: str, profile: str, seed: int, bank, out, abl
                  produces={"kind": "teacher", "path": str(out), "method": action})
 
 
+def split_chain(argv: list) -> list:
+    """``argv`` split at its ``&&`` tokens into the command lines of a chain (each without ``dsr``)."""
+    parts, part = [], []
+    for a in argv:
+        if a == "&&":
+            parts.append(part)
+            part = []
+        else:
+            part.append(a)
+    parts.append(part)
+    return [p[1:] if p and p[0] == "dsr" else p for p in parts]
+
+
 def run_student_command(argv: list, log=print):
     """Runs a student step's command (``argv`` without ``dsr``): a ``rl distill`` command line, through
-    dsr.student.distill.distill_student with its options."""
+    dsr.student.distill.distill_student with its options, or a chain (``&&``) of ``rl train`` command lines (a
+    fine-tune of the teacher, dsr.rl.train.train_teacher) ending in that ``rl distill``. Every part is parsed
+    before the first runs; returns what the distillation returns."""
+    from dsr.rl.commands import train_from_args
     from dsr.student.commands import distill_options
     from dsr.student.distill import distill_student
 
-    if list(argv[:2]) != ["rl", "distill"]:
-        raise ValueError(f"retrain: the student command `dsr {shlex.join(argv)}` is not a `dsr rl distill` command "
-                         "(the student stage of this code base)")
-    return distill_student(**distill_options(argv[2:]), log=log)
+    parts = split_chain(argv)
+    runs = []
+    for i, part in enumerate(parts):
+        last = i == len(parts) - 1
+        if last and list(part[:2]) == ["rl", "distill"]:
+            runs.append(lambda o=distill_options(part[2:]): distill_student(**o, log=log))
+        elif not last and list(part[:2]) == ["rl", "train"]:
+            runs.append(lambda o=_train_options(part): train_from_args(o, log=log))
+        else:
+            raise ValueError(f"retrain: the student command `{' && '.join('dsr ' + shlex.join(p) for p in parts)}` "
+                             "is not a `dsr rl distill` command, or a chain of `dsr rl train` commands ending in "
+                             "one (the student stage of this code base)")
+    out = None
+    for run in runs:
+        out = run()
+    return out
+
+
+def _train_options(argv: list):
+    """The parsed arguments of a ``rl train`` command line (``argv`` without ``dsr``), as the CLI parses them;
+    an unknown option raises ValueError naming it."""
+    from dsr.cli import build_parser
+
+    parser = build_parser()
+    try:
+        args, unknown = parser.parse_known_args(argv)
+    except SystemExit:
+        raise ValueError(f"dsr {shlex.join(argv)}: not a valid `dsr rl train` command line") from None
+    if unknown:
+        raise ValueError(f"dsr rl train: unrecognized arguments: {' '.join(unknown)}")
+    return args
+
+
 
 
 def check_teacher_device(rl_profile: str, profile: str) -> None:

@@ -546,6 +546,36 @@ def test_an_actor_learning_rate_of_its_own_moves_the_actor_alone_and_survives_a_
         _tiny(ppo={"schedule": "fixed", "actor_learning_rate": -1.0})
 
 
+def test_a_fine_tune_starts_from_a_run_folder_and_init_critic_false_starts_it_as_a_shipped_copy(tiny_full_teacher,
+                                                                                            tmp_path, monkeypatch):
+    from dsr.assets import strip_checkpoint
+    from dsr.rl.train import TeacherRunner, train_teacher
+
+    starts, real = [], TeacherRunner.learn
+
+    def spy(self, iterations, **kw):
+        starts.append({k: v.detach().clone() for k, v in self.runner.alg.critic.state_dict().items()})
+        return real(self, iterations, **kw)
+
+    monkeypatch.setattr(TeacherRunner, "learn", spy)
+    source = torch.load(tiny_full_teacher, map_location="cpu", weights_only=False)["critic_state_dict"]
+    same = lambda a, b: a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)  # noqa: E731
+    # a run folder stands for its last checkpoint, critic included
+    train_teacher("bowl", profile="tiny", num_envs=4, iterations=1, init_from=str(tiny_full_teacher.parent),
+                  out=tmp_path / "folder", progress=False, log=lambda *_: None)
+    assert same(starts[0], source)
+    # init_critic: false leaves the checkpoint's critic: the start of a fine-tune of its stripped (shipped) copy
+    stripped = strip_checkpoint(tiny_full_teacher, tmp_path / "teacher.pt", "teacher")
+    train(_tiny(iterations=1, init_checkpoint=str(tiny_full_teacher), init_critic=False), tmp_path / "fresh",
+          progress=False)
+    train(_tiny(iterations=1, init_checkpoint=str(stripped)), tmp_path / "stripped", progress=False)
+    assert same(starts[1], starts[2]) and not same(starts[1], source)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match=r"--init-from: .*empty holds no model_\*\.pt checkpoint"):
+        train_teacher("bowl", profile="tiny", num_envs=4, init_from=str(tmp_path / "empty"), out=tmp_path / "none",
+                      progress=False)
+
+
 def test_an_encoder_learning_rate_of_its_own_moves_the_intrinsic_encoder_alone(tiny_full_teacher, tmp_path,
                                                                               monkeypatch):
     from dsr.rl.train import TeacherRunner

@@ -7,14 +7,20 @@ from dsr.sim.config import ACTION_REPRESENTATIONS
 from dsr.tasks.registry import task_names
 
 
-def _train(args) -> int:
+def train_from_args(args, log=print):
+    """dsr.rl.train.train_teacher with the parsed arguments of a ``rl train`` command line."""
     from dsr.rl.train import train_teacher
 
-    train_teacher(args.task, args.action, args.profile, out=args.out, iterations=args.iterations,
-                  num_envs=args.num_envs, seed=args.seed, threads=args.threads, device=args.device,
-                  backend=args.backend, device_env=args.device_env, references=args.references, bank=args.bank,
-                  data=args.data, prior=args.prior, ablation=args.ablation, init_from=args.init_from,
-                  resume=args.resume, progress=not args.no_progress, max_wall_s=args.max_wall_s)
+    return train_teacher(args.task, args.action, args.profile, out=args.out, iterations=args.iterations,
+                         num_envs=args.num_envs, seed=args.seed, threads=args.threads, device=args.device,
+                         backend=args.backend, device_env=args.device_env, references=args.references,
+                         bank=args.bank, data=args.data, prior=args.prior, ablation=args.ablation,
+                         init_from=args.init_from, resume=args.resume, progress=not args.no_progress,
+                         max_wall_s=args.max_wall_s, log=log)
+
+
+def _train(args) -> int:
+    train_from_args(args)
     return 0
 
 
@@ -62,8 +68,10 @@ def register(sub):
                         "--references data)")
     t.add_argument("--prior", default=None, help="a prior checkpoint (to generate the bank or query at reset)")
     t.add_argument("--ablation", choices=("full", "no_contact", "no_dynamics"), default="full")
-    t.add_argument("--init-from", default=None, metavar="CKPT",
-                   help="start a new run from this teacher checkpoint's actor and critic (fine-tuning; optimizer fresh)")
+    t.add_argument("--init-from", default=None, metavar="CKPT_OR_RUN",
+                   help="start a new run from this teacher checkpoint's (a run folder: its last checkpoint's) actor "
+                        "and critic (fine-tuning; optimizer fresh; the profile's init_critic: false keeps the critic "
+                        "fresh)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     t.add_argument("--no-progress", action="store_true")
     t.add_argument("--max-wall-s", type=float, default=None, metavar="S",

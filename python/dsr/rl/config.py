@@ -170,6 +170,10 @@ class RlConfig:
     #: its w/o dynamics counterpart does (docs/student.md); a no_dynamics run, folded at the same e, starts so
     #: already
     init_blind_intrinsics: bool = False
+    #: with init_checkpoint (ignored without): also start from the checkpoint's critic, where it has one; false:
+    #: the critic starts fresh, as from a shipped (stripped) teacher. A randomized fine-tune does not take the
+    #: critic of a teacher trained without randomization, so that a run folder starts it as its shipped copy does
+    init_critic: bool = True
 
 
 def _check(cfg: RlConfig, where: str) -> RlConfig:

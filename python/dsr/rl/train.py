@@ -268,6 +268,8 @@ class TeacherRunner:
                              f"{self.ablation!r} (a 'full' teacher can start a 'no_dynamics' run)")
         if self.cfg.init_blind_intrinsics and self.ablation == "full":
             ck = self._blind_intrinsics(ck)  # a no_dynamics run was folded at the same e: the same start
+        if not self.cfg.init_critic:
+            ck = {k: v for k, v in ck.items() if k != "critic_state_dict"}
         has_critic = "critic_state_dict" in ck
         try:
             self.runner.alg.load(ck, {"actor": True, "critic": has_critic}, strict=True)
@@ -593,7 +595,7 @@ def train_teacher(task: str = "bowl", action: str = "task_residual", profile="cp
 
     The config is the profile (a name or a YAML path) with the task, action and overrides; ``references`` /
     ``bank`` / ``data`` / ``prior`` set the references (``dsr.rl.config.reference_overrides``, ``prior`` its
-    ``prior_checkpoint``), ``init_from`` a teacher checkpoint to start from. ``out`` defaults to
+    ``prior_checkpoint``), ``init_from`` a teacher checkpoint (or run folder: its last) to start from. ``out`` defaults to
     ``runs/rl/<task>_<action>_<profile>_s<seed>``. With ``resume``, a run folder holding a config and
     checkpoints continues with its saved config (``iterations`` may be raised); without it, a folder that holds
     checkpoints is refused (ValueError). ``max_wall_s`` ends training after the first iteration that ends that many
@@ -601,6 +603,11 @@ def train_teacher(task: str = "bowl", action: str = "task_residual", profile="cp
     """
     refs = reference_overrides(references, bank, data, prior_checkpoint=prior)
     out = Path(out or f"runs/rl/{task}_{action}_{profile}_s{seed or 0}")
+    if init_from is not None and Path(init_from).is_dir():  # a run folder: its last checkpoint
+        found = latest_checkpoint(Path(init_from))
+        if found is None:
+            raise ValueError(f"--init-from: {init_from} holds no model_*.pt checkpoint")
+        init_from = str(found)
     if resume and (out / "config.yaml").is_file() and latest_checkpoint(out) is not None:
         cfg = load_rl_config(out / "config.yaml", iterations=iterations)
         log(f"resuming {out} from {latest_checkpoint(out).name}")
