@@ -336,12 +336,12 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
                                        **physical_errors(data.x[idx], x_phys[idx])}
         recon[name] = entry
     rec["reconstruction"] = recon
+    log("reconstruction: " + ", ".join(f"{k} nMSE {v['overall']['nmse']:.4f} wrist {v['overall']['wrist_pos_mm']:.1f} mm"
+                                       for k, v in recon.items()))
     if clean is not None:
         rec["reconstruction_clean"] = _clean_reconstruction(prior, data, clean, rows, u, groups, clean_data_dir)
         log("reconstruction against the noise-free twin: " + ", ".join(
             f"{k} nMSE {v['overall']['nmse']:.4f}" for k, v in rec["reconstruction_clean"]["rows"].items()))
-    log("reconstruction: " + ", ".join(f"{k} nMSE {v['overall']['nmse']:.4f} wrist {v['overall']['wrist_pos_mm']:.1f} mm"
-                                       for k, v in recon.items()))
 
     # smoothness, Table 1, validity, memorization: the checkpoint and its baselines on the same poses and seeds
     priors = {prior.method: prior}
