@@ -174,6 +174,20 @@ def test_a_student_command_may_fine_tune_the_teacher_before_it_distills(tmp_path
     assert calls == []  # nothing ran: every part is checked first
 
 
+def test_the_shipped_student_commands_parse_as_retrain_runs_them(tmp_path):
+    from dsr.data.demos import TASK_NAMES
+    from dsr.retrain import _train_options, retrain_steps, split_chain
+    from dsr.student.commands import distill_options
+
+    steps = [s for s in retrain_steps(tmp_path, list(TASK_NAMES), "cpu") if s.stage == "student"]
+    assert sorted(s.task for s in steps) == sorted(TASK_NAMES)
+    for step in steps:
+        *fine_tunes, distill = split_chain(step.argv)
+        assert distill[:2] == ["rl", "distill"] and distill_options(distill[2:])["teacher"]
+        for part in fine_tunes:
+            assert _train_options(part).init_from == str(tmp_path / "rl" / step.task)
+
+
 def test_retrain_student_step_runs_only_distill_commands(tmp_path):
     from dsr.retrain import retrain_steps
 
