@@ -520,7 +520,7 @@ def format_fidelity(rec: dict) -> str:
             L.append(f"| {name} | {o['nmse']:.4f} | {o['wrist_pos_mm']:.2f} | {o['wrist_rot_deg']:.2f} | "
                      f"{o['fingertip_mm']:.2f} | {o['object_pos_mm']:.2f} | {o['object_rot_deg']:.2f} |")
         L += ["", "Every row but the last reconstructs the noisy held-out input and is scored against its twin; the last "
-              "feeds the autoencoder the twin itself.", ""]
+              "feeds the autoencoder the twin itself."]
     L += ["", "## Smoothness: wrist jerk of samples for the held-out initial poses, over the data's", "",
           "| prior | trans. RMS [m/s^3] | rot. RMS [rad/s^3] | trans. ratio | rot. ratio |", "|---|---:|---:|---:|---:|"]
     for k, s in rec["smoothness"].items():
