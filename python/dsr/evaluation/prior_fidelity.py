@@ -133,6 +133,15 @@ def _recon(prior, xn: np.ndarray, u: np.ndarray, o0n: np.ndarray) -> np.ndarray 
     return out.float().cpu().numpy().astype(np.float64)
 
 
+def _scored(r: np.ndarray, target_n: np.ndarray, target: np.ndarray, norm, groups: dict) -> dict:
+    """A reconstruction ``r`` (N, T, 93, normalized) against ``target`` (physical; ``target_n`` normalized): nMSE
+    and the physical errors, overall and per task."""
+    x_phys = norm.denorm_x(r)
+    return {"overall": {"nmse": float(((r - target_n) ** 2).mean()), **physical_errors(target, x_phys)},
+            "per_task": {t: {"nmse": float(((r[i] - target_n[i]) ** 2).mean()), **physical_errors(target[i], x_phys[i])}
+                         for t, i in groups.items()}}
+
+
 def check_twin(data, clean, where) -> None:
     """Raises ValueError unless ``clean`` is ``data``'s noise-free twin: the same trajectories in the same order
     (tasks, initial poses, wrist and object poses to 1e-9), keypoints free to differ."""
@@ -156,13 +165,7 @@ def _clean_reconstruction(prior, data, clean, rows: dict, u, groups, where) -> d
     r = _recon(prior, xc, u, norm.norm_o0(clean.o0))
     if r is not None:
         scored["model, noise-free input"] = r
-    out = {}
-    for name, r in scored.items():
-        x_phys = norm.denorm_x(r)
-        entry = {"overall": {"nmse": float(((r - xc) ** 2).mean()), **physical_errors(clean.x, x_phys)},
-                 "per_task": {t: {"nmse": float(((r[i] - xc[i]) ** 2).mean()), **physical_errors(clean.x[i], x_phys[i])}
-                              for t, i in groups.items()}}
-        out[name] = entry
+    out = {name: _scored(r, xc, clean.x, norm, groups) for name, r in scored.items()}
     noise = float(((norm.norm_x(data.x) - xc) ** 2).mean())
     return {"data": str(where), "noise_nmse": noise, "rows": out}
 
@@ -329,12 +332,7 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
     k_basis = mcfg.control_points if mcfg.decoder == "bspline" else 44
     rows[f"bspline{k_basis}_projection"] = _bspline_projection(xn, k_basis)
     for name, r in rows.items():
-        x_phys = norm.denorm_x(r)
-        entry = {"overall": {"nmse": float(((r - xn) ** 2).mean()), **physical_errors(data.x, x_phys)}, "per_task": {}}
-        for task, idx in groups.items():
-            entry["per_task"][task] = {"nmse": float(((r[idx] - xn[idx]) ** 2).mean()),
-                                       **physical_errors(data.x[idx], x_phys[idx])}
-        recon[name] = entry
+        recon[name] = _scored(r, xn, data.x, norm, groups)
     rec["reconstruction"] = recon
     log("reconstruction: " + ", ".join(f"{k} nMSE {v['overall']['nmse']:.4f} wrist {v['overall']['wrist_pos_mm']:.1f} mm"
                                        for k, v in recon.items()))
@@ -476,6 +474,17 @@ def _f(v, fmt="{:.3f}"):
     return "-" if v is None else fmt.format(v)
 
 
+def _reconstruction_table(rows: dict) -> list:
+    """The markdown lines of a reconstruction table: one row per {name: scored entry}."""
+    L = ["| row | nMSE | wrist pos [mm] | wrist rot [deg] | fingertip [mm] | object pos [mm] | object rot [deg] |",
+         "|---|---:|---:|---:|---:|---:|---:|"]
+    for name, e in rows.items():
+        o = e["overall"]
+        L.append(f"| {name} | {o['nmse']:.4f} | {o['wrist_pos_mm']:.2f} | {o['wrist_rot_deg']:.2f} | "
+                 f"{o['fingertip_mm']:.2f} | {o['object_pos_mm']:.2f} | {o['object_rot_deg']:.2f} |")
+    return L
+
+
 def format_fidelity(rec: dict) -> str:
     """The markdown report of a ``run_fidelity`` record."""
     L = [f"# Prior fidelity: {rec['method']} ({rec['checkpoint']})", "",
@@ -492,13 +501,7 @@ def format_fidelity(rec: dict) -> str:
         L += ["The held-out data comes from the checkpoint's training demonstrations (fingerprint match).", ""]
     L += ["## Goals", "", "| goal | measured | met |", "|---|---|---|"]
     L += [f"| {g} | {v} | {'yes' if ok else '**no**'} |" for g, v, ok in goals(rec)]
-    L += ["", "## Reconstruction (held-out trajectories)", "",
-          "| row | nMSE | wrist pos [mm] | wrist rot [deg] | fingertip [mm] | object pos [mm] | object rot [deg] |",
-          "|---|---:|---:|---:|---:|---:|---:|"]
-    for name, e in rec["reconstruction"].items():
-        o = e["overall"]
-        L.append(f"| {name} | {o['nmse']:.4f} | {o['wrist_pos_mm']:.2f} | {o['wrist_rot_deg']:.2f} | "
-                 f"{o['fingertip_mm']:.2f} | {o['object_pos_mm']:.2f} | {o['object_rot_deg']:.2f} |")
+    L += ["", "## Reconstruction (held-out trajectories)", ""] + _reconstruction_table(rec["reconstruction"])
     L += ["", "`model`: the checkpoint's autoencoder (TC-VAE: its posterior mean decoded under c); `pcaK`: PCA with "
           "the latent's size fitted on the checkpoint's training split; `bsplineK_projection`: the held-out data "
           "projected onto K cubic B-spline control points (its sensor noise is what no smooth decoder reproduces).", ""]
@@ -512,13 +515,7 @@ def format_fidelity(rec: dict) -> str:
         c = rec["reconstruction_clean"]
         L += ["", "## Reconstruction of the signal: against the held-out data's noise-free twin", "",
               f"Twin: `{c['data']}`. The held-out data's own keypoint noise, in the same units: nMSE "
-              f"{c['noise_nmse']:.4f}.", "",
-              "| row | nMSE | wrist pos [mm] | wrist rot [deg] | fingertip [mm] | object pos [mm] | object rot [deg] |",
-              "|---|---:|---:|---:|---:|---:|---:|"]
-        for name, e in c["rows"].items():
-            o = e["overall"]
-            L.append(f"| {name} | {o['nmse']:.4f} | {o['wrist_pos_mm']:.2f} | {o['wrist_rot_deg']:.2f} | "
-                     f"{o['fingertip_mm']:.2f} | {o['object_pos_mm']:.2f} | {o['object_rot_deg']:.2f} |")
+              f"{c['noise_nmse']:.4f}.", ""] + _reconstruction_table(c["rows"])
         L += ["", "Every row but the last reconstructs the noisy held-out input and is scored against its twin; the last "
               "feeds the autoencoder the twin itself."]
     L += ["", "## Smoothness: wrist jerk of samples for the held-out initial poses, over the data's", "",
