@@ -176,7 +176,8 @@ def test_a_student_command_may_fine_tune_the_teacher_before_it_distills(tmp_path
 
 def test_the_shipped_student_commands_parse_as_retrain_runs_them(tmp_path):
     from dsr.data.demos import TASK_NAMES
-    from dsr.retrain import _train_options, retrain_steps, split_chain
+    from dsr.retrain import retrain_steps, split_chain
+    from dsr.rl.commands import train_options
     from dsr.student.commands import distill_options
 
     steps = [s for s in retrain_steps(tmp_path, list(TASK_NAMES), "cpu") if s.stage == "student"]
@@ -185,7 +186,7 @@ def test_the_shipped_student_commands_parse_as_retrain_runs_them(tmp_path):
         *fine_tunes, distill = split_chain(step.argv)
         assert distill[:2] == ["rl", "distill"] and distill_options(distill[2:])["teacher"]
         for part in fine_tunes:
-            assert _train_options(part).init_from == str(tmp_path / "rl" / step.task)
+            assert part[:2] == ["rl", "train"] and train_options(part[2:]).init_from == str(tmp_path / "rl" / step.task)
 
 
 def test_retrain_student_step_runs_only_distill_commands(tmp_path):

@@ -146,7 +146,7 @@ def run_student_command(argv: list, log=print):
     dsr.student.distill.distill_student with its options, or a chain (``&&``) of ``rl train`` command lines (a
     fine-tune of the teacher, dsr.rl.train.train_teacher) ending in that ``rl distill``. Every part is parsed
     before the first runs; returns what the distillation returns."""
-    from dsr.rl.commands import train_from_args
+    from dsr.rl.commands import train_from_args, train_options
     from dsr.student.commands import distill_options
     from dsr.student.distill import distill_student
 
@@ -157,7 +157,7 @@ def run_student_command(argv: list, log=print):
         if last and list(part[:2]) == ["rl", "distill"]:
             runs.append(lambda o=distill_options(part[2:]): distill_student(**o, log=log))
         elif not last and list(part[:2]) == ["rl", "train"]:
-            runs.append(lambda o=_train_options(part): train_from_args(o, log=log))
+            runs.append(lambda o=train_options(part[2:]): train_from_args(o, log=log))
         else:
             raise ValueError(f"retrain: the student command `{' && '.join('dsr ' + shlex.join(p) for p in parts)}` "
                              "is not a `dsr rl distill` command, or a chain of `dsr rl train` commands ending in "
@@ -166,21 +166,6 @@ def run_student_command(argv: list, log=print):
     for run in runs:
         out = run()
     return out
-
-
-def _train_options(argv: list):
-    """The parsed arguments of a ``rl train`` command line (``argv`` without ``dsr``), as the CLI parses them;
-    an unknown option raises ValueError naming it."""
-    from dsr.cli import build_parser
-
-    parser = build_parser()
-    try:
-        args, unknown = parser.parse_known_args(argv)
-    except SystemExit:
-        raise ValueError(f"dsr {shlex.join(argv)}: not a valid `dsr rl train` command line") from None
-    if unknown:
-        raise ValueError(f"dsr rl train: unrecognized arguments: {' '.join(unknown)}")
-    return args
 
 
 

@@ -3,8 +3,30 @@ the packages above the teacher: ``rl distill`` by dsr.student.commands, ``rl eva
 joint-limits`` by dsr.evaluation.commands (dsr.cli)."""
 from __future__ import annotations
 
+import argparse
+
 from dsr.sim.config import ACTION_REPRESENTATIONS
 from dsr.tasks.registry import task_names
+
+
+class RaisingParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are ValueErrors (not a usage message and SystemExit): the options of a
+    recorded command line (dsr.retrain)."""
+
+    def error(self, message):
+        raise ValueError(f"{self.prog}: {message}")
+
+
+def train_options(argv: list) -> argparse.Namespace:
+    """The parsed options of a ``dsr rl train`` command line (``argv`` without ``dsr rl train``), as the command
+    line parses them (for ``train_from_args``).
+
+    Raises:
+        ValueError: an unknown or malformed option, naming it.
+    """
+    p = RaisingParser(prog="dsr rl train", add_help=False)
+    _add_train_arguments(p)
+    return p.parse_args(list(argv))
 
 
 def train_from_args(args, log=print):
@@ -39,13 +61,8 @@ def _bank(args) -> int:
     return 0
 
 
-def register(sub):
-    """Add the ``rl`` command group to ``dsr``'s subparsers with the teacher's commands; returns the group's
-    subparsers."""
-    rl = sub.add_parser("rl", help="teacher PPO, evaluation harness, tables, rollouts")
-    rs = rl.add_subparsers(dest="rl_command", required=True)
-
-    t = rs.add_parser("train", help="train (or --resume) a privileged teacher with PPO")
+def _add_train_arguments(t) -> None:
+    """The options of ``rl train`` (shared with train_options)."""
     t.add_argument("--task", choices=task_names(), default="bowl")
     t.add_argument("--action", choices=ACTION_REPRESENTATIONS, default="task_residual")
     t.add_argument("--profile", default="cpu", metavar="NAME_OR_YAML",
@@ -77,6 +94,16 @@ def register(sub):
     t.add_argument("--max-wall-s", type=float, default=None, metavar="S",
                    help="also stop after the first iteration that ends S seconds after learning began, with its "
                         "checkpoint (a stop condition of this process; not saved in the run's config)")
+
+
+def register(sub):
+    """Add the ``rl`` command group to ``dsr``'s subparsers with the teacher's commands; returns the group's
+    subparsers."""
+    rl = sub.add_parser("rl", help="teacher PPO, evaluation harness, tables, rollouts")
+    rs = rl.add_subparsers(dest="rl_command", required=True)
+
+    t = rs.add_parser("train", help="train (or --resume) a privileged teacher with PPO")
+    _add_train_arguments(t)
     t.set_defaults(func=_train)
 
     pl = rs.add_parser("plot", help="reward and success curves of training runs (Figure 4 style)")

@@ -2,8 +2,6 @@
 the same options parsed from a recorded command line (dsr.retrain)."""
 from __future__ import annotations
 
-import argparse
-
 __all__ = ["distill_options", "register"]
 
 
@@ -21,13 +19,6 @@ def _distill(args) -> int:
     return 0
 
 
-class _RaisingParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are ValueErrors (not a usage message and SystemExit)."""
-
-    def error(self, message):
-        raise ValueError(f"{self.prog}: {message}")
-
-
 def distill_options(argv: list) -> dict:
     """The keyword arguments of dsr.student.distill.distill_student for the options of a ``dsr rl distill``
     command line (``argv`` without ``dsr rl distill``), parsed as the command line parses them.
@@ -35,7 +26,9 @@ def distill_options(argv: list) -> dict:
     Raises:
         ValueError: an unknown or malformed option, naming it.
     """
-    p = _RaisingParser(prog="dsr rl distill", add_help=False)
+    from dsr.rl.commands import RaisingParser
+
+    p = RaisingParser(prog="dsr rl distill", add_help=False)
     _add_distill_arguments(p)
     return _distill_options(p.parse_args(list(argv)))
 
