@@ -32,7 +32,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["RetrainStep", "retrain_steps", "retrain", "PROFILES", "teacher_profile", "demos_step", "augment_step", "prior_step",
+__all__ = ["RetrainStep", "retrain_steps", "retrain", "PROFILES", "teacher_profile", "split_chain", "chain_command",
+           "demos_step", "augment_step", "prior_step",
            "bank_step", "teacher_step", "check_teacher_device"]
 
 #: per profile: the data profile (configs/data/), the prior profile, the bank size and the teacher's RL profile
@@ -58,7 +59,7 @@ class RetrainStep:
 
     @property
     def command(self) -> str:
-        return " && ".join("dsr " + shlex.join(part) for part in split_chain(self.argv))
+        return chain_command(split_chain(self.argv))
 
     def run(self, log=print):
         """Calls the stage function with the step's arguments; returns what it returns."""
@@ -128,6 +129,11 @@ def teacher_step(task: str, action: str, profile: str, seed: int, bank, out, abl
                  produces={"kind": "teacher", "path": str(out), "method": action})
 
 
+def chain_command(parts: list) -> str:
+    """The command line of a chain's parts (each argv without ``dsr``), joined by ``&&``."""
+    return " && ".join("dsr " + shlex.join(part) for part in parts)
+
+
 def split_chain(argv: list) -> list:
     """``argv`` split at its ``&&`` tokens into the command lines of a chain (each without ``dsr``)."""
     parts, part = [], []
@@ -159,7 +165,7 @@ def run_student_command(argv: list, log=print):
         elif not last and list(part[:2]) == ["rl", "train"]:
             runs.append(lambda o=train_options(part[2:]): train_from_args(o, log=log))
         else:
-            raise ValueError(f"retrain: the student command `{' && '.join('dsr ' + shlex.join(p) for p in parts)}` "
+            raise ValueError(f"retrain: the student command `{chain_command(parts)}` "
                              "is not a `dsr rl distill` command, or a chain of `dsr rl train` commands ending in "
                              "one (the student stage of this code base)")
     out = None

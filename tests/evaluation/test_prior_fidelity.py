@@ -227,7 +227,7 @@ def test_the_signal_is_scored_against_the_noise_free_twin_and_a_foreign_twin_is_
     with pytest.raises(ValueError, match="not the held-out data's noise-free twin"):
         main(["prior", "fidelity", str(tiny_prior), "--data", str(two_demo_sets[0]), "--clean-data",
               str(two_demo_sets[1]), "--out", str(tmp_path / "bad"), "--no-feasibility"])
-    assert not (tmp_path / "bad" / "fidelity.json").exists()
+    assert not (tmp_path / "bad").exists()  # refused before anything is written
 
 
 def test_a_shipped_prior_keeps_its_records_and_samples_as_the_run_checkpoint(tiny_prior, tmp_path):

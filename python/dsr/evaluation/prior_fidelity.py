@@ -156,9 +156,10 @@ def check_twin(data, clean, where) -> None:
                          "`noise_free` data profile)")
 
 
-def _clean_reconstruction(prior, data, clean, rows: dict, u, groups, where) -> dict:
+def _clean_reconstruction(prior, xn, clean, rows: dict, u, groups, where) -> dict:
     """The reconstruction rows (from the noisy held-out input) scored against the noise-free twin, and the
-    autoencoder fed the twin itself ("model, noise-free input"); ``clean`` passed :func:`check_twin`."""
+    autoencoder fed the twin itself ("model, noise-free input"); ``xn``: the held-out data, normalized; ``clean``
+    passed :func:`check_twin`."""
     norm = prior.norm
     xc = norm.norm_x(clean.x)
     scored = dict(rows)
@@ -166,7 +167,7 @@ def _clean_reconstruction(prior, data, clean, rows: dict, u, groups, where) -> d
     if r is not None:
         scored["model, noise-free input"] = r
     out = {name: _scored(r, xc, clean.x, norm, groups) for name, r in scored.items()}
-    noise = float(((norm.norm_x(data.x) - xc) ** 2).mean())
+    noise = float(((xn - xc) ** 2).mean())
     return {"data": str(where), "noise_nmse": noise, "rows": out}
 
 
@@ -287,7 +288,6 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
 
     t_start = time.perf_counter()
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     prior = Prior.load(checkpoint, device=device)
     data = load_augmented(data_dir)
     data_root = Path(data_dir) / "augmented" if (Path(data_dir) / "augmented").is_dir() else Path(data_dir)
@@ -300,6 +300,7 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
     if clean_data_dir is not None:  # checked before any work
         clean = load_augmented(clean_data_dir)
         check_twin(data, clean, clean_data_dir)
+    out.mkdir(parents=True, exist_ok=True)  # once the inputs are known to be good
     fp = compare_fingerprints(prior.ckpt.get("demo_fingerprint"), demo_signatures(data.x, data.tasks))
     if not fp["same_demonstrations"]:
         log(f"WARNING: {data_dir} " + ("cannot be matched to the checkpoint's training demonstrations (it records "
@@ -337,7 +338,7 @@ def run_fidelity(checkpoint, data_dir, out, train_data_dir=None, baselines=(), t
     log("reconstruction: " + ", ".join(f"{k} nMSE {v['overall']['nmse']:.4f} wrist {v['overall']['wrist_pos_mm']:.1f} mm"
                                        for k, v in recon.items()))
     if clean is not None:
-        rec["reconstruction_clean"] = _clean_reconstruction(prior, data, clean, rows, u, groups, clean_data_dir)
+        rec["reconstruction_clean"] = _clean_reconstruction(prior, xn, clean, rows, u, groups, clean_data_dir)
         log("reconstruction against the noise-free twin: " + ", ".join(
             f"{k} nMSE {v['overall']['nmse']:.4f}" for k, v in rec["reconstruction_clean"]["rows"].items()))
 

@@ -342,12 +342,12 @@ class TeacherRunner:
         rsl-rl's logged and resumed rate is the critic's), the actor at ppo.actor_learning_rate, and with
         ppo.encoder_learning_rate the actor's intrinsic encoder at that rate."""
         alg, p = self.runner.alg, self.cfg.ppo
-        named = list(alg.actor.named_parameters())
         own_encoder_rate = p.encoder_learning_rate > 0
-        encoder = [q for n, q in named if own_encoder_rate and n.startswith("intrinsic_encoder.")]
+        actor, encoder = [], []
+        for name, q in alg.actor.named_parameters():
+            (encoder if own_encoder_rate and name.startswith("intrinsic_encoder.") else actor).append(q)
         groups = [{"params": list(alg.critic.parameters()), "lr": p.learning_rate, "name": "critic"},
-                  {"params": [q for n, q in named if not (own_encoder_rate and n.startswith("intrinsic_encoder."))],
-                   "lr": p.actor_learning_rate, "name": "actor"}]
+                  {"params": actor, "lr": p.actor_learning_rate, "name": "actor"}]
         if encoder:
             groups.append({"params": encoder, "lr": p.encoder_learning_rate, "name": "encoder"})
         alg.optimizer = type(alg.optimizer)(groups, lr=p.learning_rate)
