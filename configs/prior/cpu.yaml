@@ -8,6 +8,9 @@
 #   - 200 epochs of batch 64 (4,600 steps) for every method and stage, lr 1e-3, a cosine schedule for the AE;
 #     HOI-MMFP's latent flow trains for 300 epochs under a cosine schedule (its annealed end is what places the
 #     object inside the task's goal: task validity in docs/prior.md);
+#   - position features whose spread is below 5 mm (ten times the keypoints' 0.5 mm sensor noise: keypoints rigid in
+#     the wrist frame) are normalized as if they spread 5 mm, so that the models do not learn that noise magnified
+#     to unit variance (docs/prior.md, "Normalization");
 #   - no dropout (the data's 1,425 training trajectories are fitted, not memorized: see the memorization section
 #     of `dsr prior fidelity`).
 profile: cpu
@@ -38,6 +41,7 @@ train:
   flow_lr_schedule: cosine
   flow_min_lr_ratio: 0.02
   checkpoint_every: 20
+  position_std_floor_m: 0.005
 tcvae:
   # chosen by `dsr prior tune-tcvae` on validation for the earlier Transformer architecture of this profile, not
   # re-tuned for the residual MLP (docs/prior.md)

@@ -150,3 +150,27 @@ def test_cosine_schedules_and_separate_stage_epochs(tiny_data, tmp_path):
     for key in ("ae_lr_schedule", "flow_lr_schedule"):
         with pytest.raises(ValueError, match=key):
             config_from_dict({**TINY, "train": {**TINY["train"], key: "step"}})
+
+
+def test_position_std_floor_scales_only_position_features_that_spread_less():
+    from dsr.prior.dataset import POSITION_FEATURES, Normalizer
+
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((6, 20, 93)) * 0.2
+    x[..., 20] = 0.3 + 1e-4 * rng.standard_normal((6, 20))   # a rigid keypoint: its spread is noise
+    x[..., 4] = 0.5 + 1e-4 * rng.standard_normal((6, 20))    # a rot6d feature that barely moves: not a position
+    o0 = x[:, 0, 9:18]
+    free = Normalizer.fit(x, o0)
+    floored = Normalizer.fit(x, o0, position_std_floor_m=0.005)
+    assert floored.feat_std[20] == 0.005 and free.feat_std[20] < 0.001
+    assert floored.feat_std[4] == free.feat_std[4] < 0.001
+    moving = np.setdiff1d(np.arange(93), [4, 20])
+    np.testing.assert_array_equal(floored.feat_std[moving], free.feat_std[moving])
+    np.testing.assert_array_equal(floored.feat_mean, free.feat_mean)
+    assert set(POSITION_FEATURES) == set(range(0, 3)) | set(range(9, 12)) | set(range(18, 93))
+    # the normalized noise of the rigid keypoint is small, not unit variance
+    assert floored.norm_x(x)[..., 20].std() < 0.05 < 0.9 < free.norm_x(x)[..., 20].std()
+    with pytest.raises(ValueError, match="position_std_floor_m"):
+        Normalizer.fit(x, o0, position_std_floor_m=-1.0)
+    with pytest.raises(ValueError, match="train.position_std_floor_m"):
+        config_from_dict({"train": {"position_std_floor_m": float("nan")}})

@@ -3,6 +3,7 @@ dsr.config_loader) may set any field; unknown keys are rejected with the dotted 
 config is saved next to every run and inside every checkpoint."""
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -77,6 +78,8 @@ class TrainConfig:
     seed: int = 0
     bf16: bool = True            #: bf16 autocast on GPU (ignored on CPU)
     max_per_task: int | None = None  #: use at most this many trajectories per task (None: all)
+    #: the least per-feature std [m] the normalizer gives a position feature (0: each feature's own spread)
+    position_std_floor_m: float = 0.0
     checkpoint_every: int = 10   #: epochs between checkpoints (and always at the end of a stage)
     num_threads: int | None = None  #: torch CPU threads (None: torch's default)
 
@@ -127,6 +130,9 @@ class PriorConfig:
             raise ValueError(f"train.flow_lr_schedule: expected 'constant' or 'cosine', got {self.train.flow_lr_schedule!r}")
         if not 0.0 <= self.train.flow_min_lr_ratio <= 1.0:
             raise ValueError(f"train.flow_min_lr_ratio: expected in [0, 1], got {self.train.flow_min_lr_ratio}")
+        if not (math.isfinite(self.train.position_std_floor_m) and self.train.position_std_floor_m >= 0):
+            raise ValueError(f"train.position_std_floor_m: expected a finite std >= 0 [m], got "
+                             f"{self.train.position_std_floor_m!r}")
         if not 0.0 < self.train.val_fraction < 1.0:
             raise ValueError(f"train.val_fraction: expected in (0, 1), got {self.train.val_fraction}")
         return self

@@ -13,10 +13,12 @@ import numpy as np
 from dsr.data.features import FEATURE_SLICES
 from dsr.data.schema import FEATURE_DIM
 
-__all__ = ["O0_SLICE", "PriorData", "Normalizer", "load_augmented", "o0_from_features", "split_indices", "o0_range",
+__all__ = ["O0_SLICE", "POSITION_FEATURES", "PriorData", "Normalizer", "load_augmented", "o0_from_features", "split_indices", "o0_range",
            "o0_outside_range"]
 
 O0_SLICE = slice(FEATURE_SLICES["object_pos"].start, FEATURE_SLICES["object_rot6d"].stop)  # 9:18
+#: the features that are positions [m]: the wrist's, the object's (world) and the hand keypoints' (wrist frame)
+POSITION_FEATURES = np.r_[FEATURE_SLICES["wrist_pos"], FEATURE_SLICES["object_pos"], FEATURE_SLICES["keypoints"]]
 
 
 def o0_from_features(x: np.ndarray) -> np.ndarray:
@@ -33,9 +35,18 @@ class Normalizer:
     o0_std: np.ndarray
 
     @classmethod
-    def fit(cls, x: np.ndarray, o0: np.ndarray, min_std: float = 1e-6) -> "Normalizer":
+    def fit(cls, x: np.ndarray, o0: np.ndarray, min_std: float = 1e-6,
+            position_std_floor_m: float = 0.0) -> "Normalizer":
+        """Statistics of x (N, T, 93) and o0 (N, 9). ``position_std_floor_m``: the least std [m] of a position
+        feature (wrist, object, keypoints): a feature that moves less than the floor, such as a keypoint rigid in
+        the wrist frame whose spread is its sensor noise, is scaled as if it spread that much instead of having its
+        noise magnified to unit variance."""
+        if not (np.isfinite(position_std_floor_m) and position_std_floor_m >= 0):
+            raise ValueError(f"position_std_floor_m: expected a finite std >= 0 [m], got {position_std_floor_m!r}")
         flat = x.reshape(-1, x.shape[-1])
-        return cls(flat.mean(0), np.maximum(flat.std(0), min_std), o0.mean(0), np.maximum(o0.std(0), min_std))
+        floor = np.full(flat.shape[-1], min_std)
+        floor[POSITION_FEATURES] = max(position_std_floor_m, min_std)
+        return cls(flat.mean(0), np.maximum(flat.std(0), floor), o0.mean(0), np.maximum(o0.std(0), min_std))
 
     def norm_x(self, x):
         return (x - self.feat_mean) / self.feat_std

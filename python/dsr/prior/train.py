@@ -95,7 +95,7 @@ def train_method(method: str, cfg: PriorConfig, data: PriorData, out_dir: str | 
     atomic_write_text(run / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     tr_idx, va_idx = split_indices(len(data), cfg.train.val_fraction, cfg.train.seed)
     train, val = data.subset(tr_idx), data.subset(va_idx)
-    norm = Normalizer.fit(train.x, train.o0)
+    norm = Normalizer.fit(train.x, train.o0, position_std_floor_m=cfg.train.position_std_floor_m)
     torch.manual_seed(cfg.train.seed)
     model = build_model(method, cfg).to(device)
     T = {"train": prepare_tensors(train, norm, text_table, device), "val": prepare_tensors(val, norm, text_table, device)}
