@@ -7,7 +7,10 @@ trained it, sha256, size) and check the total stays under 50 MB.
         --prior runs/prior/mmfp/checkpoint.pt --prior-command "dsr prior train --data data --out runs/prior --methods mmfp" \
         --teacher bowl=runs/rl/bowl --teacher-command bowl="dsr rl train --task bowl --bank runs/banks/bowl.npz ..." \
         --student bowl=runs/student/bowl/model_100.pt --student-command bowl="dsr student train ..." \
+        --baseline bowl=runs/rl/bowl_joint_absolute --baseline-command bowl="dsr rl train --action joint_absolute ..." \
         --profile cpu --seed 0
+
+A baseline's action representation is read from its checkpoint's config.
 
 A run folder stands for its last ``model_<it>.pt``. ``--assets DIR`` ships elsewhere (default: the package's own
 folder, or $DSR_ASSETS_DIR). Entries already in the manifest for other files are kept (``--replace`` drops them).
@@ -31,6 +34,16 @@ def _pairs(values, flag):
     return out
 
 
+def _action_of(checkpoint) -> str:
+    """The action representation a policy checkpoint was trained with (its ``dsr_config``)."""
+    import torch
+
+    cfg = torch.load(checkpoint, map_location="cpu", weights_only=False).get("dsr_config") or {}
+    if "action" not in cfg:
+        raise SystemExit(f"{checkpoint}: not a dsr policy checkpoint (its dsr_config names no action)")
+    return cfg["action"]
+
+
 def main(argv=None) -> int:
     from dsr.assets import MAX_TOTAL_BYTES, ship_checkpoints
     from dsr.rl.train import latest_checkpoint
@@ -43,6 +56,9 @@ def main(argv=None) -> int:
     p.add_argument("--teacher-command", action="append", help="TASK=COMMAND (repeatable)")
     p.add_argument("--student", action="append", help="TASK=RUN_FOLDER_OR_PT (repeatable)")
     p.add_argument("--student-command", action="append", help="TASK=COMMAND (repeatable)")
+    p.add_argument("--baseline", action="append", help="TASK=RUN_FOLDER_OR_PT of another action representation "
+                   "(repeatable; several per task: one flag each, matched to --baseline-command in order)")
+    p.add_argument("--baseline-command", action="append", help="TASK=COMMAND (repeatable, in --baseline's order)")
     p.add_argument("--profile", default="cpu")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--assets", default=None, help="assets folder (default: the package's dsr/assets)")
@@ -66,8 +82,19 @@ def main(argv=None) -> int:
         for task, run in _pairs(runs, f"--{kind}").items():
             specs.append({"kind": kind, "source": ckpt(run), "task": task, "method": "task_residual",
                           "profile": a.profile, "seed": a.seed, "command": commands.get(task, "")})
+    baselines, baseline_cmds = a.baseline or [], a.baseline_command or []
+    if baseline_cmds and len(baseline_cmds) != len(baselines):
+        p.error(f"--baseline-command: expected one per --baseline ({len(baselines)}), got {len(baseline_cmds)}")
+    for i, v in enumerate(baselines):
+        task, run = next(iter(_pairs([v], "--baseline").items()))
+        cmd_task, cmd = next(iter(_pairs([baseline_cmds[i]], "--baseline-command").items())) if baseline_cmds else (task, "")
+        if cmd_task != task:
+            p.error(f"--baseline-command {i + 1}: its task {cmd_task!r} is not its --baseline's {task!r}")
+        source = ckpt(run)
+        specs.append({"kind": "baseline", "source": source, "task": task, "method": _action_of(source),
+                      "profile": a.profile, "seed": a.seed, "command": cmd})
     if not specs:
-        p.error("nothing to ship: give --prior, --teacher and/or --student")
+        p.error("nothing to ship: give --prior, --teacher, --student and/or --baseline")
     ship_checkpoints(specs, a.assets, max_total_bytes=int(a.max_mb * 2**20), replace=a.replace)
     return 0
 

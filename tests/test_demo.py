@@ -51,6 +51,10 @@ def test_manifest_rejects_unknown_keys_and_kinds(tmp_path):
     (tmp_path / "manifest.json").write_text(json.dumps(d))
     with pytest.raises(AssetError, match=r"kind: expected one of"):
         load_manifest(tmp_path)
+    d["files"][0].update(kind="baseline", task="bowl", method="")
+    (tmp_path / "manifest.json").write_text(json.dumps(d))
+    with pytest.raises(AssetError, match=r"a baseline entry needs its action representation"):
+        load_manifest(tmp_path)
 
 
 def test_demo_without_assets_says_what_is_missing(tmp_path, capsys):
@@ -425,6 +429,19 @@ def tiny_assets_with_student(tiny_shipped, tmp_path_factory):
                          num_envs=2, progress=False, log=lambda *_: None)
     ship_checkpoints([{"kind": "student", "source": str(ck), "task": "bowl", "method": "task_residual",
                        "profile": "tiny"}], root / "assets", log=lambda *_: None)
+    # a baseline of Table 2: another action representation on the same bank, shipped by the script
+    import importlib.util
+
+    bank, run = tiny_shipped / "runs" / "banks" / "bowl.npz", root / "joint_absolute"
+    train = ["rl", "train", "--task", "bowl", "--action", "joint_absolute", "--profile", "tiny", "--bank", str(bank),
+             "--iterations", "1", "--out", str(run), "--no-progress"]
+    assert main(train) == 0
+    spec = importlib.util.spec_from_file_location("ship_checkpoints", Path(__file__).parents[1] / "scripts" /
+                                                  "ship_checkpoints.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.main(["--baseline", f"bowl={run}", "--baseline-command", "bowl=dsr " + " ".join(train),
+                        "--profile", "tiny", "--assets", str(root / "assets")]) == 0
     return root / "assets"
 
 
@@ -454,18 +471,19 @@ def test_reproduce_assets_evaluates_the_shipped_checkpoints_on_fresh_references(
     assert "--assets " + str(tiny_assets_with_student) in res["meta"]["command"]
     # a fresh bank per task from the shipped prior: seed --seed + 1, one reference per episode, under --runs
     a = res["meta"]["assets"]
-    assert a["bank_seed"] == 1 and a["bank_size"] == 2 and a["shipped"] == {"bowl": {"teacher": "teacher_bowl.pt",
-                                                                                     "student": "student_bowl.pt"},
-                                                                            "hammer": {}}
+    assert a["bank_seed"] == 1 and a["bank_size"] == 2 and a["shipped"] == {
+        "bowl": {"teacher": "teacher_bowl.pt", "student": "student_bowl.pt",
+                 "baselines": ["baseline_bowl_joint_absolute.pt"]},
+        "hammer": {}}
     banks = {t: Path(b) for t, b in a["banks"].items()}
     assert all(b.is_file() and b.parent == work / "reproduce" / "banks" for b in banks.values())
     with np.load(banks["bowl"]) as z:
         assert int(z["seed"]) == 1 and z["o0"].shape == (2, 9)
     # kinematic retargeting, the shipped teacher and the shipped student on the same references, randomization off
     bowl = [c for c in calls if c["references"]["bank"] == str(banks["bowl"])]
-    assert len(bowl) == 3 and all(c["sim"]["randomization"]["enabled"] is False for c in calls)
-    assert sorted(Path(c["checkpoint"]).name for c in bowl if c.get("checkpoint")) == ["student_bowl.pt",
-                                                                                       "teacher_bowl.pt"]
+    assert len(bowl) == 4 and all(c["sim"]["randomization"]["enabled"] is False for c in calls)
+    assert sorted(Path(c["checkpoint"]).name for c in bowl if c.get("checkpoint")) == [
+        "baseline_bowl_joint_absolute.pt", "student_bowl.pt", "teacher_bowl.pt"]
     s = res["summary"]["tasks"]
     assert res["summary"]["source"] == "assets"
     assert s["hammer"]["teacher"] is None and s["hammer"]["student"] is None and s["hammer"]["kinematic_retargeting"]
@@ -479,9 +497,15 @@ def test_reproduce_assets_evaluates_the_shipped_checkpoints_on_fresh_references(
     # the other tables keep their layouts: the shipped teacher in Table 2 and Table 3, the student in Table 3
     assert {(r["task"], r["method"]) for r in res["table2"]} == {("bowl", "kinematic_retargeting"),
                                                                  ("bowl", "task_residual"),
+                                                                 ("bowl", "joint_absolute"),
                                                                  ("hammer", "kinematic_retargeting")}
     assert set(res["table3"]["student"]["full"]) == {"bowl"} and set(res["table1_left"]) == {"mmfp"}
-    assert _md_row(md, "Table 2", "Joint-space absolute")[1] == "- / 89.0"
+    baseline = next(r for r in res["table2"] if r["method"] == "joint_absolute")
+    assert _md_row(md, "Table 2", "Joint-space absolute")[1] == f"{100 * baseline['sr']:.1f} / 89.0"  # bowl SR
+    assert _md_row(md, "Table 2", "Joint-space residual")[1] == "- / 7.1"
+    missing = next(n for n in res["notes"] if n.startswith("Table 2: no shipped policy for"))
+    assert "joint_residual on bowl" in missing and "joint_absolute on bowl" not in missing
+    assert "task_residual on hammer" in missing
     assert any(p.endswith("time_to_success_bowl.png") for p in res["plots"])  # the teacher's run folder is here
     # the README block: the summary table from the json, the text around it untouched
     paper = yaml.safe_load(config_dir("paper", "results.yaml").read_text())

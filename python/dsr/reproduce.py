@@ -554,6 +554,12 @@ def _from_assets(cfg, tasks, budget, images, out_json, log) -> dict:
                 if task == "hammer" and r["method"] == "task_residual" and r["ablation"] in ("", "full"):
                     table1_right[method] = r
         summary[task] = row
+        for entry in manifest.entries("baseline", task):  # Table 2's other action representations
+            path = verify(entry, manifest.root)
+            shipped[task].setdefault("baselines", []).append(entry.file)
+            table2.append({**evaluate(None, None, checkpoint=path, references=refs, sim=sim,
+                                      label=f"shipped baseline ({entry.method})", **ev_kw).to_json(), "run": str(path)})
+            commands.append(_eval_cmd(cfg, budget, str(path), refs, randomization="off"))
         # the teacher's training log: docs' copy beside --out, else its run folder where it was trained here
         source = entries["teacher"].source if entries["teacher"] else ""
         progress = [p for p in (Path(cfg.out).parent / "progress" / f"teacher_{task}.csv",
@@ -568,9 +574,11 @@ def _from_assets(cfg, tasks, budget, images, out_json, log) -> dict:
         notes.append(f"Summary, Tables 2 and 3: no shipped teacher for {', '.join(no_teacher)} (its cells are '-').")
     if no_student:
         notes.append(f"Summary and Table 3: no shipped student for {', '.join(no_student)} (its cells are '-').")
-    actions = sorted({r["method"] for r in table2 if r["method"] != "kinematic_retargeting"})
-    notes.append("Table 2: the shipped teachers are " + (", ".join(actions) or "none")
-                 + "; the other action representations need run folders (`dsr reproduce --runs`).")
+    missing = [f"{a} on {t}" for t in tasks for a in ACTIONS
+               if not any(r["task"] == t and r["method"] == a for r in table2)]
+    if missing:
+        notes.append("Table 2: no shipped policy for " + ", ".join(missing)
+                     + " (ship baselines, or give run folders: `dsr reproduce --runs`).")
     if "hammer" in tasks and not table1_right:
         notes.append("Table 1 (right): no shipped task-space residual teacher on hammer.")
     if not any(a not in ("", "full") for k in table3.values() for a in k):

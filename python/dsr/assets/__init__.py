@@ -8,9 +8,12 @@ manifest that says how each was made.
         "git_commit": "d212a6d...", "command": "dsr prior train --data ... --methods mmfp", "sha256": "...",
         "size": 1234567, "source": "runs/retrain/prior/mmfp/checkpoint.pt"},
        {"file": "teacher_bowl.pt", "kind": "teacher", "task": "bowl", "method": "task_residual", ...},
-       {"file": "student_bowl.pt", "kind": "student", "task": "bowl", ...}]}
+       {"file": "student_bowl.pt", "kind": "student", "task": "bowl", ...},
+       {"file": "baseline_bowl_joint_absolute.pt", "kind": "baseline", "task": "bowl", "method": "joint_absolute", ...}]}
 
-``kind`` is ``prior`` (task null: one prior serves every task), ``teacher`` or ``student``. Every file is checked
+``kind`` is ``prior`` (task null: one prior serves every task), ``teacher``, ``student`` or ``baseline`` (a
+teacher of another action representation, trained with the shipped teacher's profile and budget: the rows of
+Table 2 that ``dsr reproduce --assets`` evaluates; ``dsr demo`` does not run them). Every file is checked
 against its sha256 before use; a missing or corrupt file raises ``AssetError`` naming the file and how to
 recreate it (``dsr demo --retrain``). The assets folder is the package's own, or ``$DSR_ASSETS_DIR``, or the
 ``root`` argument.
@@ -32,12 +35,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 __all__ = ["AssetError", "AssetEntry", "Manifest", "assets_dir", "load_manifest", "find", "verify", "sha256_file",
-           "strip_checkpoint", "ship_checkpoints", "write_manifest", "git_commit", "KINDS", "MAX_TOTAL_BYTES",
+           "strip_checkpoint", "ship_checkpoints", "default_file_name", "write_manifest", "git_commit", "KINDS", "MAX_TOTAL_BYTES",
            "HOW_TO_CREATE"]
 
 FORMAT = "dsr-assets"
 VERSION = 1
-KINDS = ("prior", "teacher", "student")
+KINDS = ("prior", "teacher", "student", "baseline")
 MAX_TOTAL_BYTES = 50 * 1024 * 1024
 HOW_TO_CREATE = ("create them with `dsr demo --retrain` (trains the prior and the teachers with the cpu profile "
                  "and ships them here), or ship existing run checkpoints with `python scripts/ship_checkpoints.py`")
@@ -75,6 +78,8 @@ class AssetEntry:
             raise AssetError(f"{where}: file: expected a plain file name, got {self.file!r}")
         if self.kind != "prior" and not self.task:
             raise AssetError(f"{where}: task: a {self.kind} entry needs its task")
+        if self.kind == "baseline" and not self.method:
+            raise AssetError(f"{where}: method: a baseline entry needs its action representation")
         return self
 
 
@@ -198,7 +203,7 @@ def strip_checkpoint(src, dst, kind: str) -> Path:
         # move by far less than the prior's own error)
         small["model"] = {k: v.half() if v.is_floating_point() else v for k, v in ck["model"].items()}
         small["weights_dtype"] = "float16"
-    elif kind in ("teacher", "student"):
+    elif kind in ("teacher", "student", "baseline"):
         ck = torch.load(src, map_location="cpu", weights_only=False)
         if not isinstance(ck, dict) or "dsr_config" not in ck:
             raise ValueError(f"{src}: not a dsr policy checkpoint (no 'dsr_config')")
@@ -218,6 +223,13 @@ def strip_checkpoint(src, dst, kind: str) -> Path:
 
         Prior.load(out)  # the shipped file must load as it will be used
     return out
+
+
+def default_file_name(kind: str, task: str | None, method: str | None) -> str:
+    """``prior_<method>.pt``, ``<kind>_<task>.pt``, or ``baseline_<task>_<method>.pt`` (one per representation)."""
+    if kind == "prior":
+        return f"prior_{method or 'mmfp'}.pt"
+    return f"baseline_{task}_{method}.pt" if kind == "baseline" else f"{kind}_{task}.pt"
 
 
 def _without_run_paths(cfg: dict) -> tuple[dict, dict]:
@@ -249,7 +261,7 @@ def ship_checkpoints(specs: list, root=None, max_total_bytes: int = MAX_TOTAL_BY
 
     ``specs``: dicts with ``source`` (a checkpoint file), ``kind`` and the AssetEntry fields to record (``task``,
     ``method``, ``profile``, ``seed``, ``command``; ``git_commit`` defaults to this checkout's, ``file`` to
-    ``prior_<method>.pt`` / ``<kind>_<task>.pt``). Entries of the existing manifest for other files are kept
+    ``default_file_name``). Entries of the existing manifest for other files are kept
     unless ``replace``. Raises ValueError (and leaves the manifest as it was) when the shipped files would
     exceed ``max_total_bytes``.
     """
@@ -270,8 +282,7 @@ def ship_checkpoints(specs: list, root=None, max_total_bytes: int = MAX_TOTAL_BY
             kind, src = s.pop("kind"), Path(s.pop("source"))
             if not src.is_file():
                 raise FileNotFoundError(f"ship: {src}: no such checkpoint")
-            name = s.pop("file", None) or (f"prior_{s.get('method') or 'mmfp'}.pt" if kind == "prior"
-                                           else f"{kind}_{s['task']}.pt")
+            name = s.pop("file", None) or default_file_name(kind, s.get("task"), s.get("method"))
             tmp = staged.enter_context(atomic_path(root / name))
             strip_checkpoint(src, tmp, kind)
             new.append(AssetEntry(file=name, kind=kind, source=str(src), git_commit=s.pop("git_commit", None) or commit,
