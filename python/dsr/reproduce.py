@@ -50,6 +50,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from dsr.sim.config import ACTION_NAMES, TABLE2_ORDER
+
 __all__ = ["ReproduceConfig", "reproduce", "render_markdown", "render_summary", "readme_block", "read_readme_block",
            "write_readme_block", "discover_runs", "BUDGETS", "fmt", "README_MARKERS"]
 
@@ -63,15 +65,11 @@ BUDGETS = {"small": {"num_envs": 16, "trials": 1, "seeds": 2, "xy_step_cm": 5.0,
            # the tiny profile (tests): 2 environments, 8-step episodes, a 3 x 3-pose sweep
            "tiny": {"num_envs": 2, "trials": 1, "seeds": 1, "xy_step_cm": 20.0, "yaw_step_deg": 30.0,
                     "max_episode_steps": 8}}
-ACTIONS = ("kinematic_retargeting", "joint_absolute", "joint_residual", "task_absolute", "object_centric",
-           "task_residual")
+ACTIONS = TABLE2_ORDER
 TASK_ORDER = ("bottle", "watering_can", "bowl", "hammer", "book")  # the paper's column order
 ABLATIONS = ("full", "no_contact", "no_dynamics")
 ABLATION_TASKS = ("hammer", "watering_can")
 PRIOR_NAMES = {"mmfp": "HOI-MMFP", "tcvae": "TC-VAE", "ditfull": "DiT-Full"}
-ACTION_NAMES = {"kinematic_retargeting": "Kinematic retargeting", "joint_absolute": "Joint-space absolute",
-                "joint_residual": "Joint-space residual", "task_absolute": "Task-space absolute",
-                "object_centric": "Object-centric hybrid", "task_residual": "Task-space residual (ours)"}
 #: the lines of README.md between which ``--readme`` writes the summary table
 README_MARKERS = ("<!-- results:begin -->", "<!-- results:end -->")
 

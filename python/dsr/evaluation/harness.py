@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from dsr.sim.config import ACTION_NAMES, TABLE2_ORDER
+
 __all__ = ["EvalResult", "evaluate", "load_policy", "write_tables", "write_table3", "load_results", "run_episodes"]
 
 
@@ -294,13 +296,6 @@ def _default_label(action: str, stage: str, ablation: str) -> str:
     return action if ablation in ("", "full") else f"{action}_{ablation}"
 
 
-METHOD_ORDER = ("kinematic_retargeting", "joint_absolute", "joint_residual", "task_absolute", "object_centric",
-                "task_residual")
-METHOD_NAMES = {"kinematic_retargeting": "Kinematic retargeting", "joint_absolute": "Joint-space absolute",
-                "joint_residual": "Joint-space residual", "task_absolute": "Task-space absolute",
-                "object_centric": "Object-centric hybrid", "task_residual": "Task-space residual (ours)"}
-
-
 def _role(ck: dict) -> tuple[str, str, str]:
     stage = "student" if ck.get("dsr_kind") == "student" else "teacher"
     return ck["dsr_config"]["task"], stage, ck.get("dsr_ablation", "full")
@@ -360,7 +355,7 @@ def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "
 
     tasks = _table_tasks(results)
     labels = sorted({r.label for r in results},
-                    key=lambda m: (METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER), m))
+                    key=lambda m: (TABLE2_ORDER.index(m) if m in TABLE2_ORDER else len(TABLE2_ORDER), m))
     by = _one_per(results, lambda r: (r.label, r.task), "write_tables: method and task")
     head = "| method | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |"
     lines = ([f"{title}", ""] if title else []) + [head, "|---|" + "---:|" * (3 * len(tasks))]
@@ -369,7 +364,7 @@ def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "
         for t in tasks:
             r = by.get((m, t))
             cells += ([f"{100 * r.sr:.1f}", f"{r.ote_m:.3f}", f"{r.ooe_deg:.1f}"] if r else ["-", "-", "-"])
-        lines.append(f"| {METHOD_NAMES.get(m, m)} | " + " | ".join(cells) + " |")
+        lines.append(f"| {ACTION_NAMES.get(m, m)} | " + " | ".join(cells) + " |")
     any_r = results[0]
     lines += ["", f"{any_r.num_envs} environments x {any_r.trials} trials x {len(any_r.seeds)} seeds per cell "
               f"({any_r.episodes} episodes{_distinct(results)}); OTE/OOE averaged over each episode, then over episodes."]
@@ -409,7 +404,7 @@ def _conditions_tables(results: list[EvalResult], tasks: list, labels: list) -> 
         lines += ["", f"Success conditions met at the episode's end, {t} (% of episodes; docs/tasks.md):", "",
                   "| method | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
         for m, r in rows:
-            lines.append(f"| {METHOD_NAMES.get(m, m)} | "
+            lines.append(f"| {ACTION_NAMES.get(m, m)} | "
                          + " | ".join(f"{100 * r.conditions.get(k, float('nan')):.1f}" for k in names) + " |")
     return lines
 

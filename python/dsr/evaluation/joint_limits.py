@@ -309,7 +309,7 @@ def joint_limits(run, out, task: str | None = None, data: str | None = None, epi
     < 1, a plot episode outside [0, episodes), or a --data path that is not a folder."""
     import torch
 
-    from dsr.evaluation.harness import METHOD_NAMES
+    from dsr.sim.config import ACTION_NAMES
     from dsr.io_utils import atomic_write_json
 
     for flag, value in (("episodes", episodes), ("threads", threads)):
@@ -324,7 +324,7 @@ def joint_limits(run, out, task: str | None = None, data: str | None = None, epi
     refs = {"source": "data", "data": str(data)} if data is not None else None
     cfgs = _configs(ck, ckpt, task, episodes, seed, threads, refs, randomization)
     student = ck.get("dsr_kind") == "student"
-    policy_name = "Student" if student else METHOD_NAMES.get(cfgs["policy"]["action"], cfgs["policy"]["action"])
+    policy_name = "Student" if student else ACTION_NAMES.get(cfgs["policy"]["action"], cfgs["policy"]["action"])
     del ck
     torch.set_num_threads(threads)
     traces, dts = {}, {}
@@ -338,7 +338,7 @@ def joint_limits(run, out, task: str | None = None, data: str | None = None, epi
     dt_cmd, dt_policy = dts["policy"]  # the same physics config for both
     limits = ArmLimits.from_description()
     rep = representative_episode(traces, limits) if plot_episode is None else int(plot_episode)
-    names = {"kinematic_retargeting": METHOD_NAMES["kinematic_retargeting"], "policy": f"Policy ({policy_name})"}
+    names = {"kinematic_retargeting": ACTION_NAMES["kinematic_retargeting"], "policy": f"Policy ({policy_name})"}
     result = {
         "checkpoint": str(ckpt), "task": cfgs["policy"]["task"], "episodes": int(episodes), "seed": int(seed),
         # without randomization an episode is a function of its reference: this is the sample size

@@ -24,6 +24,12 @@ __all__ = [
 ACTION_REPRESENTATIONS = (
     "task_residual", "task_absolute", "joint_residual", "joint_absolute", "object_centric", "kinematic_retargeting",
 )
+#: the action representations in the rows' order of the paper's Table 2, and their names there
+TABLE2_ORDER = ("kinematic_retargeting", "joint_absolute", "joint_residual", "task_absolute", "object_centric",
+                "task_residual")
+ACTION_NAMES = {"kinematic_retargeting": "Kinematic retargeting", "joint_absolute": "Joint-space absolute",
+                "joint_residual": "Joint-space residual", "task_absolute": "Task-space absolute",
+                "object_centric": "Object-centric hybrid", "task_residual": "Task-space residual (ours)"}
 #: The benchmark's five task scenes (dsr.tasks.TASK_NAMES); ``task`` may name any task of the registry
 #: (dsr.tasks.registry: configs/tasks/*.yaml and the DSR_TASKS_DIR folders).
 KNOWN_TASKS = ("bottle", "hammer", "watering_can", "book", "bowl")
