@@ -56,3 +56,21 @@ def test_shipped_prior_manifest_entry_says_how_it_was_made():
     assert "dsr prior train" in entry.command and f"--profile {entry.profile}" in entry.command
     ck = load_checkpoint(find("prior"))
     assert ck["config"]["profile"] == entry.profile and ck["complete"]
+
+
+def test_shipped_prior_normalizes_as_its_profile_says(heldout):
+    """The checkpoint's statistics are its config's: no position feature is scaled by less than the floor, and
+    the rigid keypoints, whose spread is the sensor noise alone, are scaled by it rather than by that noise."""
+    from dsr.assets import find
+    from dsr.prior.api import Prior
+    from dsr.prior.config import load_config
+    from dsr.prior.dataset import POSITION_FEATURES
+
+    prior = Prior.load(find("prior"))
+    floor = prior.cfg.train.position_std_floor_m
+    assert floor == load_config(prior.cfg.profile).train.position_std_floor_m
+    std = prior.norm.feat_std[POSITION_FEATURES]
+    assert std.min() >= floor
+    if floor > 0:
+        rigid = heldout.x.reshape(-1, heldout.x.shape[-1]).std(0)[POSITION_FEATURES] < 0.2 * floor
+        assert rigid.any() and np.all(std[rigid] == floor)
