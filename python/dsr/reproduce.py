@@ -483,8 +483,9 @@ def _kr_sim(checkpoint, sim: dict) -> dict:
 def _from_assets(cfg, tasks, budget, images, out_json, log) -> dict:
     """The tables of the shipped checkpoints: per task, a fresh bank of held-out references from the shipped
     prior (seed ``cfg.seed + 1``, one reference per episode of a cell, cached under ``<runs>/reproduce/banks``),
-    on which kinematic retargeting, the shipped teacher and the shipped student are evaluated with randomization
-    off; Table 1 (left) and the jerk of the shipped prior."""
+    on which kinematic retargeting, the shipped teacher, the shipped student and the shipped baselines (Table 2's
+    other representations) are evaluated with randomization off; Table 1 (left) and the jerk of the shipped
+    prior."""
     from dsr.assets import AssetError, load_manifest, verify
     from dsr.evaluation.harness import evaluate
     from dsr.prior.api import Prior
