@@ -24,14 +24,15 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
 
 
+def _pair(value, flag):
+    task, sep, rest = value.partition("=")
+    if not sep:
+        raise SystemExit(f"{flag}: expected TASK=VALUE, got {value!r}")
+    return task, rest
+
+
 def _pairs(values, flag):
-    out = {}
-    for v in values or []:
-        task, sep, rest = v.partition("=")
-        if not sep:
-            raise SystemExit(f"{flag}: expected TASK=VALUE, got {v!r}")
-        out[task] = rest
-    return out
+    return dict(_pair(v, flag) for v in values or [])
 
 
 def _action_of(checkpoint) -> str:
@@ -86,8 +87,8 @@ def main(argv=None) -> int:
     if baseline_cmds and len(baseline_cmds) != len(baselines):
         p.error(f"--baseline-command: expected one per --baseline ({len(baselines)}), got {len(baseline_cmds)}")
     for i, v in enumerate(baselines):
-        task, run = next(iter(_pairs([v], "--baseline").items()))
-        cmd_task, cmd = next(iter(_pairs([baseline_cmds[i]], "--baseline-command").items())) if baseline_cmds else (task, "")
+        task, run = _pair(v, "--baseline")
+        cmd_task, cmd = _pair(baseline_cmds[i], "--baseline-command") if baseline_cmds else (task, "")
         if cmd_task != task:
             p.error(f"--baseline-command {i + 1}: its task {cmd_task!r} is not its --baseline's {task!r}")
         source = ckpt(run)

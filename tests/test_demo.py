@@ -541,3 +541,22 @@ def test_reproduce_assets_refuses_run_folders_and_a_readme_without_markers(tiny_
         run_evaluation(prior)
     with pytest.raises(ValueError, match="a mmfp checkpoint, not one of the methods"):
         run_evaluation(prior, tmp_path / "ev", methods=["tcvae"])
+
+
+def test_ship_script_pairs_each_baseline_with_its_own_command(tmp_path, capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ship_checkpoints", Path(__file__).parents[1] / "scripts" /
+                                                  "ship_checkpoints.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    base = ["--assets", str(tmp_path / "assets")]
+    with pytest.raises(SystemExit):
+        script.main(base + ["--baseline", "bowl=a", "--baseline", "hammer=b", "--baseline-command", "bowl=dsr x"])
+    assert "expected one per --baseline (2), got 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        script.main(base + ["--baseline", "bowl=a", "--baseline-command", "hammer=dsr x"])
+    assert "its task 'hammer' is not its --baseline's 'bowl'" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="--baseline: expected TASK=VALUE"):
+        script.main(base + ["--baseline", "bowl"])
+    assert not (tmp_path / "assets").exists()
