@@ -65,7 +65,6 @@ BUDGETS = {"small": {"num_envs": 16, "trials": 1, "seeds": 2, "xy_step_cm": 5.0,
            # the tiny profile (tests): 2 environments, 8-step episodes, a 3 x 3-pose sweep
            "tiny": {"num_envs": 2, "trials": 1, "seeds": 1, "xy_step_cm": 20.0, "yaw_step_deg": 30.0,
                     "max_episode_steps": 8}}
-ACTIONS = TABLE2_ORDER
 TASK_ORDER = ("bottle", "watering_can", "bowl", "hammer", "book")  # the paper's column order
 ABLATIONS = ("full", "no_contact", "no_dynamics")
 ABLATION_TASKS = ("hammer", "watering_can")
@@ -194,7 +193,7 @@ def training_plan(cfg: ReproduceConfig, tasks) -> list:
     for task in tasks:
         step, path = bank(task, "mmfp")
         plan.append((step, path))
-        for action in ACTIONS[1:]:
+        for action in TABLE2_ORDER[1:]:
             plan.append(teacher(task, action, path, f"{task}_{action}"))
         if task == "hammer":
             b2 = bank(task, "ditfull")
@@ -392,7 +391,7 @@ def _from_runs(cfg, tasks, budget, images, out_json, log) -> dict:
             commands.append(ev_cmd(r["checkpoint"], refs))
     if not table2:
         notes.append("Table 2: no teacher runs found.")
-    missing_t2 = [f"{t}/{a}" for t in tasks for a in ACTIONS[1:]
+    missing_t2 = [f"{t}/{a}" for t in tasks for a in TABLE2_ORDER[1:]
                   if not any(x["task"] == t and x["method"] == a for x in table2)]
     if table2 and missing_t2:
         notes.append(f"Table 2: no run for {', '.join(missing_t2)}.")
@@ -573,7 +572,7 @@ def _from_assets(cfg, tasks, budget, images, out_json, log) -> dict:
         notes.append(f"Summary, Tables 2 and 3: no shipped teacher for {', '.join(no_teacher)} (its cells are '-').")
     if no_student:
         notes.append(f"Summary and Table 3: no shipped student for {', '.join(no_student)} (its cells are '-').")
-    missing = [f"{a} on {t}" for t in tasks for a in ACTIONS
+    missing = [f"{a} on {t}" for t in tasks for a in TABLE2_ORDER
                if not any(r["task"] == t and r["method"] == a for r in table2)]
     if missing:
         notes.append("Table 2: no shipped policy for " + ", ".join(missing)
@@ -742,7 +741,7 @@ def render_markdown(res: dict, paper: dict, md_dir: Path) -> str:
     if tasks:
         L += ["| action | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |",
               "|---|" + "---:|" * (3 * len(tasks))]
-        for a in ACTIONS:
+        for a in TABLE2_ORDER:
             cells = []
             for t in tasks:
                 ours, pap = _cells(t2.get((a, t))), _paper_cells(p2.get(a, {}).get(t))

@@ -35,8 +35,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 __all__ = ["AssetError", "AssetEntry", "Manifest", "assets_dir", "load_manifest", "find", "verify", "sha256_file",
-           "strip_checkpoint", "ship_checkpoints", "default_file_name", "write_manifest", "git_commit", "KINDS", "MAX_TOTAL_BYTES",
-           "HOW_TO_CREATE"]
+           "strip_checkpoint", "ship_checkpoints", "default_file_name", "write_manifest", "git_commit", "KINDS",
+           "MAX_TOTAL_BYTES", "HOW_TO_CREATE"]
 
 FORMAT = "dsr-assets"
 VERSION = 1

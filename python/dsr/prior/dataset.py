@@ -13,8 +13,8 @@ import numpy as np
 from dsr.data.features import FEATURE_SLICES
 from dsr.data.schema import FEATURE_DIM
 
-__all__ = ["O0_SLICE", "POSITION_FEATURES", "PriorData", "Normalizer", "load_augmented", "o0_from_features", "split_indices", "o0_range",
-           "o0_outside_range"]
+__all__ = ["O0_SLICE", "POSITION_FEATURES", "PriorData", "Normalizer", "load_augmented", "o0_from_features",
+           "split_indices", "o0_range", "o0_outside_range"]
 
 O0_SLICE = slice(FEATURE_SLICES["object_pos"].start, FEATURE_SLICES["object_rot6d"].stop)  # 9:18
 #: the features that are positions [m]: the wrist's, the object's (world) and the hand keypoints' (wrist frame)
