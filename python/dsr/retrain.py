@@ -13,7 +13,7 @@ paper's sizes, whose teacher needs a CUDA device), a seed and a run folder ``R``
     <the student command of the manifest>                                                        (per task, if any)
 
 P is the profile's name in configs/data/ and configs/prior/, P' its teacher profile (``PROFILES``: cpu ->
-cpu_nodr_prior, the watering can's cpu_nodr_prior_std01; ``teacher_profile``).
+cpu_nodr_prior, the watering can's cpu_nodr_prior_can; ``teacher_profile``).
 
 The student's distillation is not part of this code base's fixed pipeline; its command string is taken from the
 existing manifest's student entries, with ``{teacher}`` (the new teacher run folder), ``{bank}``, ``{task}``,
@@ -41,9 +41,10 @@ __all__ = ["RetrainStep", "retrain_steps", "retrain", "PROFILES", "teacher_profi
 #: randomization on, the cpu budget does not learn the bowl; docs/experiments.md, "Randomization and sensitivity
 #: (Table 9)")
 #: ``teacher_per_task``: the few tasks whose teacher takes another profile, each with its reason in that profile's
-#: header (the watering can explores at std 0.1: at 0.25 its training episodes rarely succeed)
+#: header (the watering can explores at std 0.1, at 0.25 its training episodes rarely succeed, and trains 800
+#: iterations, since at the actor's fixed rate it is still gaining at 200)
 PROFILES = {"cpu": {"data": "cpu", "prior": "cpu", "bank": 1024, "teacher": "cpu_nodr_prior",
-                    "teacher_per_task": {"watering_can": "cpu_nodr_prior_std01"}},
+                    "teacher_per_task": {"watering_can": "cpu_nodr_prior_can"}},
             "paper": {"data": "paper", "prior": "paper", "bank": 1024, "teacher": "paper"},
             "tiny": {"data": "tiny", "prior": "tiny", "bank": 16, "teacher": "tiny"}}
 
