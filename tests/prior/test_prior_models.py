@@ -84,6 +84,33 @@ def test_latent_standardization_maps_the_codes_to_unit_scale_and_back():
     assert float(off.z_mean.abs().max()) == 0.0 and float((off.z_std - 1).abs().max()) == 0.0
 
 
+def test_pose_weight_scales_the_pose_features_share_of_the_reconstruction_loss():
+    """ae.pose_weight 1 is App. B's plain MSE; at w the wrist and object features (0:18) weigh w times the
+    keypoints, the weights' mean kept at 1 (an error spread evenly over the features costs the same)."""
+    from dsr.data.features import FEATURE_SLICES
+
+    cfg = tiny_cfg(decoder="bspline", control_points=11, backbone="mlp", mlp_width=32, mlp_blocks=1)
+    x, _, _ = batch(cfg, B=2)
+    pose = slice(0, FEATURE_SLICES["object_rot6d"].stop)
+    recon = {}
+    for w in (1.0, 4.0):
+        cfg.ae.pose_weight = w
+        torch.manual_seed(0)
+        m = build_model("mmfp", cfg).eval()
+        weight = m.ae.recon_weight
+        assert float(weight.mean()) == pytest.approx(1.0)
+        assert float(weight[pose].min() / weight[FEATURE_SLICES["keypoints"]].max()) == pytest.approx(w)
+        with torch.no_grad():
+            out = m.ae.loss(x, generator=torch.Generator().manual_seed(0))
+            err = (m.ae.decode(m.ae.encode(x)) - x).pow(2)
+        torch.testing.assert_close(out["recon"], (err * weight).mean())
+        recon[w] = (out["recon"], err.mean(), err[..., pose].mean(), err[..., FEATURE_SLICES["keypoints"]].mean())
+    torch.testing.assert_close(recon[1.0][0], recon[1.0][1])  # plain MSE
+    _, mse, e_pose, e_kp = recon[4.0]
+    n_pose, n = pose.stop, x.shape[-1]
+    torch.testing.assert_close(recon[4.0][0], (4.0 * n_pose * e_pose + (n - n_pose) * e_kp) / (4.0 * n_pose + n - n_pose))
+
+
 def test_adaln_zero_blocks_are_identity_at_init():
     torch.manual_seed(0)
     blk = DiTBlock(32, 4, 4.0)
@@ -232,7 +259,10 @@ def test_config_profiles_and_validation(tmp_path):
         config_from_dict({"model": {"backbone": "mlp"}})
     with pytest.raises(ValueError, match="control_points"):
         config_from_dict({"model": {"decoder": "bspline", "control_points": 3}})
+    with pytest.raises(ValueError, match="ae.pose_weight: expected a finite weight > 0"):
+        config_from_dict({"ae": {"pose_weight": 0.0}})
     assert paper.model.decoder == "frames" and paper.model.backbone == "transformer"  # App. B as written
+    assert paper.ae.pose_weight == 1.0  # App. B's plain MSE
     with pytest.raises(FileNotFoundError, match="profiles"):
         load_config("nonexistent_profile")
 

@@ -51,6 +51,9 @@ class AEConfig:
     delta: float = 1e-2
     alpha_min: float = -0.4
     alpha_max: float = 1.4
+    #: weight of the wrist and object pose features (the first 18) in L_recon against the 75 hand keypoints',
+    #: renormalized to a mean weight of 1 (1: App. B's plain MSE)
+    pose_weight: float = 1.0
 
 
 @dataclass
@@ -133,6 +136,8 @@ class PriorConfig:
         if not (math.isfinite(self.train.position_std_floor_m) and self.train.position_std_floor_m >= 0):
             raise ValueError(f"train.position_std_floor_m: expected a finite std >= 0 [m], got "
                              f"{self.train.position_std_floor_m!r}")
+        if not (math.isfinite(self.ae.pose_weight) and self.ae.pose_weight > 0):
+            raise ValueError(f"ae.pose_weight: expected a finite weight > 0, got {self.ae.pose_weight!r}")
         if not 0.0 < self.train.val_fraction < 1.0:
             raise ValueError(f"train.val_fraction: expected in (0, 1), got {self.train.val_fraction}")
         return self

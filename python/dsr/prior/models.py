@@ -16,6 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from dsr.data.features import FEATURE_SLICES
 from dsr.prior.config import PriorConfig
 from dsr.prior.nn import (CondEmbed, DiTBlock, FinalLayer, TimeEmbed, bspline_basis, mlp2, patchify, transformer,
                           unpatchify)
@@ -149,6 +150,10 @@ class MotionAE(nn.Module):
         self.encoder = _encoder(cfg, m.latent_dim)
         self.expand = mlp2(m.latent_dim, m.d_model, m.d_model)
         self.decoder = _decoder(cfg)
+        # L_recon's per-feature weights (D,), mean 1: the pose features (wrist, object) at ae.pose_weight
+        w = torch.ones(m.feature_dim)
+        w[:FEATURE_SLICES["object_rot6d"].stop] = cfg.ae.pose_weight
+        self.register_buffer("recon_weight", w / w.mean(), persistent=False)
 
     def encode(self, x):
         return self.encoder(x)
@@ -166,7 +171,7 @@ class MotionAE(nn.Module):
         z_mix = alpha * z + (1 - alpha) * z[perm]
         out = self.decode(torch.cat([z, z_mix]))  # one decoder pass for both
         x_rec, x_mix = out[:B], out[B:]
-        recon = F.mse_loss(x_rec.float(), x)
+        recon = ((x_rec.float() - x).pow(2) * self.recon_weight).mean()
         norm = z.float().pow(2).sum(-1).mean()
         smooth = (x_mix[:, 1:] - x_mix[:, :-1]).float().pow(2).mean()
         loss = recon + a.eta * norm + a.delta * smooth
