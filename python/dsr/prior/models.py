@@ -171,7 +171,10 @@ class MotionAE(nn.Module):
         z_mix = alpha * z + (1 - alpha) * z[perm]
         out = self.decode(torch.cat([z, z_mix]))  # one decoder pass for both
         x_rec, x_mix = out[:B], out[B:]
-        recon = ((x_rec.float() - x).pow(2) * self.recon_weight).mean()
+        if self.cfg.ae.pose_weight == 1.0:  # App. B's plain MSE, the kernel every shipped prior was trained with
+            recon = F.mse_loss(x_rec.float(), x)
+        else:
+            recon = ((x_rec.float() - x).pow(2) * self.recon_weight).mean()
         norm = z.float().pow(2).sum(-1).mean()
         smooth = (x_mix[:, 1:] - x_mix[:, :-1]).float().pow(2).mean()
         loss = recon + a.eta * norm + a.delta * smooth
