@@ -5,9 +5,10 @@
 #     "Design of the cpu profile", gives the measurements behind each choice);
 #   - the latent flow runs on z* standardized per coordinate;
 #   - d_h 128 for the latent flow and DiT-Full, DiT-Full on 10-frame tokens (22 instead of 220);
-#   - 200 epochs of batch 64 (4,600 steps) for every method and stage, lr 1e-3, a cosine schedule for the AE;
-#     HOI-MMFP's latent flow trains for 300 epochs under a cosine schedule (its annealed end is what places the
-#     object inside the task's goal: task validity in docs/prior.md);
+#   - 200 epochs of batch 64 (4,600 steps) for TC-VAE and DiT-Full, lr 1e-3; HOI-MMFP's autoencoder trains for 360
+#     epochs under a cosine schedule (at 200 it underfits, and the autoencoder is what sets the first frame and the
+#     wrist error: docs/experiments.md), its latent flow for 300 under a cosine schedule (the annealed end is what
+#     places the object inside the task's goal: task validity in docs/prior.md);
 #   - position features whose spread is below 5 mm (ten times the keypoints' 0.5 mm sensor noise: keypoints rigid in
 #     the wrist frame) are normalized as if they spread 5 mm, so that the models do not learn that noise magnified
 #     to unit variance (docs/prior.md, "Normalization");
@@ -30,6 +31,7 @@ model:
   standardize_latent: true
 train:
   epochs: 200
+  ae_epochs: 360
   batch_size: 64
   lr: 1.0e-3
   weight_decay: 1.0e-4
