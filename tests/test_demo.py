@@ -81,11 +81,11 @@ def test_retrain_steps_fill_the_student_command_from_the_manifest_template(tmp_p
 def test_retrain_takes_a_task_s_own_teacher_profile_where_the_pipeline_profile_names_one(tmp_path):
     from dsr.retrain import PROFILES, retrain_steps
 
-    steps = retrain_steps(tmp_path, ["watering_can", "bowl"], "cpu", students={})
+    steps = retrain_steps(tmp_path, ["watering_can", "hammer"], "cpu", students={})
     profiles = {s.task: s.argv[s.argv.index("--profile") + 1] for s in steps if s.stage == "teacher"}
     assert profiles == {"watering_can": PROFILES["cpu"]["teacher_per_task"]["watering_can"],
-                        "bowl": PROFILES["cpu"]["teacher"]}
-    assert profiles["watering_can"] != profiles["bowl"]
+                        "hammer": PROFILES["cpu"]["teacher"]}
+    assert profiles["watering_can"] != profiles["hammer"]
 
 
 def test_reproduce_training_plan_parses():

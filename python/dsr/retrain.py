@@ -42,9 +42,10 @@ __all__ = ["RetrainStep", "retrain_steps", "retrain", "PROFILES", "teacher_profi
 #: (Table 9)")
 #: ``teacher_per_task``: the few tasks whose teacher takes another profile, each with its reason in that profile's
 #: header (the watering can explores at std 0.1, at 0.25 its training episodes rarely succeed, and trains 800
-#: iterations, since at the actor's fixed rate it is still gaining at 200)
+#: iterations, since at the actor's fixed rate it is still gaining at 200; the bowl trains under Table 9
+#: randomization, where the teachers trained without it keep about half their SR)
 PROFILES = {"cpu": {"data": "cpu", "prior": "cpu", "bank": 1024, "teacher": "cpu_nodr_prior",
-                    "teacher_per_task": {"watering_can": "cpu_nodr_prior_can"}},
+                    "teacher_per_task": {"watering_can": "cpu_nodr_prior_can", "bowl": "cpu_dr_prior_bowl"}},
             "paper": {"data": "paper", "prior": "paper", "bank": 1024, "teacher": "paper"},
             "tiny": {"data": "tiny", "prior": "tiny", "bank": 16, "teacher": "tiny"}}
 
