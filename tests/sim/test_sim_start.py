@@ -117,3 +117,41 @@ def test_a_start_far_from_the_canonical_pose_is_solved_from_q_home(arm):
     turned = kernels.matrix_to_quat(np.ascontiguousarray(R_turn @ canonical_start_pose()[1]))
     np.testing.assert_array_equal(start_ik(arm, q_start, desc.arm.q_home, pos[1:], turned),
                                   arm.ik(pos[1:], turned, desc.arm.q_home[None]).q)
+
+
+def test_a_task_s_start_branch_reaches_the_canonical_pose_farther_inside_the_limits(arm):
+    """The watering can names its own branch (arm_start_near): the same canonical start pose, every joint farther
+    from its limits than on the branch solved from q_home; the environment and the runtime start there."""
+    from dsr.deploy.runtime import FixedReference, PolicyRuntime
+    from dsr.deploy.policy import ZeroResidualPolicy
+    from dsr.tasks import load_task_config
+
+    desc = load_description()
+    near = load_task_config("watering_can").arm_start_near
+    assert near is not None and load_task_config("bowl").arm_start_near is None
+    q_default = start_configuration(arm, desc.arm.q_home)
+    q = start_configuration(arm, desc.arm.q_home, near)
+    p, quat = arm.fk(q[None])
+    p_ref, quat_ref = _canonical()
+    assert np.linalg.norm(p[0] - p_ref) < 1e-4
+    assert abs(abs(float(quat[0] @ quat_ref)) - 1.0) < 1e-8
+    margin = lambda x: np.minimum(x - arm.q_min, arm.q_max - x).min()
+    assert margin(q) > margin(q_default) + 0.1
+    assert np.abs(q - q_default).max() > 0.5  # another branch, not the same one moved
+    rt = PolicyRuntime(ZeroResidualPolicy(), FixedReference(np.zeros((2, 93))), start_near=near)
+    np.testing.assert_allclose(rt.q_start, q, atol=1e-12)
+
+
+def test_the_environment_starts_on_the_task_s_branch():
+    from dsr.rl.config import load_rl_config
+    from dsr.rl.train import make_env
+    from dsr.tasks import load_task_config
+
+    desc = load_description()
+    for task in ("watering_can", "bowl"):
+        env, _ = make_env(load_rl_config("tiny", task=task, action="kinematic_retargeting"))
+        try:
+            np.testing.assert_allclose(env.q_start, start_configuration(
+                env.arm, desc.arm.q_home, load_task_config(task).arm_start_near), atol=1e-12)
+        finally:
+            env.close()

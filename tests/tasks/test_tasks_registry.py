@@ -152,6 +152,8 @@ def test_bad_task_files_name_the_file_and_the_key(tmp_path, object_lines, messag
     ("text: a\nobject: {mesh: cube.obj}\nbenchmark_index: -1\n", "benchmark_index"),
     ("text: a\nobject: {mesh: cube.obj}\nbenchmark_index: 1.5\n", "benchmark_index"),
     ("task: other\ntext: a\nobject: {mesh: cube.obj}\n", "task"),
+    ("text: a\nobject: {mesh: cube.obj}\narm_start_near: [0.1, 0.2]\n", "arm_start_near"),
+    ("text: a\nobject: {mesh: cube.obj}\narm_start_near: [0, 0, 0, .nan, 0, 0, 0]\n", "arm_start_near"),
 ])
 def test_bad_task_keys_outside_the_object_name_the_key(tmp_path, text, key):
     box_obj(tmp_path / "cube.obj", [-0.02] * 2 + [0.0], [0.02] * 3)

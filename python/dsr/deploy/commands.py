@@ -144,7 +144,8 @@ def deploy_sim(task: str | None, policy: str = "zero", episodes: int = 10, seed:
     arm = ArmKinematics.wrist(desc, (lay.base_pos, lay.base_quat))
     hand = HandKinematics.from_description(desc)
     safety = SafetyLayer()
-    tracker = SuccessTracker(load_task_config(task), 1)
+    task_config = load_task_config(task)
+    tracker = SuccessTracker(task_config, 1)
     rng = np.random.default_rng(seed)
     from dsr.sim.reference import ReferenceBank
 
@@ -154,7 +155,7 @@ def deploy_sim(task: str | None, policy: str = "zero", episodes: int = 10, seed:
     for ep, ref in enumerate(refs):
         safety.counters = {k: 0 for k in COUNTER_NAMES}
         runtime = PolicyRuntime(pol, FixedReference(ref), arm=arm, hand=hand, action=action_cfg, safety=safety,
-                                desc=desc)
+                                desc=desc, start_near=task_config.arm_start_near)
         streamer = TaskSpaceStreamer(arm, hand)
         obj_pos = ref[0, FEATURE_SLICES["object_pos"]]
         rot6d = np.ascontiguousarray(ref[0, FEATURE_SLICES["object_rot6d"]])

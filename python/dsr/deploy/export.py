@@ -267,7 +267,9 @@ def record_runtime_inputs(task: str, num: int = 64, seed: int = 0) -> np.ndarray
     rot6d = np.ascontiguousarray(ref[0, FEATURE_SLICES["object_rot6d"]])
     pose = np.r_[ref[0, FEATURE_SLICES["object_pos"]], kernels.matrix_to_quat(kernels.rot6d_to_matrix(rot6d))]
     rec = RecordingPolicy(ZeroResidualPolicy())
-    rt = PolicyRuntime(rec, FixedReference(ref))
+    from dsr.tasks import load_task_config
+
+    rt = PolicyRuntime(rec, FixedReference(ref), start_near=load_task_config(task).arm_start_near)
     q = rt.start(pose)["q"]
     rng = np.random.default_rng(seed)
     while len(rec.inputs) < num and not rt.done:

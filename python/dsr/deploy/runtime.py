@@ -142,6 +142,8 @@ class PolicyRuntime:
             drifts from the reference before the grasp, and the new reference is spliced in at the current frame
             (the training environment's ``sim.requery``; the orientation drift is the full rotation angle);
             None: the reference of the start, for the whole episode. ``requeries`` counts them per episode.
+        start_near: the task's ``arm_start_near`` (dsr.tasks.config), the branch of the start configuration the
+            policy was trained from; None: the one solved from q_home.
     """
 
     #: a trained PPO actor's raw mean saturates well past +/-1 (the shipped bowl student: |u| = 5.5 at its first
@@ -150,7 +152,8 @@ class PolicyRuntime:
 
     def __init__(self, policy: DeployablePolicy, provider: ReferenceProvider, arm: ArmKinematics | None = None,
                  hand: HandKinematics | None = None, action: ActionConfig | None = None, history: int = 30,
-                 dt: float = 0.05, safety=None, desc=None, max_abs_output: float | None = None, requery=None):
+                 dt: float = 0.05, safety=None, desc=None, max_abs_output: float | None = None, requery=None,
+                 start_near=None):
         from dsr.robot.description import load_description
 
         desc = load_description() if desc is None else desc
@@ -159,7 +162,8 @@ class PolicyRuntime:
         self.hand = hand or HandKinematics.from_description(desc)
         self.kin = BatchedKinematics(self.arm, self.hand, num_threads=1)  # the environment's fused kinematics
         self.q_home = np.asarray(desc.arm.q_home, dtype=np.float64)
-        self.q_start = start_configuration(self.arm, self.q_home)  # the environment's start IK warm start
+        # the environment's start IK warm start
+        self.q_start = start_configuration(self.arm, self.q_home, start_near)
         self.action_cfg = action or ActionConfig()
         if self.action_cfg.representation not in TASK_SPACE_REPRESENTATIONS:
             raise ValueError(f"action.representation: {self.action_cfg.representation!r} is not streamed in task "

@@ -142,16 +142,16 @@ class DexEnv:
         self.arm = ArmKinematics.wrist(desc, (lay.base_pos, lay.base_quat))
         self.hand = HandKinematics.from_description(desc)
         self.q_home = np.asarray(desc.arm.q_home, dtype=np.float64)
-        self.q_start = start_configuration(self.arm, self.q_home)
+        from dsr.tasks import load_task_config
+        from dsr.tasks.success import SuccessTracker
+
+        self.task_config = load_task_config(cfg.task)
+        self.q_start = start_configuration(self.arm, self.q_home, self.task_config.arm_start_near)
         self.randomizer = DomainRandomizer(cfg.randomization, self.model, lay, n)
         self.rng = np.random.default_rng(cfg.seed)
         self.refs = ReferenceBank(n, keep_features=cfg.requery.enabled)
         self.reference_sampler = reference_sampler
         self.success_fn = success_fn
-        from dsr.tasks import load_task_config
-        from dsr.tasks.success import SuccessTracker
-
-        self.task_config = load_task_config(cfg.task)
         self.success_tracker = SuccessTracker(self.task_config, n)
         self.qpos0 = np.array(self.model.qpos0)
         # the kernel seam: every array below lives in its namespace

@@ -6,6 +6,9 @@ that pose only with its elbow folded, 2.9 rad from ``q_home``, and a damped-leas
 ``q_home`` travels that far; on the way, a target 0.1 deg away from the canonical one can end on another branch
 of the 7-DoF arm's solutions (joints 2, 4 and 5 at their limits, wrist flipped). Solved once from ``q_home``,
 the canonical pose gives ``start_configuration``, the branch the demonstrations were planned and checked with.
+A task may name another branch (``arm_start_near`` of its config, dsr.tasks.config): the solve then starts
+next to it. The watering can's does, since on the default branch joint 5 starts 0.004 rad from its limit and the
+arm does not reach the far cans' handles (docs/sim_model.md, "Start configuration").
 ``start_ik`` warm-starts every start within ``NEAR_START_M`` and ``NEAR_START_DEG`` of the canonical pose there,
 so that it converges to the configuration next to it; a reference that starts elsewhere (a user's data with its
 own start pose) is solved from ``q_home``. The environment, the deployment runtime, the joint-space reference IK
@@ -23,20 +26,21 @@ NEAR_START_M = 0.05
 NEAR_START_DEG = 15.0
 
 
-def start_configuration(arm, q_home) -> np.ndarray:
-    """(7,) the IK solution [rad] of the canonical start pose, from ``q_home`` (7,) [rad].
+def start_configuration(arm, q_home, near=None) -> np.ndarray:
+    """(7,) the IK solution [rad] of the canonical start pose, from ``near`` (7,) [rad] or, if None, ``q_home``.
 
     ``arm``: an ``ArmKinematics`` of the wrist frame in the world. Raises ValueError when the solve does not
-    converge (a robot description that cannot reach the canonical start pose)."""
+    converge (a robot description that cannot reach the canonical start pose, or a ``near`` on no branch)."""
     from dsr import kernels
     from dsr.data.demos import canonical_start_pose
 
     p, R = canonical_start_pose()
-    q_home = np.asarray(q_home, dtype=np.float64).reshape(1, 7)
-    res = arm.ik(p[None], kernels.matrix_to_quat(np.ascontiguousarray(R[None])), q_home)
+    q_init = np.asarray(q_home if near is None else near, dtype=np.float64).reshape(1, 7)
+    res = arm.ik(p[None], kernels.matrix_to_quat(np.ascontiguousarray(R[None])), q_init)
     if not bool(res.converged[0]):
         raise ValueError(f"start_configuration: the arm does not reach the canonical start pose (position {p}) "
-                         f"from q_home {q_home[0]}: IK error {res.pos_err[0]:.2e} m, {res.rot_err[0]:.2e} rad")
+                         f"from {'q_home' if near is None else 'arm_start_near'} {q_init[0]}: IK error "
+                         f"{res.pos_err[0]:.2e} m, {res.rot_err[0]:.2e} rad")
     return res.q[0].copy()
 
 

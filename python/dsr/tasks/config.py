@@ -123,6 +123,9 @@ class TaskConfig:
     episode_s: float = 10.0  #: episode length [s]
     #: the task's place among the benchmark's tasks (TASK_NAMES, ``--task all``), None for any other task
     benchmark_index: int | None = None
+    #: (7,) [rad] the arm starts on the canonical start pose's IK solution next to this configuration
+    #: (dsr.sim.start.start_configuration); None: the one solved from the robot's q_home
+    arm_start_near: tuple | None = None
     path: str = ""  #: the YAML file it was read from ("" for a mapping)
 
     @property
@@ -153,6 +156,7 @@ class _TaskFile:
     text: str | None = None
     benchmark_index: int | None = None
     episode_s: float = TaskConfig.__dataclass_fields__["episode_s"].default
+    arm_start_near: tuple | None = None
     object: ObjectConfig = field(default_factory=ObjectConfig)
     init: InitRegion = field(default_factory=InitRegion)
     target: TargetConfig = field(default_factory=TargetConfig)
@@ -234,6 +238,13 @@ def task_config_from_dict(name: str, d: dict, where: str = "<dict>", base_dir: s
         if dataclasses.is_dataclass(body):
             for f in dataclasses.fields(body):
                 _check_value(sec, f.name, getattr(body, f.name), where)
+    near = kw.get("arm_start_near")
+    if near is not None:
+        if not (isinstance(near, (list, tuple)) and len(near) == 7
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in near)):
+            raise TaskConfigError(f"{where}: arm_start_near: expected a list of 7 finite joint angles [rad] (or "
+                                  f"null), got {near!r}")
+        kw["arm_start_near"] = tuple(float(x) for x in near)
     index = kw.get("benchmark_index")
     if index is not None and index < 0:
         raise TaskConfigError(f"{where}: benchmark_index: expected an integer >= 0 (or null), got {index}")
