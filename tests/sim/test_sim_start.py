@@ -119,18 +119,33 @@ def test_a_start_far_from_the_canonical_pose_is_solved_from_q_home(arm):
                                   arm.ik(pos[1:], turned, desc.arm.q_home[None]).q)
 
 
-def test_a_task_s_start_branch_reaches_the_canonical_pose_farther_inside_the_limits(arm):
-    """The watering can names its own branch (arm_start_near): the same canonical start pose, every joint farther
-    from its limits than on the branch solved from q_home; the environment and the runtime start there."""
-    from dsr.deploy.runtime import FixedReference, PolicyRuntime
+#: the canonical start pose's branch farthest inside the joint limits (python scripts/start_branches.py --widest 4000)
+WIDEST = (0.52, -1.05, -1.34, -2.78, 2.31, 2.71, 0.48)
+
+
+@pytest.fixture
+def widest_can(tmp_path, monkeypatch):
+    """A task of one's own: the watering can with its start on the WIDEST branch (arm_start_near)."""
+    from dsr.tasks import registry
+
+    (tmp_path / "can_widest.yaml").write_text(f"base: watering_can\nbenchmark_index: null\n"
+                                              f"arm_start_near: {list(WIDEST)}\n")
+    monkeypatch.setenv(registry.TASKS_DIR_ENV, str(tmp_path))
+    registry.reload()
+    yield "can_widest"
+    monkeypatch.delenv(registry.TASKS_DIR_ENV)
+    registry.reload()
+
+
+def test_a_start_branch_of_one_s_own_reaches_the_canonical_pose_farther_inside_the_limits(arm):
+    """Solved next to arm_start_near: the same canonical start pose on another branch, every joint farther from
+    its limits than on the branch solved from q_home; the runtime starts there too."""
     from dsr.deploy.policy import ZeroResidualPolicy
-    from dsr.tasks import load_task_config
+    from dsr.deploy.runtime import FixedReference, PolicyRuntime
 
     desc = load_description()
-    near = load_task_config("watering_can").arm_start_near
-    assert near is not None and load_task_config("bowl").arm_start_near is None
     q_default = start_configuration(arm, desc.arm.q_home)
-    q = start_configuration(arm, desc.arm.q_home, near)
+    q = start_configuration(arm, desc.arm.q_home, WIDEST)
     p, quat = arm.fk(q[None])
     p_ref, quat_ref = _canonical()
     assert np.linalg.norm(p[0] - p_ref) < 1e-4
@@ -138,20 +153,21 @@ def test_a_task_s_start_branch_reaches_the_canonical_pose_farther_inside_the_lim
     margin = lambda x: np.minimum(x - arm.q_min, arm.q_max - x).min()
     assert margin(q) > margin(q_default) + 0.1
     assert np.abs(q - q_default).max() > 0.5  # another branch, not the same one moved
-    rt = PolicyRuntime(ZeroResidualPolicy(), FixedReference(np.zeros((2, 93))), start_near=near)
+    rt = PolicyRuntime(ZeroResidualPolicy(), FixedReference(np.zeros((2, 93))), start_near=WIDEST)
     np.testing.assert_allclose(rt.q_start, q, atol=1e-12)
 
 
-def test_the_environment_starts_on_the_task_s_branch():
+def test_the_environment_starts_on_the_task_s_branch(widest_can):
     from dsr.rl.config import load_rl_config
     from dsr.rl.train import make_env
     from dsr.tasks import load_task_config
 
     desc = load_description()
-    for task in ("watering_can", "bowl"):
+    assert load_task_config(widest_can).arm_start_near == WIDEST
+    assert load_task_config("watering_can").arm_start_near is None
+    for task, near in ((widest_can, WIDEST), ("watering_can", None)):
         env, _ = make_env(load_rl_config("tiny", task=task, action="kinematic_retargeting"))
         try:
-            np.testing.assert_allclose(env.q_start, start_configuration(
-                env.arm, desc.arm.q_home, load_task_config(task).arm_start_near), atol=1e-12)
+            np.testing.assert_allclose(env.q_start, start_configuration(env.arm, desc.arm.q_home, near), atol=1e-12)
         finally:
             env.close()
