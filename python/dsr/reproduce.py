@@ -543,7 +543,7 @@ def _from_assets(cfg, tasks, budget, images, out_json, log) -> dict:
         row = {"kinematic_retargeting": _summary_cell(kr), "teacher": None, "student": None}
         for kind, path in paths.items():
             r = {**evaluate(None, None, checkpoint=path, references=refs, sim=sim, label=f"shipped {kind}",
-                            **ev_kw).to_json(), "run": str(path)}
+                            **ev_kw).to_json(), "run": str(path), "profile": entries[kind].profile}
             commands.append(_eval_cmd(cfg, budget, str(path), refs, randomization="off"))
             row[kind] = _summary_cell(r)
             table3[kind].setdefault(r["ablation"] or "full", {})[task] = r
@@ -556,7 +556,8 @@ def _from_assets(cfg, tasks, budget, images, out_json, log) -> dict:
             path = verify(entry, manifest.root)
             shipped[task].setdefault("baselines", []).append(entry.file)
             table2.append({**evaluate(None, None, checkpoint=path, references=refs, sim=sim,
-                                      label=f"shipped baseline ({entry.method})", **ev_kw).to_json(), "run": str(path)})
+                                      label=f"shipped baseline ({entry.method})", **ev_kw).to_json(), "run": str(path),
+                           "profile": entry.profile})
             commands.append(_eval_cmd(cfg, budget, str(path), refs, randomization="off"))
         # the teacher's training log: docs' copy beside --out, else its run folder where it was trained here
         source = entries["teacher"].source if entries["teacher"] else ""
@@ -747,6 +748,15 @@ def render_markdown(res: dict, paper: dict, md_dir: Path) -> str:
                 ours, pap = _cells(t2.get((a, t))), _paper_cells(p2.get(a, {}).get(t))
                 cells += [f"{o} / {q}" for o, q in zip(ours, pap)]
             L.append(f"| {ACTION_NAMES[a]} | " + " | ".join(cells) + " |")
+        profiles = {}  # the shipped policies' training profiles (the manifest's), per task: {profile: [methods]}
+        for r in res["table2"]:
+            if r.get("profile"):
+                profiles.setdefault(r["task"], {}).setdefault(r["profile"], []).append(ACTION_NAMES[r["method"]])
+        if profiles:
+            L += ["", "Training profiles (configs/rl/; the manifest's): " + "; ".join(
+                f"{t}: " + (f"every representation `{next(iter(g))}`" if len(g) == 1 else ", ".join(
+                    f"{', '.join(ms)} `{p}`" for p, ms in g.items())) for t, g in
+                ((t, profiles[t]) for t in tasks if t in profiles)) + "."]
     else:
         L.append("No teacher runs: nothing to show.")
 
