@@ -52,7 +52,8 @@ def test_export_writes_both_models_and_export_json(exported, student):
     meta = json.loads((out / EXPORT_MANIFEST).read_text())
     assert meta["format"] == "dsr-deploy-export" and meta["version"] == 1 and meta["kind"] == "student"
     assert meta["source"]["checkpoint"] == str((run / "model_12.pt").resolve())  # the run's last checkpoint
-    assert meta["source"]["sha256"] == sha256_file(student) and meta["source"]["iteration"] == 99
+    shipped_iteration = int(torch.load(student, map_location="cpu", weights_only=False)["iter"])
+    assert meta["source"]["sha256"] == sha256_file(student) and meta["source"]["iteration"] == shipped_iteration
     assert (meta["task"], meta["action"], meta["ablation"]) == ("bowl", "task_residual", "full")
     assert meta["action_config"]["representation"] == "task_residual" and meta["policy_dt"] == 0.05
     assert meta["input"]["shape"] == ["batch", STUDENT_DIM] and meta["output"]["shape"] == ["batch", 18]
