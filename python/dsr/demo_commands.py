@@ -67,7 +67,7 @@ def register(sub) -> None:
     d.add_argument("--retrain-only", action="store_true", help="with --retrain: stop after shipping")
     d.add_argument("--profile", choices=PIPELINE_PROFILES, default="cpu",
                    help="pipeline profile: each stage's profile of that name (configs/data, configs/prior; the "
-                        "teacher's: tiny, cpu_nodr_prior, paper) for --retrain, and the kinematic-retargeting baseline's "
+                        "teacher's: tiny, cpu_nodr_prior with per-task overrides (dsr.retrain.PROFILES), paper) for --retrain, and the kinematic-retargeting baseline's "
                         "settings (tiny: the tiny rl profile, else cpu). tiny: seconds (tests); cpu (default): the "
                         "shipped checkpoints, hours on a CPU; paper: the paper's sizes, the teacher on CUDA with "
                         "8192 environments (an error without a CUDA device) and App. B's priors (many CPU hours)")
