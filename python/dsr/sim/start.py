@@ -7,8 +7,7 @@ that pose only with its elbow folded, 2.9 rad from ``q_home``, and a damped-leas
 of the 7-DoF arm's solutions (joints 2, 4 and 5 at their limits, wrist flipped). Solved once from ``q_home``,
 the canonical pose gives ``start_configuration``, the branch the demonstrations were planned and checked with.
 A task may name another branch (``arm_start_near`` of its config, dsr.tasks.config): the solve then starts
-next to it. The watering can's does, since on the default branch joint 5 starts 0.004 rad from its limit and the
-arm does not reach the far cans' handles (docs/sim_model.md, "Start configuration").
+next to it. The five tasks keep the branch of ``q_home`` (docs/sim_model.md, "Start configuration").
 ``start_ik`` warm-starts every start within ``NEAR_START_M`` and ``NEAR_START_DEG`` of the canonical pose there,
 so that it converges to the configuration next to it; a reference that starts elsewhere (a user's data with its
 own start pose) is solved from ``q_home``. The environment, the deployment runtime, the joint-space reference IK
