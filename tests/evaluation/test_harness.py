@@ -123,8 +123,32 @@ def test_table3_pools_the_seeds_of_a_cell_with_their_spread_and_keeps_blinded_te
     assert main(["rl", "table", str(tmp_path / "r.json"), "--out", str(tmp_path / "cli"), "--style", "table3",
                  "--pool-runs"]) == 0
     assert (tmp_path / "cli.md").read_text() == md
-    with pytest.raises(ValueError, match="--pool-runs: expected --style table3"):
-        main(["rl", "table", str(tmp_path / "r.json"), "--out", str(tmp_path / "t2"), "--pool-runs"])
+
+
+def test_table2_pools_the_seeds_of_a_cell_with_their_spread_and_the_mean_of_their_conditions(tmp_path):
+    from dsr.evaluation.harness import EvalResult, write_tables
+
+    def result(task, sr, method="task_residual", seed=0):
+        return EvalResult(task=task, method=method, label=method, sr=sr, ote_m=0.02 + sr / 10, ooe_deg=5.0,
+                          episodes=200, num_envs=100, trials=2, seeds=[0], checkpoint=f"runs/{task}_s{seed}/m.pt",
+                          conditions={"pos": sr, "angle": 1.0})
+
+    runs = [result("hammer", 0.6, seed=0), result("hammer", 0.7, seed=1), result("hammer", 0.8, seed=2),
+            result("bowl", 0.9), result("hammer", 0.2, method="kinematic_retargeting")]
+    md = write_tables(runs, tmp_path / "t2.md", tmp_path / "t2.csv", pool_runs=True)
+    assert "| Task-space residual (ours) | 70.0 (60.0 / 70.0 / 80.0; spread 20.0) | 0.090 | 5.0 | 90.0 |" in md
+    assert "| Kinematic retargeting | 20.0 | 0.040 | 5.0 | - | - | - |" in md  # one run: no spread
+    assert "| Task-space residual (ours) | 70.0 | 100.0 |" in md  # the hammer's conditions: the seeds' mean
+    assert "Up to 3 runs per cell" in md and "seeds per run" in md
+    assert len((tmp_path / "t2.csv").read_text().splitlines()) == 1 + len(runs)  # the CSV keeps every run
+    with pytest.raises(ValueError, match="two results"):
+        write_tables(runs, tmp_path / "t2.md")
+    assert "seeds per cell" in write_tables(runs[2:], tmp_path / "one.md")
+    from dsr.cli import main
+
+    (tmp_path / "r.json").write_text(json.dumps([r.to_json() for r in runs]))
+    assert main(["rl", "table", str(tmp_path / "r.json"), "--out", str(tmp_path / "cli"), "--pool-runs"]) == 0
+    assert (tmp_path / "cli.md").read_text() == md
 
 
 @pytest.mark.parametrize("which, title", [

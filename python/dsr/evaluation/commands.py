@@ -210,13 +210,9 @@ def _table(args) -> int:
     from dsr.evaluation.harness import load_results, write_table3, write_tables
 
     results, out = load_results(args.results), Path(args.out)
-    if args.pool_runs and args.style != "table3":
-        raise ValueError("--pool-runs: expected --style table3 (a Table 2 cell holds one result)")
-    if args.style == "table3":
-        print(write_table3(results, out.with_suffix(".md"), out.with_suffix(".csv"), title=args.title or "",
-                           pool_runs=args.pool_runs))
-    else:
-        print(write_tables(results, out.with_suffix(".md"), out.with_suffix(".csv"), title=args.title or ""))
+    write = write_table3 if args.style == "table3" else write_tables
+    print(write(results, out.with_suffix(".md"), out.with_suffix(".csv"), title=args.title or "",
+                pool_runs=args.pool_runs))
     return 0
 
 
@@ -389,8 +385,8 @@ def register_rl(rs) -> None:
     tb.add_argument("--style", choices=("table2", "table3"), default="table2",
                     help="table2: methods x tasks; table3: teacher/student x ablations, adaptation metrics")
     tb.add_argument("--pool-runs", action="store_true",
-                    help="table3: a cell holds all the runs given for it (seeds of one recipe): their mean SR, each "
-                         "run's SR and the spread")
+                    help="a cell holds all the runs given for it (the seeds of one recipe): their mean SR, each "
+                         "run's SR and the spread (without it, two results for one cell are an error)")
     tb.set_defaults(func=_table)
 
     py = rs.add_parser("play", help="render one rollout of a run's policy to mp4 (where rendering works)",

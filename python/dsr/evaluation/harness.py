@@ -349,26 +349,57 @@ def _table_tasks(results) -> list[str]:
     return [t for t in five if t in present] + sorted(t for t in present - set(five) if t)
 
 
-def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "") -> str:
-    """A Table 2-style markdown (rows: methods, columns: per task SR / OTE / OOE) and a long-format CSV."""
+def _cells(results: list[EvalResult], cell_of, pool_runs: bool, what: str) -> dict:
+    """{cell: [results]}: with ``pool_runs`` every result of a cell (the seeds of one recipe), else one result per
+    cell (two for one cell are a ValueError naming them)."""
+    if not pool_runs:
+        return {k: [r] for k, r in _one_per(results, cell_of, what).items()}
+    by: dict = {}
+    for r in results:
+        by.setdefault(cell_of(r), []).append(r)
+    return by
+
+
+def _pooled_cells(group: list[EvalResult]) -> list[str]:
+    """A cell's SR / OTE / OOE: one result as it is; several as their mean SR, then each run's SR and their spread
+    (max - min), and the runs' mean OTE and OOE."""
+    sr = [100 * r.sr for r in group]
+    runs = f" ({' / '.join(f'{v:.1f}' for v in sr)}; spread {max(sr) - min(sr):.1f})" if len(sr) > 1 else ""
+    return [f"{np.mean(sr):.1f}{runs}", f"{np.mean([r.ote_m for r in group]):.3f}",
+            f"{np.mean([r.ooe_deg for r in group]):.1f}"]
+
+
+def _sample_footnote(results: list[EvalResult], by: dict) -> str:
+    """The table's sample size: per cell, or per run where a cell pools several."""
+    a, pooled = results[0], max(len(g) for g in by.values())
+    return (f"{a.num_envs} environments x {a.trials} trials x {len(a.seeds)} seeds per "
+            f"{'run' if pooled > 1 else 'cell'} ({a.episodes} episodes{_distinct(results)}); OTE/OOE averaged over "
+            "each episode, then over episodes."
+            + (f" Up to {pooled} runs per cell: the mean SR, each run's SR and their spread (max - min); OTE and OOE "
+               "are the runs' means." if pooled > 1 else ""))
+
+
+def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "", pool_runs: bool = False) -> str:
+    """A Table 2-style markdown (rows: methods, columns: per task SR / OTE / OOE) and a long-format CSV.
+
+    ``pool_runs``: a cell holds every run given for it (the seeds of one recipe; ``_pooled_cells``); without it, two
+    results for one cell are a ValueError."""
     from dsr.io_utils import atomic_write_text
 
     tasks = _table_tasks(results)
     labels = sorted({r.label for r in results},
                     key=lambda m: (TABLE2_ORDER.index(m) if m in TABLE2_ORDER else len(TABLE2_ORDER), m))
-    by = _one_per(results, lambda r: (r.label, r.task), "write_tables: method and task")
+    by = _cells(results, lambda r: (r.label, r.task), pool_runs, "write_tables: method and task")
     head = "| method | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |"
     lines = ([f"{title}", ""] if title else []) + [head, "|---|" + "---:|" * (3 * len(tasks))]
     for m in labels:
         cells = []
         for t in tasks:
-            r = by.get((m, t))
-            cells += ([f"{100 * r.sr:.1f}", f"{r.ote_m:.3f}", f"{r.ooe_deg:.1f}"] if r else ["-", "-", "-"])
+            group = by.get((m, t))
+            cells += _pooled_cells(group) if group else ["-", "-", "-"]
         lines.append(f"| {ACTION_NAMES.get(m, m)} | " + " | ".join(cells) + " |")
-    any_r = results[0]
-    lines += ["", f"{any_r.num_envs} environments x {any_r.trials} trials x {len(any_r.seeds)} seeds per cell "
-              f"({any_r.episodes} episodes{_distinct(results)}); OTE/OOE averaged over each episode, then over episodes."]
-    lines += _conditions_tables(results, tasks, labels)
+    lines += ["", _sample_footnote(results, by)]
+    lines += _conditions_tables(by, tasks, labels)
     md = "\n".join(lines) + "\n"
     atomic_write_text(out_md, md)
     if out_csv is not None:
@@ -392,20 +423,20 @@ def _distinct(results: list[EvalResult]) -> str:
     return f" on {span} distinct references"
 
 
-def _conditions_tables(results: list[EvalResult], tasks: list, labels: list) -> list[str]:
+def _conditions_tables(by: dict, tasks: list, labels: list) -> list[str]:
     """Markdown lines: per task, the % of episodes that met each condition of its criterion, by method (what
-    a zero SR is made of)."""
+    a zero SR is made of); a cell of several runs gives their mean. ``by``: {(label, task): [results]}."""
     lines = []
     for t in tasks:
-        rows = [(m, r) for m in labels for r in results if r.task == t and r.label == m and r.conditions]
+        rows = [(m, g) for m in labels if (g := [r for r in by.get((m, t), []) if r.conditions])]
         if not rows:
             continue
-        names = list(rows[0][1].conditions)
+        names = list(rows[0][1][0].conditions)
         lines += ["", f"Success conditions met at the episode's end, {t} (% of episodes; docs/tasks.md):", "",
                   "| method | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
-        for m, r in rows:
-            lines.append(f"| {ACTION_NAMES.get(m, m)} | "
-                         + " | ".join(f"{100 * r.conditions.get(k, float('nan')):.1f}" for k in names) + " |")
+        for m, g in rows:
+            lines.append(f"| {ACTION_NAMES.get(m, m)} | " + " | ".join(
+                f"{100 * np.mean([r.conditions.get(k, float('nan')) for r in g]):.1f}" for k in names) + " |")
     return lines
 
 
@@ -429,12 +460,7 @@ def write_table3(results: list[EvalResult], out_md, out_csv=None, title: str = "
         raise ValueError("write_table3: no teacher or student results")
     tasks = _table_tasks(rs)
     cell_of = lambda r: (r.stage, r.ablation, r.blind_intrinsics, r.task)  # noqa: E731
-    if pool_runs:
-        by: dict = {}
-        for r in rs:
-            by.setdefault(cell_of(r), []).append(r)
-    else:
-        by = {k: [r] for k, r in _one_per(rs, cell_of, "write_table3: stage, adaptation and task").items()}
+    by = _cells(rs, cell_of, pool_runs, "write_table3: stage, adaptation and task")
     head = "| stage | adaptation | " + " | ".join(f"{t} SR (%) | {t} OTE (m) | {t} OOE (deg)" for t in tasks) + " |"
     lines = ([title, ""] if title else []) + [head, "|---|---|" + "---:|" * (3 * len(tasks))]
     rows = [(stage, ab, blind) for stage in ("teacher", "student") for ab in ABLATION_ORDER for blind in (False, True)
@@ -447,13 +473,7 @@ def write_table3(results: list[EvalResult], out_md, out_csv=None, title: str = "
         cells = []
         for t in tasks:
             group = by.get((stage, ab, blind, t))
-            if not group:
-                cells += ["-", "-", "-"]
-                continue
-            sr = [100 * r.sr for r in group]
-            runs = f" ({' / '.join(f'{v:.1f}' for v in sr)}; spread {max(sr) - min(sr):.1f})" if len(sr) > 1 else ""
-            cells += [f"{np.mean(sr):.1f}{runs}", f"{np.mean([r.ote_m for r in group]):.3f}",
-                      f"{np.mean([r.ooe_deg for r in group]):.1f}"]
+            cells += _pooled_cells(group) if group else ["-", "-", "-"]
         lines.append(f"| {stage.capitalize()} | {name(ab, blind)} | " + " | ".join(cells) + " |")
     keys = ("f1_distal", "f1_medial", "f1_proximal", "f1_all", "b_accuracy", "z_mse", "z_rel")
     fmt = lambda v: "-" if v is None or not np.isfinite(v) else f"{v:.3f}"  # noqa: E731
@@ -469,13 +489,7 @@ def write_table3(results: list[EvalResult], out_md, out_csv=None, title: str = "
         for k in students:
             means = [np.mean([r.adaptation.get(m, np.nan) for r in by[k]]) for m in keys]
             lines.append(f"| {k[3]} | {name(k[1], k[2])} | " + " | ".join(fmt(v) for v in means) + " |")
-    a = rs[0]
-    pooled = max(len(g) for g in by.values())
-    lines += ["", f"{a.num_envs} environments x {a.trials} trials x {len(a.seeds)} seeds per "
-              f"{'run' if pooled > 1 else 'cell'} "
-              f"({a.episodes} episodes{_distinct(results)}); OTE/OOE averaged over each episode, then over episodes."
-              + (f" Up to {pooled} runs per cell: the mean SR, each run's SR and their spread (max - min); OTE and OOE "
-                 "are the runs' means." if pooled > 1 else "")]
+    lines += ["", _sample_footnote(rs, by)]
     md = "\n".join(lines) + "\n"
     atomic_write_text(out_md, md)
     if out_csv is not None:
