@@ -167,6 +167,24 @@ def test_the_shipped_randomization_table3_is_what_its_results_give(tmp_path, whi
     assert (folder / name).read_text() == md
 
 
+SEEDS_TITLE = "The teachers' recipes over three seeds: held-out prior references, randomization off, last checkpoints"
+
+
+def test_the_shipped_teacher_seeds_table_is_what_its_results_give(tmp_path):
+    """docs/teacher_seeds/: three seeds of every task's teacher recipe and kinematic retargeting, pooled per cell."""
+    from dsr.evaluation.harness import load_results, write_tables
+
+    folder = Path(__file__).resolve().parents[2] / "docs" / "teacher_seeds"
+    results = load_results(sorted(folder.glob("*_off.json")))
+    tasks = ("bottle", "hammer", "watering_can", "book", "bowl")
+    for t in tasks:
+        seeds = [r for r in results if r.task == t and r.method == "task_residual"]
+        assert len(seeds) == 3 and len({r.checkpoint for r in seeds}) == 3, t
+        assert sum(r.task == t and r.method == "kinematic_retargeting" for r in results) == 1, t
+    md = write_tables(results, tmp_path / "t.md", title=SEEDS_TITLE, pool_runs=True)
+    assert (folder / "teacher_seeds.md").read_text() == md
+
+
 FINETUNE_TITLES = {
     "on": "Table 3 under Table 9 randomization: randomized fine-tunes of the shipped teachers (cpu_dr_finetune, "
           "200 iterations), held-out prior references, last checkpoints",
