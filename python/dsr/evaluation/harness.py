@@ -369,9 +369,10 @@ def _pooled_cells(group: list[EvalResult]) -> list[str]:
             f"{np.mean([r.ooe_deg for r in group]):.1f}"]
 
 
-def _sample_footnote(results: list[EvalResult], by: dict) -> str:
-    """The table's sample size: per cell, or per run where a cell pools several."""
-    a, pooled = results[0], max(len(g) for g in by.values())
+def _sample_footnote(by: dict, results: list[EvalResult]) -> str:
+    """The table's sample size (that of its first cell's first run): per cell, or per run where a cell pools
+    several; ``results``: every result given, for the distinct references' span."""
+    a, pooled = next(iter(by.values()))[0], max(len(g) for g in by.values())
     return (f"{a.num_envs} environments x {a.trials} trials x {len(a.seeds)} seeds per "
             f"{'run' if pooled > 1 else 'cell'} ({a.episodes} episodes{_distinct(results)}); OTE/OOE averaged over "
             "each episode, then over episodes."
@@ -398,7 +399,7 @@ def write_tables(results: list[EvalResult], out_md, out_csv=None, title: str = "
             group = by.get((m, t))
             cells += _pooled_cells(group) if group else ["-", "-", "-"]
         lines.append(f"| {ACTION_NAMES.get(m, m)} | " + " | ".join(cells) + " |")
-    lines += ["", _sample_footnote(results, by)]
+    lines += ["", _sample_footnote(by, results)]
     lines += _conditions_tables(by, tasks, labels)
     md = "\n".join(lines) + "\n"
     atomic_write_text(out_md, md)
@@ -489,7 +490,7 @@ def write_table3(results: list[EvalResult], out_md, out_csv=None, title: str = "
         for k in students:
             means = [np.mean([r.adaptation.get(m, np.nan) for r in by[k]]) for m in keys]
             lines.append(f"| {k[3]} | {name(k[1], k[2])} | " + " | ".join(fmt(v) for v in means) + " |")
-    lines += ["", _sample_footnote(rs, by)]
+    lines += ["", _sample_footnote(by, results)]
     md = "\n".join(lines) + "\n"
     atomic_write_text(out_md, md)
     if out_csv is not None:
