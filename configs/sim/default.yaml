@@ -34,6 +34,7 @@ randomization:
   restitution_via_damping: true
   contact_combine: mujoco  # or average (PhysX-style pair means; docs/sim_env.md)
   restitution_contacts: object_desk  # or all (the hand's contacts too; docs/sim_env.md)
+  intrinsics_friction: object  # or hand_contact (e reports the hand-object contact's friction; docs/sim_env.md)
   robot_mass_scale: [0.5, 1.5]
   robot_static_friction: [0.2, 1.0]
   robot_dynamic_friction: [0.2, 1.0]

@@ -1,5 +1,6 @@
 """What a teacher's dynamics latent encodes (dsr.evaluation.adaptation.latent_variance_shares): exact shares for a
-linear encoder, zero for a component without a range, and the checkpoint path with its bad input."""
+linear encoder, zero for a component without a range, and the checkpoint path with its bad input; and the
+student's latent error, over all steps and over the steps in contact."""
 from __future__ import annotations
 
 import json
@@ -43,3 +44,27 @@ def test_a_full_teachers_shares_cover_e_and_other_checkpoints_are_refused(tiny_f
     assert set(json.loads(out.with_suffix(".json").read_text())["shares"]) == set(INTRINSIC_NAMES)
     with pytest.raises(ValueError, match="--samples: expected an integer >= 2"):
         main(["rl", "latent", str(tiny_full_teacher), "--samples", "1"])
+
+
+def test_the_monitor_scores_the_latent_over_all_steps_and_over_the_steps_in_contact():
+    """Known answers: a student exact in contact and off by 1 in every component elsewhere; z_dyna takes the
+    values +-1 over the batch (variance 1), so z_rel is the fraction of steps out of contact and 0 in contact."""
+    import types
+
+    from tensordict import TensorDict
+
+    from dsr.evaluation.adaptation import AdaptationMonitor
+
+    z = torch.tensor([[1.0, -1.0], [-1.0, 1.0], [1.0, -1.0], [-1.0, 1.0]])
+    touching = torch.tensor([True, True, False, False])
+    student = types.SimpleNamespace(phi_con=None, phi_dyn=object(),
+                                    forward_all=lambda x: {"z_hat": z + (~touching)[:, None].float()})
+    teacher = types.SimpleNamespace(z_dyna=lambda obs: z)
+    b = torch.zeros(4, 11)
+    b[touching, 3] = 1.0
+    monitor = AdaptationMonitor(student, teacher)
+    for _ in range(3):
+        monitor(TensorDict({"student": torch.zeros(4, 1), "b": b}, batch_size=[4]))
+    out = monitor.summary()
+    assert out["z_mse"] == pytest.approx(0.5) and out["z_rel"] == pytest.approx(0.5)
+    assert out["z_mse_contact"] == 0.0 and out["z_rel_contact"] == 0.0

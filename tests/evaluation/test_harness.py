@@ -96,6 +96,42 @@ def test_a_blinded_full_teacher_acts_for_every_e_as_at_its_mean_e_and_only_a_ful
                  progress=False, blind_intrinsics=True)
 
 
+def test_a_teacher_trained_on_one_e_is_held_at_it_under_randomization_and_one_trained_on_many_reads_e(
+        tiny_full_teacher, tmp_path):
+    """A teacher whose training never varied e divides any other e by its normalizer's eps: under randomization
+    it is evaluated at its training e. A teacher trained under randomization keeps reading e."""
+    import torch
+
+    from dsr.evaluation.harness import evaluate, load_policy
+    from dsr.rl.models import intrinsics_never_varied
+    from dsr.rl.train import intrinsics_columns, make_env
+
+    cols = intrinsics_columns()
+    one_e = torch.load(tiny_full_teacher, weights_only=False)["actor_state_dict"]
+    assert intrinsics_never_varied(one_e, cols)
+    on, off = {"randomization": {"enabled": True}}, {"randomization": {"enabled": False}}
+    held = evaluate(None, None, checkpoint=tiny_full_teacher, num_envs=2, trials=1, seeds=[0], progress=False, sim=on)
+    assert held.blind_intrinsics and held.label.endswith("(e at its mean)")
+    nominal = evaluate(None, None, checkpoint=tiny_full_teacher, num_envs=2, trials=1, seeds=[0], progress=False,
+                       sim=off)
+    assert not nominal.blind_intrinsics and not nominal.label.endswith("(e at its mean)")
+
+    many_e = train(_tiny(iterations=1, sim=on), tmp_path / "dr", progress=False)
+    assert not intrinsics_never_varied(torch.load(many_e, weights_only=False)["actor_state_dict"], cols)
+    env, vec = make_env(_tiny(sim=on))
+    obs = vec.get_observations()
+    moved = obs.clone()
+    moved["e"] = obs["e"] + 0.5
+    with torch.inference_mode():
+        reads = load_policy(many_e, vec)
+        assert not torch.allclose(reads(moved), reads(obs), atol=1e-4)
+        fixed = load_policy(tiny_full_teacher, vec)
+        assert torch.allclose(fixed(moved), fixed(obs), atol=1e-6)
+    env.close()
+    seeing = evaluate(None, None, checkpoint=many_e, num_envs=2, trials=1, seeds=[0], progress=False, sim=on)
+    assert not seeing.blind_intrinsics
+
+
 def test_table3_pools_the_seeds_of_a_cell_with_their_spread_and_keeps_blinded_teachers_in_their_own_row(tmp_path):
     from dsr.evaluation.harness import EvalResult, write_table3
 

@@ -563,6 +563,31 @@ def test_average_contact_combine_writes_the_pair_means_of_the_sampled_sides():
         make_env(1, randomization={"contact_combine": "physx"})
 
 
+@pytest.mark.parametrize("rule", ["mujoco", "average"])
+def test_hand_contact_intrinsics_report_the_friction_mujoco_gives_the_hand_object_contact(rule):
+    """With ``intrinsics_friction: hand_contact`` e's frictions are the coefficient of the hand-object contact
+    itself (MuJoCo: the larger of the two geoms' written values), under either combine rule; with "object" they
+    are the object's own draws."""
+    env = make_env(3, task="bowl", randomization={"contact_combine": rule, "intrinsics_friction": "hand_contact"})
+    lay, e = env.layout, env.randomizer.intrinsics()
+    robot = np.flatnonzero(np.isin(env.model.geom_bodyid, lay.robot_body_ids))
+    for i in range(3):
+        m = env.backend.instance_model(i)
+        hand_object = np.maximum(m.geom_friction[robot, 0][:, None], m.geom_friction[lay.object_geom_ids, 0][None, :])
+        np.testing.assert_allclose(hand_object, e[i, 1])
+        # the dynamic friction acts on nothing in MuJoCo: its entry combines the two sides' draws by the same rule
+        p = env.randomizer.params
+        r_dyn, o_dyn = p["robot_dynamic_friction"][i], p["object_dynamic_friction"][i]
+        np.testing.assert_allclose(e[i, 2], max(r_dyn, o_dyn) if rule == "mujoco" else 0.5 * (r_dyn + o_dyn))
+    assert np.ptp(e[:, 1]) > 0
+    env.close()
+    own = make_env(3, task="bowl", randomization={"contact_combine": rule})
+    np.testing.assert_array_equal(own.randomizer.intrinsics()[:, 1], own.randomizer.params["object_static_friction"])
+    own.close()
+    with pytest.raises(ValueError, match=r"randomization\.intrinsics_friction"):
+        make_env(1, randomization={"intrinsics_friction": "robot"})
+
+
 def test_rslrl_success_bonus_and_time_out_bootstrap():
     """The learner's reward gains success_bonus x reward_scale exactly at the steps where an episode ends in
     success, and nowhere else; without the time-out bootstrap the adapter does not hand rsl-rl ``time_outs``."""

@@ -15,6 +15,36 @@ from dsr.student.models import ZONE_GROUPS
 __all__ = ["AdaptationMonitor", "latent_variance_shares", "teacher_latent_shares"]
 
 
+class _LatentError:
+    """Running MSE of z_hat against z (B, D) and the variance of z over the same samples."""
+
+    def __init__(self):
+        self.sq = self.n = 0.0
+        self.sum = self.sumsq = None
+        self.samples = 0
+
+    def add(self, z_hat: torch.Tensor, z: torch.Tensor) -> None:
+        if z.shape[0] == 0:
+            return
+        self.sq += float(((z_hat - z) ** 2).sum())
+        self.n += z.numel()
+        s, ss = z.sum(0), (z ** 2).sum(0)
+        self.sum = s if self.sum is None else self.sum + s
+        self.sumsq = ss if self.sumsq is None else self.sumsq + ss
+        self.samples += z.shape[0]
+
+    def result(self) -> tuple[float, float] | None:
+        """(MSE, MSE over z's variance; NaN where z is constant), or None without samples."""
+        if not self.n:
+            return None
+        mse = self.sq / self.n
+        mean = self.sum / self.samples
+        var = float((self.sumsq / self.samples - mean ** 2).clamp_min(0).mean())
+        # a constant z_dyna (randomization off) leaves only the sum-of-squares cancellation error in var
+        constant = var <= 1e-9 * float((mean ** 2).mean()) + 1e-30
+        return mse, float("nan") if constant else mse / var
+
+
 class AdaptationMonitor:
     """Callable on each step's observation TensorDict (groups student, b, f and the teacher's inputs)."""
 
@@ -23,9 +53,7 @@ class AdaptationMonitor:
         self.counts = np.zeros((len(ZONE_GROUPS), 3))
         self.correct = self.total = 0
         self.f_sq = self.f_n = 0.0
-        self.z_sq = self.z_n = 0.0
-        self.z_sum = self.z_sumsq = None
-        self.samples = 0
+        self.z_all, self.z_contact = _LatentError(), _LatentError()
 
     @classmethod
     def from_checkpoint(cls, checkpoint, device: str = "cpu") -> "AdaptationMonitor":
@@ -46,17 +74,17 @@ class AdaptationMonitor:
                 self.f_sq += float(((out["f_hat"] - obs["f"]) ** 2).sum())
                 self.f_n += obs["f"].numel()
             if self.student.phi_dyn is not None:
-                z = self.teacher.z_dyna(obs).double()
-                self.z_sq += float(((out["z_hat"].double() - z) ** 2).sum())
-                self.z_n += z.numel()
-                s, ss = z.sum(0), (z ** 2).sum(0)
-                self.z_sum = s if self.z_sum is None else self.z_sum + s
-                self.z_sumsq = ss if self.z_sumsq is None else self.z_sumsq + ss
-                self.samples += z.shape[0]
+                z, z_hat = self.teacher.z_dyna(obs).double(), out["z_hat"].double()
+                self.z_all.add(z_hat, z)
+                # the object's dynamics reach proprioception only through contact
+                touching = (obs["b"] > 0.5).any(dim=-1)
+                self.z_contact.add(z_hat[touching], z[touching])
 
     def summary(self) -> dict:
         """f1_distal, f1_medial, f1_proximal, f1_all, b_accuracy, f_mse (with phi_con); z_mse, z_rel (with
-        phi_dyn). Absent modules give no keys."""
+        phi_dyn), and z_mse_contact, z_rel_contact over the steps where a hand zone touches the object (the
+        only steps in which its dynamics can reach the student's proprioception). Absent modules give no
+        keys."""
         out = {}
         if self.total:
             for name, (tp, fp, fn) in zip(ZONE_GROUPS, self.counts):
@@ -64,14 +92,9 @@ class AdaptationMonitor:
             out["f1_all"] = f1_from_counts(*self.counts.sum(axis=0))
             out["b_accuracy"] = self.correct / self.total
             out["f_mse"] = self.f_sq / self.f_n
-        if self.z_n:
-            mse = self.z_sq / self.z_n
-            mean = self.z_sum / self.samples
-            var = float((self.z_sumsq / self.samples - mean ** 2).clamp_min(0).mean())
-            out["z_mse"] = mse
-            # a constant z_dyna (randomization off) leaves only the sum-of-squares cancellation error in var
-            constant = var <= 1e-9 * float((mean ** 2).mean()) + 1e-30
-            out["z_rel"] = float("nan") if constant else mse / var
+        for suffix, acc in (("", self.z_all), ("_contact", self.z_contact)):
+            if (r := acc.result()) is not None:
+                out[f"z_mse{suffix}"], out[f"z_rel{suffix}"] = r
         return out
 
 
@@ -117,8 +140,10 @@ def teacher_latent_shares(checkpoint, samples: int = 20000, seed: int = 0) -> di
     rnd = make_sim_config(cfg).randomization
     ends = [{name: (np.full(3, getattr(rnd, name)[i]) if name == "object_com_offset" else getattr(rnd, name)[i])
              for name in ("object_mass", "object_static_friction", "object_dynamic_friction", "object_restitution",
-                          "object_com_offset", "object_scale")} for i in (0, 1)]
-    low, high = intrinsics_of(ends[0]), intrinsics_of(ends[1])
+                          "object_com_offset", "object_scale", "robot_static_friction", "robot_dynamic_friction")}
+            for i in (0, 1)]
+    # both combine rules are monotone in each side, so the ranges' ends give e's
+    low, high = (intrinsics_of(end, rnd.intrinsics_friction, rnd.contact_combine) for end in ends)
     # rsl-rl's EmpiricalNormalization: (x - mean) / (std + 1e-2)
     shares = latent_variance_shares(encoder, low, high, lambda e: (e - mean) / (std + 1e-2), samples, seed)
     return dict(zip(INTRINSIC_NAMES, shares.tolist()))

@@ -71,7 +71,9 @@ def load_policy(checkpoint, vec_env, device: str = "cpu", blind_intrinsics: bool
 
     ``blind_intrinsics``: a Full teacher acts as if every object had the mean e of its training (its observation
     normalizer's mean; dsr.rl.models.blind_intrinsics), whatever e the environment draws. Its SR under
-    randomization against the SR with e observed is what reading e is worth to it."""
+    randomization against the SR with e observed is what reading e is worth to it. A Full teacher trained on one
+    e only (dsr.rl.models.intrinsics_never_varied) is held at it in a randomized environment whatever
+    ``blind_intrinsics`` says (holds_intrinsics_fixed)."""
     from dsr.rl.config import rl_config_from_dict
     from dsr.rl.train import ppo_train_cfg
 
@@ -92,7 +94,7 @@ def load_policy(checkpoint, vec_env, device: str = "cpu", blind_intrinsics: bool
     with contextlib.redirect_stdout(io.StringIO()):
         runner = OnPolicyRunner(vec_env, ppo_train_cfg(cfg, ablation), log_dir=None, device=device)
     actor = ck["actor_state_dict"]
-    if blind_intrinsics:
+    if blind_intrinsics or holds_intrinsics_fixed(ck, vec_env.env.cfg.randomization.enabled):
         from dsr.rl.models import blind_intrinsics as blind
         from dsr.rl.train import intrinsics_columns
 
@@ -100,6 +102,17 @@ def load_policy(checkpoint, vec_env, device: str = "cpu", blind_intrinsics: bool
         actor = blind(actor, actor["obs_normalizer._mean"][0, lo:hi], (lo, hi), "intrinsic_encoder.")
     runner.alg.actor.load_state_dict(actor)
     return runner.get_inference_policy(device)
+
+
+def holds_intrinsics_fixed(ck: dict, randomized: bool) -> bool:
+    """Whether load_policy holds a checkpoint's e at its training value on its own: a Full teacher trained on one
+    e only (dsr.rl.models.intrinsics_never_varied), in an environment that randomizes it."""
+    from dsr.rl.models import intrinsics_never_varied
+    from dsr.rl.train import intrinsics_columns
+
+    if not randomized or ck.get("dsr_kind") == "student" or ck.get("dsr_ablation", "full") != "full":
+        return False
+    return intrinsics_never_varied(ck["actor_state_dict"], intrinsics_columns())
 
 
 def run_episodes(env, vec_env, policy, trials: int, max_steps: int | None = None, monitor=None) -> dict:
@@ -178,13 +191,14 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
     ``checkpoint=None``, the action representation ``method`` with zero actions (``kinematic_retargeting``:
     the reference through IK). ``references`` overrides the config's references section (e.g. the bank the
     teacher was trained on, so that every method sees the same references). ``blind_intrinsics``: Full teachers
-    act with e held at its training mean (load_policy)."""
+    act with e held at its training mean (load_policy); so does a Full teacher trained on one e only, wherever
+    the evaluation randomizes (holds_intrinsics_fixed)."""
     import time
 
     from dsr.rl.config import load_rl_config, rl_config_from_dict, rl_config_to_dict
     from dsr.rl.train import ACTOR_GROUPS, make_env
 
-    stage, ablation, monitor, groups = "", "", None, ACTOR_GROUPS + ("priv",)
+    stage, ablation, monitor, groups, one_e_teacher = "", "", None, ACTOR_GROUPS + ("priv",), False
     ensemble = [Path(c) for c in ensemble]
     if ensemble and checkpoint is None:
         raise ValueError("evaluate: an ensemble needs a first checkpoint (checkpoint=...)")
@@ -194,6 +208,7 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
         ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
         base = ck["dsr_config"]  # a student's is its environment: the teacher's
         _, stage, ablation = _role(ck)
+        one_e_teacher = holds_intrinsics_fixed(ck, randomized=True)
         if stage == "student":
             from dsr.evaluation.adaptation import AdaptationMonitor
 
@@ -224,6 +239,7 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
         d["sim"] = _eval_sim_overrides(d.get("sim", {}), sim)
         cfg = rl_config_from_dict(d, "eval")
         env, vec = make_env(cfg, run_dir=Path(checkpoint).parent if checkpoint else None, groups=groups)
+        e_held = blind_intrinsics or (one_e_teacher and env.cfg.randomization.enabled)
         torch.manual_seed(int(s))
         policy = load_policy(checkpoint, vec, blind_intrinsics=blind_intrinsics) if checkpoint is not None else None
         if ensemble:
@@ -254,12 +270,12 @@ def evaluate(task: str, method: str, checkpoint=None, num_envs: int = 100, trial
                       diverged=diverged, wall_s=time.perf_counter() - t0, env_steps=steps,
                       label=label or _default_label(cfg.action, stage, ablation)
                       + (f" (mean of {1 + len(ensemble)} teachers)" if ensemble else "")
-                      + (" (e at its mean)" if blind_intrinsics else ""),
+                      + (" (e at its mean)" if e_held else ""),
                       stage=stage, ablation=ablation, adaptation=monitor.summary() if monitor is not None else {},
                       conditions={k: float(np.concatenate(v).mean()) for k, v in conditions.items()},
                       distinct_references=len(scored_refs), pushed=float(np.concatenate(res["pushed"]).mean()),
                       requeries_per_episode=float(np.concatenate(res["requeries"]).mean()),
-                      blind_intrinsics=blind_intrinsics)
+                      blind_intrinsics=bool(e_held))
 
 
 def select_checkpoint(run_dir, references: dict, num_envs: int = 100, trials: int = 1, seeds=range(1),

@@ -15,7 +15,7 @@ from rsl_rl.modules import MLP
 from tensordict import TensorDict
 
 __all__ = ["TeacherModel", "MeanActionEnsemble", "check_ensemble_members", "fold_intrinsics", "intrinsic_encoder",
-           "blind_intrinsics"]
+           "blind_intrinsics", "intrinsics_never_varied"]
 
 
 class TeacherModel(MLPModel):
@@ -161,6 +161,18 @@ def fold_intrinsics(state: dict, e: torch.Tensor, cols: tuple[int, int], encoder
     for k in ("obs_normalizer._mean", "obs_normalizer._var", "obs_normalizer._std"):
         out[k] = state[k][:, obs_keep].clone()
     return out
+
+
+def intrinsics_never_varied(actor_state: dict, cols: tuple[int, int]) -> bool:
+    """Whether a Full teacher's training saw one e only (randomization off): its normalizer's std of e is 0.
+
+    Such a teacher has no learned response to e: its first layer reads any other e divided by the normalizer's
+    eps (~100x amplified), so under randomization it acts on an artefact of its normalizer, not on the object.
+    Its evaluation there holds e at its training value (blind_intrinsics), which is what it was trained on.
+    """
+    lo, hi = cols
+    std = actor_state.get("obs_normalizer._std")
+    return std is not None and "intrinsic_encoder.0.weight" in actor_state and bool((std[0, lo:hi] == 0).all())
 
 
 def blind_intrinsics(state: dict, e: torch.Tensor, cols: tuple[int, int], encoder_prefix: str | None = None,

@@ -293,7 +293,7 @@ class TeacherRunner:
     def _intrinsics_layout(self):
         """(e: (8,) the nominal object's e, the one a teacher trained without randomization saw, and
         cols(groups) -> e's (lo, hi) in that group order)."""
-        e = torch.as_tensor(intrinsics_of(self.env.randomizer.nominal), dtype=torch.float32)
+        e = torch.as_tensor(self.env.randomizer.intrinsics_of(self.env.randomizer.nominal), dtype=torch.float32)
         return e, intrinsics_columns
 
     def _blind_intrinsics(self, ck: dict) -> dict:

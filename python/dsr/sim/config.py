@@ -106,6 +106,11 @@ class RandomizationConfig:
     #: applies restitution only to impacts faster than its bounce threshold (0.2 m/s in Isaac Gym), which a
     #: grasp's contacts do not reach; the damping mapping acts at every speed and softens held grasps
     restitution_contacts: str = "object_desk"
+    #: what e's two friction entries report: "object", the object's own sampled coefficients (Table 9's object
+    #: friction), or "hand_contact", the coefficient the hand-object contact has under ``contact_combine`` (with
+    #: "mujoco" the larger of the robot's and the object's, so the robot's friction range, which otherwise
+    #: masks the object's, is in e)
+    intrinsics_friction: str = "object"
     robot_mass_scale: tuple = _r(0.5, 1.5)
     robot_static_friction: tuple = _r(0.2, 1.0)
     robot_dynamic_friction: tuple = _r(0.2, 1.0)
@@ -169,6 +174,9 @@ RESTITUTION_CONTACTS = ("all", "object_desk")
 
 #: RandomizationConfig.contact_combine values.
 CONTACT_COMBINE_RULES = ("mujoco", "average")
+
+#: RandomizationConfig.intrinsics_friction values.
+INTRINSICS_FRICTION = ("object", "hand_contact")
 
 #: Hard bounds a configured range must stay inside (physically meaningful values).
 _RANGE_BOUNDS = {
@@ -261,6 +269,8 @@ def validate(cfg: SimConfig, where: str = "sim") -> None:
     r, w = cfg.randomization, f"{where}.randomization"
     if r.contact_combine not in CONTACT_COMBINE_RULES:
         _fail(f"{w}.contact_combine", f"expected one of {list(CONTACT_COMBINE_RULES)}, got {r.contact_combine!r}")
+    if r.intrinsics_friction not in INTRINSICS_FRICTION:
+        _fail(f"{w}.intrinsics_friction", f"expected one of {list(INTRINSICS_FRICTION)}, got {r.intrinsics_friction!r}")
     if r.restitution_contacts not in RESTITUTION_CONTACTS:
         _fail(f"{w}.restitution_contacts", f"expected one of {list(RESTITUTION_CONTACTS)}, "
               f"got {r.restitution_contacts!r}")

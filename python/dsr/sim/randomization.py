@@ -89,11 +89,19 @@ ROBOT_PARAM_NAMES = ("robot_mass_scale", "robot_static_friction", "robot_dynamic
                      "gravity_z_offset")
 
 
-def intrinsics_of(params: dict) -> np.ndarray:
+def intrinsics_of(params: dict, friction: str = "object", contact_combine: str = "mujoco") -> np.ndarray:
     """(..., 8) object intrinsics e in INTRINSIC_NAMES order from parameter values (name -> (...,) array, or
-    (..., 3) for object_com_offset), e.g. ``DomainRandomizer.params`` (N instances) or ``.nominal`` (one)."""
-    parts = [np.asarray(params[name], dtype=np.float64) for name in
-             ("object_mass", "object_static_friction", "object_dynamic_friction", "object_restitution")]
+    (..., 3) for object_com_offset), e.g. ``DomainRandomizer.params`` (N instances) or ``.nominal`` (one).
+    ``friction``: "object" reports the object's own frictions; "hand_contact" the hand-object contact's under
+    ``contact_combine`` (RandomizationConfig.intrinsics_friction), which needs the robot's frictions too."""
+    names = ("object_mass", "object_static_friction", "object_dynamic_friction", "object_restitution")
+    parts = [np.asarray(params[name], dtype=np.float64) for name in names]
+    if friction == "hand_contact":
+        for k, side in ((1, "static"), (2, "dynamic")):
+            robot = np.asarray(params[f"robot_{side}_friction"], dtype=np.float64)
+            parts[k] = np.maximum(robot, parts[k]) if contact_combine == "mujoco" else 0.5 * (robot + parts[k])
+    elif friction != "object":
+        raise ValueError(f"intrinsics_of: friction must be 'object' or 'hand_contact', got {friction!r}")
     parts = [v[..., None] for v in parts] + [np.asarray(params["object_com_offset"], dtype=np.float64),
                                              np.asarray(params["object_scale"], dtype=np.float64)[..., None]]
     return np.concatenate(parts, axis=-1)
@@ -123,7 +131,7 @@ class DomainRandomizer:
 
     def _refresh(self) -> None:
         p = self.params
-        self._intrinsics = intrinsics_of(p)
+        self._intrinsics = self.intrinsics_of(p)
         self._robot = np.stack([p[k] for k in ROBOT_PARAM_NAMES], axis=1)
 
     def _nominal_params(self) -> dict:
@@ -246,6 +254,11 @@ class DomainRandomizer:
         if self._setconst_data is None:  # scratch data: every instance model has the nominal model's sizes
             self._setconst_data = mujoco.MjData(nom)
         mujoco.mj_setConst(m, self._setconst_data)
+
+    def intrinsics_of(self, params: dict) -> np.ndarray:
+        """(..., 8) e of parameter values (e.g. ``nominal``) as this randomizer reports it (intrinsics_of with
+        the config's ``intrinsics_friction`` and ``contact_combine``)."""
+        return intrinsics_of(params, self.cfg.intrinsics_friction, self.cfg.contact_combine)
 
     def intrinsics(self) -> np.ndarray:
         """(N, 8) object intrinsics e in INTRINSIC_NAMES order (a cached array: do not write)."""
