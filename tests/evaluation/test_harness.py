@@ -246,6 +246,29 @@ def test_the_shipped_finetune_table3_is_what_its_results_give(tmp_path, which):
     assert (folder / name).read_text() == md
 
 
+HAMMER_800_TITLES = {
+    "on": "Table 3 under Table 9 randomization: hammer, held-out prior references, cpu_dr_prior_bowl (800 "
+          "iterations), last checkpoints",
+    "off": "The same runs without randomization"}
+
+
+@pytest.mark.parametrize("which", ["on", "off"])
+def test_the_shipped_hammer_randomization_table3_is_what_its_results_give(tmp_path, which):
+    """docs/table3_randomization/hammer_800/: three seeds of Full and of w/o Dynamics, each run once, and the
+    table write_table3 makes of them."""
+    from dsr.evaluation.harness import load_results, write_table3
+
+    folder = Path(__file__).resolve().parents[2] / "docs" / "table3_randomization" / "hammer_800"
+    results = load_results(sorted(folder.glob(f"*_{which}.json")))
+    assert {r.task for r in results} == {"hammer"}
+    for ablation in ("full", "no_dynamics"):
+        runs = [r.checkpoint for r in results if (r.stage, r.ablation, r.blind_intrinsics) == ("teacher", ablation, False)]
+        assert len(runs) == len(set(runs)) == 3, (ablation, runs)
+    md = write_table3(results, tmp_path / "t.md", title=HAMMER_800_TITLES[which], pool_runs=True)
+    name = "table3_hammer.md" if which == "on" else "table3_hammer_nominal.md"
+    assert (folder / name).read_text() == md
+
+
 def test_evaluation_scores_whole_episodes_and_merges_sim_sections():
     from dsr.evaluation.harness import _eval_sim_overrides
 
