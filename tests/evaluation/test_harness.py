@@ -221,52 +221,38 @@ def test_the_shipped_teacher_seeds_table_is_what_its_results_give(tmp_path):
     assert (folder / "teacher_seeds.md").read_text() == md
 
 
-FINETUNE_TITLES = {
-    "on": "Table 3 under Table 9 randomization: randomized fine-tunes of the shipped teachers (cpu_dr_finetune, "
-          "200 iterations), held-out prior references, last checkpoints",
-    "off": "The same runs without randomization"}
+NOMINAL_TITLE = "The same runs without randomization"
+#: docs/table3_randomization/ folders: (their results' glob, {randomization: (the table's title, its file)})
+SHIPPED_TABLE3 = {
+    "finetune": ("*/*_{which}.json", {
+        "on": ("Table 3 under Table 9 randomization: randomized fine-tunes of the shipped teachers (cpu_dr_finetune, "
+               "200 iterations), held-out prior references, last checkpoints", "table3_finetune.md"),
+        "off": (NOMINAL_TITLE, "table3_finetune_nominal.md")}),
+    "hammer_800": ("*_{which}.json", {
+        "on": ("Table 3 under Table 9 randomization: hammer, held-out prior references, cpu_dr_prior_bowl (800 "
+               "iterations), last checkpoints", "table3_hammer.md"),
+        "off": (NOMINAL_TITLE, "table3_hammer_nominal.md")}),
+}
 
 
 @pytest.mark.parametrize("which", ["on", "off"])
-def test_the_shipped_finetune_table3_is_what_its_results_give(tmp_path, which):
-    """docs/table3_randomization/finetune/: Full and w/o Dynamics on the same seeds per task, and the table
-    write_table3 makes of them."""
+@pytest.mark.parametrize("name", list(SHIPPED_TABLE3))
+def test_a_shipped_table3_folder_is_what_its_results_give(tmp_path, name, which):
+    """docs/table3_randomization/{finetune,hammer_800}/: Full and w/o Dynamics on three seeds per task, each run
+    once, and the table write_table3 makes of them."""
     from dsr.evaluation.harness import load_results, write_table3
 
-    folder = Path(__file__).resolve().parents[2] / "docs" / "table3_randomization" / "finetune"
-    tasks = sorted(d.name for d in folder.iterdir() if d.is_dir())
-    results = load_results(sorted(folder.glob(f"*/*_{which}.json")))
-    seeds = {(t, a): sorted(r.checkpoint for r in results if (r.task, r.ablation, r.stage) == (t, a, "teacher")
-                            and not r.blind_intrinsics) for t in tasks for a in ("full", "no_dynamics")}
-    for t in tasks:  # both rows of a task on the same seeds, each run once
-        full, no_dyn = seeds[(t, "full")], seeds[(t, "no_dynamics")]
-        assert full and len(set(full)) == len(full) == len(no_dyn), (t, full, no_dyn)
-    md = write_table3(results, tmp_path / "t.md", title=FINETUNE_TITLES[which], pool_runs=True)
-    name = "table3_finetune.md" if which == "on" else "table3_finetune_nominal.md"
-    assert (folder / name).read_text() == md
-
-
-HAMMER_800_TITLES = {
-    "on": "Table 3 under Table 9 randomization: hammer, held-out prior references, cpu_dr_prior_bowl (800 "
-          "iterations), last checkpoints",
-    "off": "The same runs without randomization"}
-
-
-@pytest.mark.parametrize("which", ["on", "off"])
-def test_the_shipped_hammer_randomization_table3_is_what_its_results_give(tmp_path, which):
-    """docs/table3_randomization/hammer_800/: three seeds of Full and of w/o Dynamics, each run once, and the
-    table write_table3 makes of them."""
-    from dsr.evaluation.harness import load_results, write_table3
-
-    folder = Path(__file__).resolve().parents[2] / "docs" / "table3_randomization" / "hammer_800"
-    results = load_results(sorted(folder.glob(f"*_{which}.json")))
-    assert {r.task for r in results} == {"hammer"}
-    for ablation in ("full", "no_dynamics"):
-        runs = [r.checkpoint for r in results if (r.stage, r.ablation, r.blind_intrinsics) == ("teacher", ablation, False)]
-        assert len(runs) == len(set(runs)) == 3, (ablation, runs)
-    md = write_table3(results, tmp_path / "t.md", title=HAMMER_800_TITLES[which], pool_runs=True)
-    name = "table3_hammer.md" if which == "on" else "table3_hammer_nominal.md"
-    assert (folder / name).read_text() == md
+    pattern, tables = SHIPPED_TABLE3[name]
+    folder = Path(__file__).resolve().parents[2] / "docs" / "table3_randomization" / name
+    results = load_results(sorted(folder.glob(pattern.format(which=which))))
+    for t in sorted({r.task for r in results}):
+        for ablation in ("full", "no_dynamics"):
+            runs = [r.checkpoint for r in results if (r.task, r.stage, r.ablation, r.blind_intrinsics)
+                    == (t, "teacher", ablation, False)]
+            assert len(runs) == len(set(runs)) == 3, (t, ablation, runs)
+    title, table = tables[which]
+    md = write_table3(results, tmp_path / "t.md", title=title, pool_runs=True)
+    assert (folder / table).read_text() == md
 
 
 def test_evaluation_scores_whole_episodes_and_merges_sim_sections():
