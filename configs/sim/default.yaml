@@ -24,7 +24,9 @@ action:
   workspace_low: [-0.3, -0.7, 0.0]
   workspace_high: [0.9, 0.7, 0.9]
   fingertip_box: 0.25
-observation: {history: 30, force_scale: 10.0, contact_threshold: 0.05}
+# contact_reading: b and f (and the contact rewards) from the mean force over the policy step's substeps, or
+# "last" (its last substep only, which samples the contacts' chatter; docs/sim_env.md)
+observation: {history: 30, force_scale: 10.0, contact_threshold: 0.05, contact_reading: mean}
 # re-query of the reference when the object moves before the grasp, and a push to probe it (docs/sim_env.md)
 requery: {enabled: false, threshold_m: 0.02, threshold_deg: 15.0, lead_steps: 10, max_per_episode: 2,
   rest_tol_m: 0.005, rest_tol_deg: 5.0}

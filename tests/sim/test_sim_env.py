@@ -185,11 +185,14 @@ def test_divergence_resets_only_the_affected_instance():
     env.close()
 
 
-def test_backend_equals_sequential_mj_step():
+@pytest.mark.parametrize("reading", ["last", "mean"])
+def test_backend_equals_sequential_mj_step(reading):
+    """qpos, qvel after S substeps and the sensors of the last one, or with sensor_reading "mean" their mean over
+    the S substeps, equal S mj_step calls'."""
     model, _ = scene("bottle")
     m = __import__("copy").copy(model)
     n, S = 3, 6
-    be = RolloutBackend(m, n, nthread=2)
+    be = RolloutBackend(m, n, nthread=2, sensor_reading=reading)
     rng = np.random.default_rng(0)
     qpos = np.repeat(m.qpos0[None], n, axis=0)
     qpos[:, :7] = m.key_qpos[0, :7] + 0.1 * rng.standard_normal((n, 7))
@@ -200,12 +203,15 @@ def test_backend_equals_sequential_mj_step():
     for i in range(n):
         d = mujoco.MjData(m)
         d.qpos[:] = qpos[i]
+        readings = []
         for k in range(S):
             d.ctrl[:] = ctrl[i, k]
             mujoco.mj_step(m, d)
+            readings.append(d.sensordata.copy())
         np.testing.assert_allclose(be.qpos()[i], d.qpos, atol=1e-12)
         np.testing.assert_allclose(be.qvel()[i], d.qvel, atol=1e-10)
-        np.testing.assert_allclose(be.sensordata()[i], d.sensordata, atol=1e-8)
+        expected = np.mean(readings, axis=0) if reading == "mean" else readings[-1]
+        np.testing.assert_allclose(be.sensordata()[i], expected, atol=1e-8)
     assert not be.diverged().any()
     be.close()
 
@@ -320,6 +326,7 @@ def test_randomization_off_keeps_the_nominal_model():
     ({"randomization": {"object_mass": [0.5, 0.1]}}, "sim.randomization.object_mass"),
     ({"randomization": {"robot_restitution": [0.0, 3.0]}}, "sim.randomization.robot_restitution"),
     ({"observation": {"histroy": 30}}, "sim.observation.histroy"),
+    ({"observation": {"contact_reading": "median"}}, "sim.observation.contact_reading"),
     ({"num_envs": 0}, "sim.num_envs"),
     ({"physics": {"nthread": "two"}}, "sim.physics.nthread"),
     ({"physics": {"object_deviation_limit": -0.1}}, "sim.physics.object_deviation_limit"),
@@ -434,7 +441,7 @@ def test_rslrl_distillation_uses_the_student_and_teacher_groups(tmp_path):
 
 
 def test_contact_blocks_equal_the_scene_reading_in_a_grasp():
-    """b and f are dsr.sim.scene.read_contacts of the last substep's sensors (with the env's threshold/scale),
+    """b and f are dsr.sim.scene.read_contacts of the backend's sensor reading (with the env's threshold/scale),
     and a retargeted grasp of the can does touch it."""
     from dsr.sim.reference import ReferenceBank
     from dsr.sim.scene import read_contacts
@@ -454,6 +461,35 @@ def test_contact_blocks_equal_the_scene_reading_in_a_grasp():
     np.testing.assert_allclose(obs["f"], f, atol=1e-15)
     assert touched >= 1
     env.close()
+
+
+def test_mean_contact_reading_gives_b_and_f_of_the_substeps_mean_force():
+    """With observation.contact_reading "mean" the env sets its backend to average the sensors over the policy
+    step's substeps and b, f are read_contacts of that mean; a backend that cannot is refused, naming the key."""
+    from dsr.sim.backend import PhysicsBackend
+    from dsr.sim.scene import read_contacts
+
+    x = to_features(make_demo("bottle", yaw=0.0, seed=0))
+    model, index = scene("bottle")
+    given = RolloutBackend(__import__("copy").copy(model), 2, nthread=0)  # reads "last" until the env sets it
+    cfg = load_sim_config(task="bottle", num_envs=2, randomization={"enabled": False},
+                          action={"representation": "kinematic_retargeting"}, observation={"contact_reading": "mean"})
+    env = DexEnv(cfg, [x[60:]] * 2, model=model, index=index, backend=given)
+    assert env.backend is given and given.sensor_reading == "mean"
+    for _ in range(5):
+        obs, *_ = env.step(None)
+    window = given.substep_sensordata()
+    np.testing.assert_allclose(given.sensordata(), window.mean(axis=1), atol=1e-15)
+    oc = env.cfg.observation
+    b, f = read_contacts(given.sensordata(), env.index, force_scale=oc.force_scale, threshold=oc.contact_threshold)
+    np.testing.assert_array_equal(obs["b"], b)
+    np.testing.assert_allclose(obs["f"], f, atol=1e-15)
+    assert obs["b"].sum() >= 1  # the retargeted grasp touches the can
+    env.close()
+    with pytest.raises(ValueError, match=r"sim\.observation\.contact_reading"):
+        PhysicsBackend.set_sensor_reading(RolloutBackend(model, 1, nthread=0), "mean")  # the interface's default
+    with pytest.raises(ValueError, match="sensor_reading"):
+        RolloutBackend(model, 1, sensor_reading="median")
 
 
 def test_object_deviation_limit_terminates_only_the_instance_that_lost_the_object():

@@ -218,3 +218,30 @@ def test_state_views_controls_and_per_instance_parameters(scene):
     assert g.shape == (3, 3) and g[1, 2] == -5.0 and g[0, 2] == pytest.approx(model.opt.gravity[2])
     mass = be.m.body_mass.numpy()
     assert mass[1, index.object_body_id] == pytest.approx(2.0 * mass[0, index.object_body_id], rel=1e-6)
+
+
+def test_mean_reading_is_the_mean_of_the_substeps_last_readings(scene, scenario):
+    """sensor_reading "mean": the sensors averaged on the device over a step's substeps equal the mean of the
+    last-substep readings of the same worlds stepped one substep at a time; the state is the same."""
+    model, _ = scene
+    qpos0, qvel0, ctrls = scenario
+    n = qpos0.shape[0]
+    mean, last = WarpBackend(model, n, device="cpu", sensor_reading="mean"), WarpBackend(model, n, device="cpu")
+    for b in (mean, last):
+        b.reset(np.arange(n), qpos0, qvel0)
+    touched = 0.0
+    for k in range(30):
+        mean.set_controls(ctrls[k])
+        mean.step(SUBSTEPS)
+        readings = []
+        for j in range(SUBSTEPS):
+            last.set_controls(ctrls[k][:, j:j + 1])
+            last.step(1)
+            readings.append(last.sensordata().copy())
+        np.testing.assert_allclose(mean.qpos(), last.qpos(), atol=1e-6)
+        np.testing.assert_allclose(mean.sensordata(), np.mean(readings, axis=0), rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(mean.sensordata_torch().cpu().numpy(), mean.sensordata(), atol=0.0)
+        touched = max(touched, float(np.abs(mean.sensordata()).max()))
+    assert touched > 0.0  # the push world's hand is in contact
+    with pytest.raises(ValueError, match="sensor_reading"):
+        WarpBackend(model, 1, device="cpu", sensor_reading="median")

@@ -2,8 +2,9 @@
 
 The environment only ever talks to a ``PhysicsBackend``: it resets a subset of instances to given (qpos, qvel),
 hands over the controls of the next ``substeps`` physics steps of every instance at once, steps, and reads the
-state arrays (qpos (N, nq), qvel (N, nv)) and the sensor readings (N, nsensordata) after the last substep, plus a
-per-instance "diverged" mask. Everything the environment observes (contact zone forces included) comes from the
+state arrays (qpos (N, nq), qvel (N, nv)) and the sensor readings (N, nsensordata), plus a per-instance "diverged"
+mask. The readings are those of the last substep, or with ``sensor_reading="mean"`` their mean over the substeps of
+the last ``step`` (``SENSOR_READINGS``). Everything the environment observes (contact zone forces included) comes from the
 state and the sensors, so that a GPU backend (MuJoCo Warp) can implement the same five calls.
 
 ``RolloutBackend`` is the CPU implementation on ``mujoco.rollout``: one threaded C++ call per policy step rolls
@@ -24,10 +25,23 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-__all__ = ["PhysicsBackend", "RolloutBackend"]
+__all__ = ["SENSOR_READINGS", "PhysicsBackend", "RolloutBackend"]
+
+#: What ``sensordata()`` reports of a ``step`` of S substeps. "last": the readings of its last physics step.
+#: "mean": their mean over its S physics steps: for a contact sensor, the contact impulse over the policy step
+#: divided by its duration. Contacts under a steady grip chatter from one substep to the next (MuJoCo's soft
+#: contacts), so the last substep alone samples that chatter: on held-out hammer rollouts a zone's state flips on
+#: 4.7 % of policy steps with "last" and 2.0 % with "mean" (docs/experiments.md, "The contact state of a policy
+#: step").
+SENSOR_READINGS = ("last", "mean")
 
 _FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
 _CTRL = mujoco.mjtState.mjSTATE_CTRL.value
+
+
+def _check_reading(reading: str) -> None:
+    if reading not in SENSOR_READINGS:
+        raise ValueError(f"sensor_reading: expected one of {list(SENSOR_READINGS)}, got {reading!r}")
 
 
 class PhysicsBackend(abc.ABC):
@@ -60,9 +74,25 @@ class PhysicsBackend(abc.ABC):
     def qvel(self) -> np.ndarray:
         """(N, nv) after the last step (a view; do not write)."""
 
+    #: one of SENSOR_READINGS: what ``sensordata`` reports of a step (``set_sensor_reading``)
+    sensor_reading: str = "last"
+
+    def set_sensor_reading(self, reading: str) -> None:
+        """Makes ``sensordata`` report ``reading`` (one of SENSOR_READINGS) from the next ``step`` on. A backend
+        that does not override this reads the last substep only.
+
+        Raises:
+            ValueError: an unknown reading, or one this backend cannot give.
+        """
+        _check_reading(reading)
+        if reading != "last":
+            raise ValueError(f"{type(self).__name__} reads its sensors at the last substep only, not {reading!r} "
+                             f"(sim.observation.contact_reading: expected 'last' with this backend)")
+        self.sensor_reading = reading
+
     @abc.abstractmethod
     def sensordata(self) -> np.ndarray:
-        """(N, nsensordata) at the last physics step (zeros right after a reset)."""
+        """(N, nsensordata) of the last ``step`` as ``sensor_reading`` says (zeros right after a reset)."""
 
     @abc.abstractmethod
     def diverged(self) -> np.ndarray:
@@ -85,12 +115,14 @@ class RolloutBackend(PhysicsBackend):
         nthread: worker threads (0: run on the calling thread).
         max_qvel: |qvel| beyond this flags an instance as diverged.
         chunk_size: instances per pool task (None: mujoco's default, max(1, N / (10 nthread))).
+        sensor_reading: one of SENSOR_READINGS: the last substep's sensor readings, or their mean over a step.
     """
 
     def __init__(self, model: mujoco.MjModel, num_envs: int, nthread: int = 1, max_qvel: float = 1.0e3,
-                 chunk_size: int | None = None):
+                 chunk_size: int | None = None, sensor_reading: str = "last"):
         if num_envs < 1:
             raise ValueError(f"num_envs: expected >= 1, got {num_envs}")
+        self.set_sensor_reading(sensor_reading)
         self.model = model
         self.num_envs = int(num_envs)
         self.nthread = int(nthread)
@@ -112,7 +144,7 @@ class RolloutBackend(PhysicsBackend):
         self._ctrl = np.zeros((n, 1, self.nu))
         self._out_state = np.empty((n, 1, self.nstate))
         self._out_sensor = np.zeros((n, 1, max(self.nsensordata, 0)))
-        self._sensor_last = np.zeros((n, self.nsensordata))
+        self._sensor_reading = np.zeros((n, self.nsensordata))
         self._diverged = np.zeros(n, dtype=bool)
         self._chunk_size = chunk_size if chunk_size is not None else max(1, n // (max(1, self.nthread) * 10))
         self.warning_count = 0  # instance steps that raised a MuJoCo warning (reset by MuJoCo), cumulative
@@ -132,7 +164,7 @@ class RolloutBackend(PhysicsBackend):
         rows[:, 1 + self.nq:1 + self.nq + self.nv] = qvel
         rows[:, 1 + self.nq + self.nv:] = 0.0  # act, history, plugin state
         self._state[ids] = rows
-        self._sensor_last[ids] = 0.0
+        self._sensor_reading[ids] = 0.0
         self._warmstart[ids] = 0.0
         self._diverged[ids] = False
 
@@ -167,7 +199,10 @@ class RolloutBackend(PhysicsBackend):
             self._warmstart *= 1.0 / self.timestep
             np.nan_to_num(self._warmstart, copy=False, posinf=0.0, neginf=0.0)
         if self.nsensordata:
-            np.copyto(self._sensor_last, self._out_sensor[:, -1])
+            if self.sensor_reading == "mean":
+                np.mean(self._out_sensor, axis=1, out=self._sensor_reading)
+            else:
+                np.copyto(self._sensor_reading, self._out_sensor[:, -1])
         # MuJoCo resets an instance whose acceleration blew up (a BADQACC warning) and carries on from qpos0 at
         # time 0: its clock did not advance by s steps. (The thread MjData's warning counters cannot say which
         # instance raised them, so the clock is the per-instance record.)
@@ -178,7 +213,7 @@ class RolloutBackend(PhysicsBackend):
         bad |= ~np.isfinite(self._state).all(axis=1)
         bad |= np.abs(self._qvel).max(axis=1, initial=0.0) > self.max_qvel
         if self.nsensordata:
-            bad |= ~np.isfinite(self._sensor_last).all(axis=1)
+            bad |= ~np.isfinite(self._sensor_reading).all(axis=1)
         self._diverged = bad
 
     def qpos(self) -> np.ndarray:
@@ -188,7 +223,16 @@ class RolloutBackend(PhysicsBackend):
         return self._qvel
 
     def sensordata(self) -> np.ndarray:
-        return self._sensor_last
+        return self._sensor_reading
+
+    def set_sensor_reading(self, reading: str) -> None:
+        _check_reading(reading)
+        self.sensor_reading = reading
+
+    def substep_sensordata(self) -> np.ndarray:
+        """(N, S, nsensordata): the readings of each of the last ``step``'s S substeps (a view; do not write),
+        whatever ``sensor_reading`` says."""
+        return self._out_sensor
 
     def diverged(self) -> np.ndarray:
         return self._diverged

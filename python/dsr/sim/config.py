@@ -84,6 +84,9 @@ class ObservationConfig:
     history: int = 30  #: K, student proprioception history length (policy steps)
     force_scale: float = 10.0  #: N; f_k = F_k / max(force_scale, |F_k|) (dsr.sim.scene.read_contacts)
     contact_threshold: float = 0.05  #: N; b_k = 1 when |force_k| > this
+    #: the contact sensors behind b and f (and the contact rewards and penalties): "mean", their mean over the
+    #: policy step's substeps, or "last", its last substep only (dsr.sim.backend.SENSOR_READINGS)
+    contact_reading: str = "mean"
 
 
 def _r(lo: float, hi: float) -> tuple:
@@ -261,6 +264,10 @@ def validate(cfg: SimConfig, where: str = "sim") -> None:
         _fail(f"{w}.history", f"must be an integer >= 1, got {o.history!r}")
     _positive(f"{w}.force_scale", o.force_scale)
     _positive(f"{w}.contact_threshold", o.contact_threshold, allow_zero=True)
+    from dsr.sim.backend import SENSOR_READINGS
+
+    if o.contact_reading not in SENSOR_READINGS:
+        _fail(f"{w}.contact_reading", f"expected one of {list(SENSOR_READINGS)}, got {o.contact_reading!r}")
     _validate_requery(cfg.requery, f"{where}.requery")
     _validate_push(cfg.push, f"{where}.push")
     from dsr.sim.scene import contact_settings_from_dict

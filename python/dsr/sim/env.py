@@ -136,6 +136,7 @@ class DexEnv:
         self.layout = lay = SceneLayout.from_index(self.model, index)
         self.backend = backend or RolloutBackend(self.model, n, nthread=cfg.physics.nthread,
                                                  max_qvel=cfg.physics.max_qvel)
+        self.backend.set_sensor_reading(cfg.observation.contact_reading)
         from dsr.robot.description import load_description
 
         self.description = desc = load_description() if description is None else description

@@ -27,12 +27,13 @@ it), so later processes load them.
 """
 from __future__ import annotations
 
+import functools
 import os
 
 import mujoco
 import numpy as np
 
-from dsr.sim.backend import PhysicsBackend
+from dsr.sim.backend import PhysicsBackend, _check_reading
 
 __all__ = ["WarpBackend", "SYNCED_FIELDS", "warp_available", "init_warp"]
 
@@ -87,6 +88,19 @@ def init_warp(cache_dir: str | None = None, quiet: bool = True):
     return wp
 
 
+@functools.cache
+def _add_scaled_kernel():
+    """The Warp kernel dst += scale * src over (N, K) float32 arrays (the "mean" sensor reading's sum)."""
+    wp = init_warp()
+
+    @wp.kernel
+    def add_scaled(src: wp.array2d(dtype=wp.float32), scale: wp.float32, dst: wp.array2d(dtype=wp.float32)):
+        i, j = wp.tid()
+        dst[i, j] = dst[i, j] + scale * src[i, j]
+
+    return add_scaled
+
+
 class WarpBackend(PhysicsBackend):
     """``num_envs`` worlds of one model on MuJoCo Warp.
 
@@ -99,12 +113,15 @@ class WarpBackend(PhysicsBackend):
             use fewer).
         njmax: constraint rows per world (no world may exceed it; overflow is counted in ``last_warnings``).
         use_graph: capture the substeps into a CUDA graph (None: on CUDA devices only).
+        sensor_reading: one of dsr.sim.backend.SENSOR_READINGS: the last substep's sensor readings, or their mean
+            over a step (accumulated on the device, inside the captured graph).
     """
 
     def __init__(self, model: mujoco.MjModel, num_envs: int, device: str | None = None, max_qvel: float = 1.0e3,
-                 nconmax: int = 96, njmax: int = 384, use_graph: bool | None = None):
+                 nconmax: int = 96, njmax: int = 384, use_graph: bool | None = None, sensor_reading: str = "last"):
         if num_envs < 1:
             raise ValueError(f"num_envs: expected >= 1, got {num_envs}")
+        _check_reading(sensor_reading)
         wp = init_warp()
         import mujoco_warp as mjw
         import torch
@@ -128,6 +145,8 @@ class WarpBackend(PhysicsBackend):
         self._act_t = t(self.d.act) if self.na else None
         self._warm_t = t(self.d.qacc_warmstart)
         self._sens_t = t(self.d.sensordata) if self.nsensordata else torch.zeros((n, 0), device=self.torch_device)
+        self._sens_mean = None  # wp.array (N, nsensordata): the mean over a step's substeps ("mean" reading)
+        self._reading_t = self._sens_t
         self._overflow_t = t(self.d.overflow)
         self._qfrc_applied_t = t(self.d.qfrc_applied)
         self._xfrc_applied_t = t(self.d.xfrc_applied)
@@ -152,6 +171,20 @@ class WarpBackend(PhysicsBackend):
         self._models: dict[int, mujoco.MjModel] = {}
         self._dirty: set[int] = set()
         self._batched: set[str] = set()
+        self.set_sensor_reading(sensor_reading)
+
+    def set_sensor_reading(self, reading: str) -> None:
+        """As PhysicsBackend's; "mean" sums each substep's readings on the device, inside the captured graph."""
+        _check_reading(reading)
+        self.sensor_reading = reading
+        if reading == "mean" and self.nsensordata and self._sens_mean is None:
+            with self._wp.ScopedDevice(self.device):
+                self._sens_mean = self._wp.zeros_like(self.d.sensordata)
+        if reading == "last":
+            self._sens_mean = None
+        self._reading_t = self._sens_t if self._sens_mean is None else self._wp.to_torch(self._sens_mean)
+        self._graph = None  # the substeps to capture changed
+        self._host_fresh = dict.fromkeys(self._host, False)
 
     # -- torch views (device, float32, no copy) ----------------------------------------------------------------
     def qpos_torch(self):
@@ -163,8 +196,9 @@ class WarpBackend(PhysicsBackend):
         return self._qvel_t
 
     def sensordata_torch(self):
-        """(N, nsensordata) float32 torch tensor on the device: the readings of the last physics step."""
-        return self._sens_t
+        """(N, nsensordata) float32 torch tensor on the device: the readings of the last physics step, or their
+        mean over the last step's substeps (``sensor_reading``)."""
+        return self._reading_t
 
     def diverged_torch(self):
         """(N,) bool torch tensor on the device."""
@@ -191,6 +225,7 @@ class WarpBackend(PhysicsBackend):
             self._act_t[ids] = 0.0
         if self.nsensordata:
             self._sens_t[ids] = 0.0
+            self._reading_t[ids] = 0.0
         self._diverged_t[ids] = False
         self._host_fresh = dict.fromkeys(self._host, False)
 
@@ -234,9 +269,14 @@ class WarpBackend(PhysicsBackend):
 
     def _substeps(self, s: int) -> None:
         wp, mjw = self._wp, self._mjw
+        if self._sens_mean is not None:
+            self._sens_mean.zero_()
         for k in range(s):
             wp.copy(self.d.ctrl, self._ctrl_buf[k])
             mjw.step(self.m, self.d)
+            if self._sens_mean is not None:
+                wp.launch(_add_scaled_kernel(), dim=self._sens_mean.shape,
+                          inputs=[self.d.sensordata, 1.0 / s, self._sens_mean])
 
     def _check(self) -> None:
         """Divergence (on the device) and buffer overflow (a warning) of the last step."""
@@ -245,7 +285,7 @@ class WarpBackend(PhysicsBackend):
         bad = ~torch.isfinite(q).all(dim=1) | ~torch.isfinite(v).all(dim=1)
         bad |= v.abs().amax(dim=1) > self.max_qvel
         if self.nsensordata:
-            bad |= ~torch.isfinite(self._sens_t).all(dim=1)
+            bad |= ~torch.isfinite(self._reading_t).all(dim=1)
         self._diverged_t.copy_(bad)
         over = (self._overflow_t != 0).cpu().numpy()
         self.last_warnings = over
@@ -267,7 +307,7 @@ class WarpBackend(PhysicsBackend):
         return self._host_array("qvel", self._qvel_t)
 
     def sensordata(self) -> np.ndarray:
-        return self._host_array("sensordata", self._sens_t)
+        return self._host_array("sensordata", self._reading_t)
 
     def diverged(self) -> np.ndarray:
         return self._host_array("diverged", self._diverged_t)
