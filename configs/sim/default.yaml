@@ -37,6 +37,7 @@ randomization:
   contact_combine: mujoco  # or average (PhysX-style pair means; docs/sim_env.md)
   restitution_contacts: object_desk  # or all (the hand's contacts too; docs/sim_env.md)
   intrinsics_friction: object  # or hand_contact (e reports the hand-object contact's friction; docs/sim_env.md)
+  rest_symmetric_objects: true  # a lying can starts with its drawn COM below its axis, at rest (docs/sim_env.md)
   robot_mass_scale: [0.5, 1.5]
   robot_static_friction: [0.2, 1.0]
   robot_dynamic_friction: [0.2, 1.0]

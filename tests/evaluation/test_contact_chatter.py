@@ -16,9 +16,14 @@ def test_chatter_stats_count_flips_gaps_blips_and_f1_on_a_known_sequence():
     assert s.flips == pytest.approx(6 / 9)
     assert s.one_step_gaps == pytest.approx(1 / 10) and s.one_step_blips == pytest.approx(1 / 10)
     assert s.student_f1 is None
+    assert s.student_f1 is None and s.errors_at_flips is None
     assert chatter_stats(b, predicted=b).student_f1 == 1.0
-    shifted = np.roll(seq, 1)[:, None, None]  # a one-step lag: tp 2, fp 3, fn 3
-    assert chatter_stats(b, predicted=shifted).student_f1 == pytest.approx(4 / 10)
+    shifted = np.roll(seq, 1)[:, None, None]  # a one-step lag: tp 2, fp 3, fn 3, every error beside a flip
+    lagged = chatter_stats(b, predicted=shifted)
+    assert lagged.student_f1 == pytest.approx(4 / 10) and lagged.errors_at_flips == 1.0
+    held = np.array([0, 0, 0, 1, 1, 1, 1, 0, 0, 0], dtype=bool)[:, None, None]
+    always = np.ones_like(held)  # wrong at steps 0, 1, 2, 7, 8, 9; of those only 2 and 7 are beside a flip
+    assert chatter_stats(held, predicted=always).errors_at_flips == pytest.approx(2 / 6)
     steady = np.ones((5, 2, 3), dtype=bool)
     s = chatter_stats(steady)
     assert (s.flips, s.one_step_gaps, s.one_step_blips, s.contact_share) == (0.0, 0.0, 0.0, 1.0)

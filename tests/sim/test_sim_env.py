@@ -656,3 +656,59 @@ def test_rslrl_success_bonus_and_time_out_bootstrap():
         RslRlVecEnv(plain.env, success_bonus=float("nan"))
     plain.env.close()
     bonus.env.close()
+
+
+def test_turning_about_the_symmetry_axis_puts_the_com_lowest_and_keeps_the_axis(rng):
+    from dsr.sim.randomization import turn_com_below_axis
+
+    q = rng.normal(size=(64, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    com = rng.uniform(-0.02, 0.02, size=(64, 3))
+    axis = np.array([0.0, 0.0, 1.0])
+    turned = turn_com_below_axis(q, com, axis)
+    R, R2 = (kernels.quat_to_matrix(x).reshape(-1, 3, 3) for x in (q, turned))
+    np.testing.assert_allclose(R2 @ axis, R @ axis, atol=1e-12)  # the axis stays where it was
+    np.testing.assert_allclose(np.einsum("nij,nj->ni", R2, com * [0, 0, 1]),
+                               np.einsum("nij,nj->ni", R, com * [0, 0, 1]), atol=1e-12)  # so does the on-axis part
+    off = com * [1, 1, 0]
+    angles = np.linspace(0.0, 2 * np.pi, 361)
+    spun = np.stack([kernels.axis_angle_to_matrix(axis * t).reshape(3, 3) for t in angles])  # (A, 3, 3)
+    lowest = np.min(np.einsum("nj,ajk,nk->na", R[:, 2, :], spun, off), axis=1)  # world z of R spun off
+    height = np.einsum("nj,nj->n", R2[:, 2, :], off)
+    assert np.all(height <= lowest + 1e-6)  # no turn about the axis puts it lower
+    upright = np.tile([1.0, 0.0, 0.0, 0.0], (3, 1))  # the axis vertical: every turn is as low
+    np.testing.assert_allclose(turn_com_below_axis(upright, com[:3], axis), upright, atol=1e-12)
+    on_axis = com[:3] * [0, 0, 1]
+    np.testing.assert_allclose(np.abs(turn_com_below_axis(q[:3], on_axis, axis)), np.abs(q[:3]), atol=1e-12)
+
+
+@pytest.mark.parametrize("rest", [True, False])
+def test_a_lying_can_with_its_com_off_the_axis_starts_at_rest_only_when_turned(rest):
+    """Table 9's COM offset on the lying bottle: turned so that its COM is below the axis it stays where it was
+    put; left at the reference's pose some cans roll away before the hand arrives."""
+    x = to_features(make_demo("bottle", yaw=0.0, seed=0))
+    n = 16
+    from dsr.evaluation.sensitivity import randomize_only
+
+    probe = make_env(1, "kinematic_retargeting", dr=False, refs=[x])
+    nominal = {k: float(np.mean(v)) for k, v in probe.randomizer.nominal.items()}
+    only_com = randomize_only(("object_com_offset",), nominal)  # every other term at its nominal value
+    probe.close()
+    env = make_env(n, "kinematic_retargeting", dr=True, refs=[x] * n,
+                   randomization={**only_com, "rest_symmetric_objects": rest})
+    lay = env.layout
+    start = env.backend.qpos()[:, lay.object_qpos_adr[:3]].copy()
+    if rest:
+        from dsr.sim.randomization import turn_com_below_axis
+
+        expected = turn_com_below_axis(env.refs.object_quat[:, 0], env.randomizer.object_com(np.arange(n)),
+                                       env.task_config.symmetry_axis)
+        np.testing.assert_allclose(env.backend.qpos()[:, lay.object_qpos_adr[3:]], expected, atol=1e-12)
+    for _ in range(15):  # the hand is still 20 cm above the can
+        env.step(None)
+    moved = np.linalg.norm(env.backend.qpos()[:, lay.object_qpos_adr[:2]] - start[:, :2], axis=1)
+    env.close()
+    if rest:
+        assert moved.max() < 0.005, moved
+    else:
+        assert moved.max() > 0.01, moved

@@ -36,6 +36,8 @@ class ChatterStats:
     one_step_blips: float
     #: a student's F1 over all zones against this reading (None for a teacher)
     student_f1: float | None = None
+    #: the share of the student's wrong zone-steps within one step of a state change of this reading
+    errors_at_flips: float | None = None
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -50,15 +52,21 @@ def chatter_stats(b, reading: str = "", predicted=None) -> ChatterStats:
     inner = b[1:-1]
     gaps = (~inner & b[:-2] & b[2:]).sum() / b.size
     blips = (inner & ~b[:-2] & ~b[2:]).sum() / b.size
-    f1 = None
+    f1 = near = None
     if predicted is not None:
         p = np.asarray(predicted, dtype=bool)
         if p.shape != b.shape:
             raise ValueError(f"chatter_stats: predicted {p.shape} and b {b.shape} differ")
         tp, fp, fn = (p & b).sum(), (p & ~b).sum(), (~p & b).sum()
         f1 = float(2 * tp / (2 * tp + fp + fn)) if tp + fp + fn else float("nan")
+        changed = np.zeros_like(b)  # step t differs from t - 1 or from t + 1
+        changed[1:] |= b[1:] != b[:-1]
+        changed[:-1] |= b[:-1] != b[1:]
+        wrong = p != b
+        near = float((wrong & changed).sum() / wrong.sum()) if wrong.any() else float("nan")
     return ChatterStats(reading=reading, contact_share=float(b.mean()), flips=float((b[1:] != b[:-1]).mean()),
-                        one_step_gaps=float(gaps), one_step_blips=float(blips), student_f1=f1)
+                        one_step_gaps=float(gaps), one_step_blips=float(blips), student_f1=f1,
+                        errors_at_flips=near)
 
 
 def contact_chatter(checkpoint, references: dict, randomization: bool = True, num_envs: int = 100,
@@ -115,12 +123,13 @@ def contact_chatter(checkpoint, references: dict, randomization: bool = True, nu
 
 def write_chatter_table(stats: list[ChatterStats], out_md=None) -> str:
     """A markdown table, a row per reading; written to ``out_md`` (atomically) if given."""
-    rows = ["| reading | in contact | state flips | one-step gaps | one-step blips | student F1 |",
-            "|---|---:|---:|---:|---:|---:|"]
+    rows = ["| reading | in contact | state flips | one-step gaps | one-step blips | student F1 | student errors at a flip |",
+            "|---|---:|---:|---:|---:|---:|---:|"]
     for s in stats:
         f1 = "-" if s.student_f1 is None else f"{s.student_f1:.3f}"
+        near = "-" if s.errors_at_flips is None else f"{100 * s.errors_at_flips:.0f} %"
         rows.append(f"| {s.reading} | {100 * s.contact_share:.1f} % | {100 * s.flips:.2f} % | "
-                    f"{100 * s.one_step_gaps:.2f} % | {100 * s.one_step_blips:.2f} % | {f1} |")
+                    f"{100 * s.one_step_gaps:.2f} % | {100 * s.one_step_blips:.2f} % | {f1} | {near} |")
     text = "\n".join(rows) + "\n\nPer zone-step (policy steps x instances x 11 zones).\n"
     if out_md is not None:
         from dsr.io_utils import atomic_write_text

@@ -114,6 +114,10 @@ class RandomizationConfig:
     #: "mujoco" the larger of the robot's and the object's, so the robot's friction range, which otherwise
     #: masks the object's, is in e)
     intrinsics_friction: str = "object"
+    #: an object with a symmetry axis (its task's object.symmetry_axis) starts turned about that axis so that its
+    #: drawn COM lies below the axis: the pose it rests in. False: at the reference's pose, from which a lying can
+    #: whose COM is off its axis rolls away before the hand arrives (no rolling friction in MuJoCo's condim 3)
+    rest_symmetric_objects: bool = True
     robot_mass_scale: tuple = _r(0.5, 1.5)
     robot_static_friction: tuple = _r(0.2, 1.0)
     robot_dynamic_friction: tuple = _r(0.2, 1.0)

@@ -44,7 +44,7 @@ from dsr.sim.config import SimConfig
 from dsr.sim.kernel_set import EpisodeStart, HostKernels
 from dsr.sim.layout import SceneLayout
 from dsr.sim.observations import OBS_DIMS, observation_blocks
-from dsr.sim.randomization import DomainRandomizer
+from dsr.sim.randomization import DomainRandomizer, turn_com_below_axis
 from dsr.sim.start import start_configuration, start_ik
 from dsr.sim.reference import ReferenceBank
 
@@ -313,6 +313,10 @@ class DexEnv:
         qpos[:, lay.hand_qpos_adr] = hand_q
         qpos[:, lay.object_qpos_adr[:3]] = refs.object_pos[ids, 0]
         qpos[:, lay.object_qpos_adr[3:]] = refs.object_quat[ids, 0]
+        axis = self.task_config.symmetry_axis
+        if axis is not None and self.cfg.randomization.enabled and self.cfg.randomization.rest_symmetric_objects:
+            qpos[:, lay.object_qpos_adr[3:]] = turn_com_below_axis(refs.object_quat[ids, 0],
+                                                                  self.randomizer.object_com(ids), axis)
         self.backend.reset(ids, qpos, np.zeros((m, self.model.nv)))
         mask = np.zeros(self.num_envs, dtype=bool)
         mask[ids] = True

@@ -75,7 +75,7 @@ def averaged_solref_sides(e_robot, e_obj, e_desk, timeconst=NOMINAL_TIMECONST) -
     return hand_object, np.maximum(hand_object, object_desk), object_desk
 
 
-__all__ = ["DomainRandomizer", "restitution_solref", "restitution_damping_ratio", "averaged_friction_sides",
+__all__ = ["turn_com_below_axis", "DomainRandomizer", "restitution_solref", "restitution_damping_ratio", "averaged_friction_sides",
            "averaged_solref_sides", "PARAM_NAMES", "INTRINSIC_NAMES", "ROBOT_PARAM_NAMES",
            "intrinsics_of"]
 
@@ -87,6 +87,30 @@ ROBOT_PARAM_NAMES = ("robot_mass_scale", "robot_static_friction", "robot_dynamic
                      "joint_stiffness_scale", "joint_damping_scale", "joint_limit_scale", "joint_friction_scale",
                      "armature_scale", "desk_static_friction", "desk_dynamic_friction", "desk_restitution",
                      "gravity_z_offset")
+
+
+def turn_com_below_axis(quat_wxyz, com, axis) -> np.ndarray:
+    """(M, 4) wxyz: object orientations ``quat_wxyz`` (M, 4) each turned about the object's symmetry axis
+    ``axis`` (3,) (object frame, through its origin) so that the part of its COM ``com`` (M, 3) (object frame)
+    off the axis points as far down (world -z) as the axis allows: the pose in which a lying cylinder rests.
+
+    An object symmetric about the axis looks the same after the turn; only its mass moves. Where the axis is
+    vertical, or the COM lies on it, every turn is as low and the orientation is kept."""
+    from dsr import kernels
+
+    q = np.asarray(quat_wxyz, dtype=np.float64).reshape(-1, 4)
+    c = np.asarray(com, dtype=np.float64).reshape(-1, 3)
+    a = np.asarray(axis, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    R = kernels.quat_to_matrix(q).reshape(-1, 3, 3)
+    down = -R[:, 2, :]  # world -z in the object frame: R^T (0, 0, -1)
+    perp = lambda v: v - (v @ a)[:, None] * a  # noqa: E731
+    c_off, d_off = perp(c), perp(down)
+    angle = np.arctan2(np.cross(c_off, d_off) @ a, np.einsum("ij,ij->i", c_off, d_off))
+    still = (np.linalg.norm(c_off, axis=1) < 1e-9) | (np.linalg.norm(d_off, axis=1) < 1e-9)
+    angle[still] = 0.0
+    turn = kernels.axis_angle_to_matrix(angle[:, None] * a).reshape(-1, 3, 3)
+    return np.asarray(kernels.matrix_to_quat(R @ turn)).reshape(-1, 4)
 
 
 def intrinsics_of(params: dict, friction: str = "object", contact_combine: str = "mujoco") -> np.ndarray:
@@ -128,6 +152,13 @@ class DomainRandomizer:
         self.strength = 1.0  #: fraction of the Table 9 range widths sampled (see ranges())
         self.params = {k: np.repeat(v[None], self.num_envs, axis=0) for k, v in self.nominal.items()}
         self._refresh()
+
+    def object_com(self, ids) -> np.ndarray:
+        """(M, 3) the COM of instances ``ids`` in the object frame [m]: the nominal one scaled, plus the drawn
+        offset (as written into body_ipos)."""
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        p, ob = self.params, self.layout.object_body_id
+        return self.model.body_ipos[ob] * p["object_scale"][ids, None] + p["object_com_offset"][ids]
 
     def _refresh(self) -> None:
         p = self.params
