@@ -661,10 +661,12 @@ def test_rslrl_success_bonus_and_time_out_bootstrap():
 def test_turning_about_the_symmetry_axis_puts_the_com_lowest_and_keeps_the_axis(rng):
     from dsr.sim.randomization import turn_com_below_axis
 
-    q = rng.normal(size=(64, 4))
+    q = rng.normal(size=(256, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    com = rng.uniform(-0.02, 0.02, size=(64, 3))
     axis = np.array([0.0, 0.0, 1.0])
+    lying = np.abs(kernels.quat_to_matrix(q).reshape(-1, 3, 3)[:, 2, :] @ axis) < np.cos(np.deg2rad(60.0))
+    q = q[lying][:64]  # axes more than 60 deg from vertical: on their side
+    com = rng.uniform(-0.02, 0.02, size=(len(q), 3))
     turned = turn_com_below_axis(q, com, axis)
     R, R2 = (kernels.quat_to_matrix(x).reshape(-1, 3, 3) for x in (q, turned))
     np.testing.assert_allclose(R2 @ axis, R @ axis, atol=1e-12)  # the axis stays where it was
@@ -676,8 +678,10 @@ def test_turning_about_the_symmetry_axis_puts_the_com_lowest_and_keeps_the_axis(
     lowest = np.min(np.einsum("nj,ajk,nk->na", R[:, 2, :], spun, off), axis=1)  # world z of R spun off
     height = np.einsum("nj,nj->n", R2[:, 2, :], off)
     assert np.all(height <= lowest + 1e-6)  # no turn about the axis puts it lower
-    upright = np.tile([1.0, 0.0, 0.0, 0.0], (3, 1))  # the axis vertical: every turn is as low
-    np.testing.assert_allclose(turn_com_below_axis(upright, com[:3], axis), upright, atol=1e-12)
+    tilted = kernels.matrix_to_quat(kernels.axis_angle_to_matrix(np.array([[0.5, 0.0, 0.0], [0.0, -0.9, 0.0],
+                                                                            [0.0, 0.0, 0.0]])))
+    tilted = np.asarray(tilted).reshape(-1, 4)  # axes 29, 52 and 0 deg from vertical: standing on the base
+    np.testing.assert_allclose(turn_com_below_axis(tilted, com[:3], axis), tilted, atol=1e-12)
     on_axis = com[:3] * [0, 0, 1]
     np.testing.assert_allclose(np.abs(turn_com_below_axis(q[:3], on_axis, axis)), np.abs(q[:3]), atol=1e-12)
 

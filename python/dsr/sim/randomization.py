@@ -94,8 +94,10 @@ def turn_com_below_axis(quat_wxyz, com, axis) -> np.ndarray:
     ``axis`` (3,) (object frame, through its origin) so that the part of its COM ``com`` (M, 3) (object frame)
     off the axis points as far down (world -z) as the axis allows: the pose in which a lying cylinder rests.
 
-    An object symmetric about the axis looks the same after the turn; only its mass moves. Where the axis is
-    vertical, or the COM lies on it, every turn is as low and the orientation is kept."""
+    An object symmetric about the axis looks the same after the turn; only its mass moves. An object whose axis
+    is within 60 deg of vertical stands on its base (an upright bowl or can), where no turn lowers the COM by more
+    than a fraction of the offset and the drawn offset keeps its direction: its orientation is kept, as it is
+    where the COM lies on the axis."""
     from dsr import kernels
 
     q = np.asarray(quat_wxyz, dtype=np.float64).reshape(-1, 4)
@@ -107,7 +109,7 @@ def turn_com_below_axis(quat_wxyz, com, axis) -> np.ndarray:
     perp = lambda v: v - (v @ a)[:, None] * a  # noqa: E731
     c_off, d_off = perp(c), perp(down)
     angle = np.arctan2(np.cross(c_off, d_off) @ a, np.einsum("ij,ij->i", c_off, d_off))
-    still = (np.linalg.norm(c_off, axis=1) < 1e-9) | (np.linalg.norm(d_off, axis=1) < 1e-9)
+    still = (np.linalg.norm(c_off, axis=1) < 1e-9) | (np.linalg.norm(d_off, axis=1) < np.sin(np.deg2rad(60.0)))
     angle[still] = 0.0
     turn = kernels.axis_angle_to_matrix(angle[:, None] * a).reshape(-1, 3, 3)
     return np.asarray(kernels.matrix_to_quat(R @ turn)).reshape(-1, 4)
