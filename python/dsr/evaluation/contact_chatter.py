@@ -123,8 +123,8 @@ def contact_chatter(checkpoint, references: dict, randomization: bool = True, nu
 
 def write_chatter_table(stats: list[ChatterStats], out_md=None) -> str:
     """A markdown table, a row per reading; written to ``out_md`` (atomically) if given."""
-    rows = ["| reading | in contact | state flips | one-step gaps | one-step blips | student F1 | student errors at a flip |",
-            "|---|---:|---:|---:|---:|---:|---:|"]
+    rows = ["| reading | in contact | state flips | one-step gaps | one-step blips | student F1 "
+            "| student errors at a flip |", "|---|---:|---:|---:|---:|---:|---:|"]
     for s in stats:
         f1 = "-" if s.student_f1 is None else f"{s.student_f1:.3f}"
         near = "-" if s.errors_at_flips is None else f"{100 * s.errors_at_flips:.0f} %"

@@ -3,9 +3,9 @@
 The environment only ever talks to a ``PhysicsBackend``: it resets a subset of instances to given (qpos, qvel),
 hands over the controls of the next ``substeps`` physics steps of every instance at once, steps, and reads the
 state arrays (qpos (N, nq), qvel (N, nv)) and the sensor readings (N, nsensordata), plus a per-instance "diverged"
-mask. The readings are those of the last substep, or with ``sensor_reading="mean"`` their mean over the substeps of
-the last ``step`` (``SENSOR_READINGS``). Everything the environment observes (contact zone forces included) comes from the
-state and the sensors, so that a GPU backend (MuJoCo Warp) can implement the same five calls.
+mask. The readings are those of the last substep, or with ``sensor_reading="mean"`` their mean over the substeps
+of the last ``step`` (``SENSOR_READINGS``). Everything the environment observes (contact zone forces included)
+comes from the state and the sensors, so that a GPU backend (MuJoCo Warp) can implement the same five calls.
 
 ``RolloutBackend`` is the CPU implementation on ``mujoco.rollout``: one threaded C++ call per policy step rolls
 every instance forward ``substeps`` steps with its own open-loop controls, using persistent per-thread MjData and

@@ -75,9 +75,9 @@ def averaged_solref_sides(e_robot, e_obj, e_desk, timeconst=NOMINAL_TIMECONST) -
     return hand_object, np.maximum(hand_object, object_desk), object_desk
 
 
-__all__ = ["turn_com_below_axis", "DomainRandomizer", "restitution_solref", "restitution_damping_ratio", "averaged_friction_sides",
+__all__ = ["DomainRandomizer", "restitution_solref", "restitution_damping_ratio", "averaged_friction_sides",
            "averaged_solref_sides", "PARAM_NAMES", "INTRINSIC_NAMES", "ROBOT_PARAM_NAMES",
-           "intrinsics_of"]
+           "intrinsics_of", "turn_com_below_axis"]
 
 #: The object intrinsics e (8): mass, static/dynamic friction, restitution, COM offset (3), scale.
 INTRINSIC_NAMES = ("object_mass", "object_static_friction", "object_dynamic_friction", "object_restitution",
