@@ -43,3 +43,5 @@ def test_a_rollout_reads_both_ways_and_the_mean_smooths_what_it_reads(tiny_full_
         assert s.one_step_gaps + s.one_step_blips <= s.flips + 1e-12  # each is two flips of one step
     md = write_chatter_table(stats, tmp_path / "c.md")
     assert "\n| last | " in md and "\n| mean | " in md and (tmp_path / "c.md").read_text() == md
+    with pytest.raises(ValueError, match="num_envs must be >= 1"):
+        contact_chatter(tiny_full_teacher, {}, num_envs=0)

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from dsr.sim.backend import SENSOR_READINGS
+from dsr.student.distill import f1_from_counts
 
 __all__ = ["ChatterStats", "chatter_stats", "contact_chatter", "write_chatter_table"]
 
@@ -57,8 +58,7 @@ def chatter_stats(b, reading: str = "", predicted=None) -> ChatterStats:
         p = np.asarray(predicted, dtype=bool)
         if p.shape != b.shape:
             raise ValueError(f"chatter_stats: predicted {p.shape} and b {b.shape} differ")
-        tp, fp, fn = (p & b).sum(), (p & ~b).sum(), (~p & b).sum()
-        f1 = float(2 * tp / (2 * tp + fp + fn)) if tp + fp + fn else float("nan")
+        f1 = f1_from_counts((p & b).sum(), (p & ~b).sum(), (~p & b).sum())
         changed = np.zeros_like(b)  # step t differs from t - 1 or from t + 1
         changed[1:] |= b[1:] != b[:-1]
         changed[:-1] |= b[:-1] != b[1:]
@@ -81,6 +81,8 @@ def contact_chatter(checkpoint, references: dict, randomization: bool = True, nu
     from dsr.sim.backend import RolloutBackend
     from dsr.sim.scene import read_contacts
 
+    if int(num_envs) < 1:
+        raise ValueError(f"contact_chatter: num_envs must be >= 1, got {num_envs}")
     ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
     if "dsr_config" not in ck:
         raise ValueError(f"{checkpoint}: not a dsr teacher or student checkpoint (no 'dsr_config')")
