@@ -44,6 +44,8 @@ def test_the_probe_refuses_mismatched_rows_and_a_split_without_training_instance
         probe_windows({k: v for k, v in rows.items() if k != "touch"})
     with pytest.raises(ValueError, match="held_out"):
         probe_windows(rows, held_out=1.0)
+    with pytest.raises(ValueError, match="epochs >= 1 and hidden >= 1"):
+        probe_windows(rows, epochs=0)
     with pytest.raises(ValueError, match="model must be"):
         probe_windows(rows, model="transformer")
     one = {k: v[rows["instance"] == 0] for k, v in rows.items()}

@@ -75,9 +75,8 @@ def contact_chatter(checkpoint, references: dict, randomization: bool = True, nu
     ``checkpoint`` (a teacher or a student) on ``references`` (a references section, e.g. ``{"source": "bank",
     "bank": PATH}``), Table 9 randomization on or off. The policy acts on the reading its run was trained
     with; both readings come from the same substeps."""
-    from dsr.evaluation.harness import _eval_sim_overrides, load_policy
-    from dsr.rl.config import rl_config_from_dict
-    from dsr.rl.train import ACTOR_GROUPS, make_env
+    from dsr.evaluation.harness import diagnostic_env, load_policy
+    from dsr.rl.train import ACTOR_GROUPS
     from dsr.sim.backend import RolloutBackend
     from dsr.sim.scene import read_contacts
 
@@ -87,12 +86,9 @@ def contact_chatter(checkpoint, references: dict, randomization: bool = True, nu
     if "dsr_config" not in ck:
         raise ValueError(f"{checkpoint}: not a dsr teacher or student checkpoint (no 'dsr_config')")
     is_student = ck.get("dsr_kind") == "student"
-    d = dict(ck["dsr_config"])
-    d.update(num_envs=int(num_envs), seed=int(seed), threads=int(threads))
-    d["references"] = {**d["references"], **references}
-    d["sim"] = _eval_sim_overrides(d.get("sim", {}), {"randomization": {"enabled": bool(randomization)}})
-    env, vec = make_env(rl_config_from_dict(d, "contact_chatter"),
-                        groups=ACTOR_GROUPS + ("priv",) + (("student",) if is_student else ()))
+    env, vec = diagnostic_env(ck, references, {"randomization": {"enabled": bool(randomization)}}, num_envs, seed,
+                              threads, ACTOR_GROUPS + ("priv",) + (("student",) if is_student else ()),
+                              "contact_chatter")
     try:
         if not isinstance(env.backend, RolloutBackend):
             raise ValueError(f"contact_chatter: needs the CPU RolloutBackend's substep sensors, got "

@@ -26,7 +26,8 @@ import torch
 
 from dsr.sim.config import ACTION_NAMES, TABLE2_ORDER
 
-__all__ = ["EvalResult", "evaluate", "load_policy", "write_tables", "write_table3", "load_results", "run_episodes"]
+__all__ = ["EvalResult", "evaluate", "load_policy", "write_tables", "write_table3", "load_results", "run_episodes",
+           "diagnostic_env"]
 
 
 @dataclass
@@ -293,6 +294,21 @@ def select_checkpoint(run_dir, references: dict, num_envs: int = 100, trials: in
                        references=references, progress=progress, sim=sim, label=p.stem) for _, p in found]
     best = min(range(len(found)), key=lambda i: (-scores[i].sr, scores[i].ote_m, found[i][0]))
     return found[best][1], scores
+
+
+def diagnostic_env(ck: dict, references: dict, sim: dict | None, num_envs: int, seed: int, threads: int, groups,
+                   label: str):
+    """(env, vec_env) of a loaded teacher or student checkpoint ``ck`` for a rollout diagnostic: its run's
+    config with ``num_envs``, ``seed``, ``threads``, ``references`` merged into its references section and
+    ``sim`` into its sim section as in an evaluation (_eval_sim_overrides), the observation ``groups`` given."""
+    from dsr.rl.config import rl_config_from_dict
+    from dsr.rl.train import make_env
+
+    d = dict(ck["dsr_config"])
+    d.update(num_envs=int(num_envs), seed=int(seed), threads=int(threads))
+    d["references"] = {**d["references"], **references}
+    d["sim"] = _eval_sim_overrides(d.get("sim", {}), sim)
+    return make_env(rl_config_from_dict(d, label), groups=groups)
 
 
 def _eval_sim_overrides(base: dict, sim: dict | None) -> dict:

@@ -59,10 +59,9 @@ def collect_windows(checkpoint, references: dict, randomize: str = "all", num_en
     window (R, 30, 67) float16 (the student's normalized H_full), e (R, 8), z (R, L) the teacher's z_dyna, z_hat
     (R, L) the student's, touch (R,) bool (a hand zone in contact), instance (R,) int. ``randomize``: "all" (the
     run's Table 9 ranges) or "object" (OBJECT_TERM_GROUPS only, every other term at its nominal value)."""
-    from dsr.evaluation.harness import _eval_sim_overrides, load_policy
+    from dsr.evaluation.harness import diagnostic_env, load_policy
     from dsr.evaluation.sensitivity import TERM_GROUPS, nominal_parameters, randomize_only
-    from dsr.rl.config import rl_config_from_dict
-    from dsr.rl.train import ACTOR_GROUPS, make_env
+    from dsr.rl.train import ACTOR_GROUPS
     from dsr.student.distill import load_student
     from dsr.student.models import split_student_obs
 
@@ -76,11 +75,8 @@ def collect_windows(checkpoint, references: dict, randomize: str = "all", num_en
     rnd = {"enabled": True}
     if randomize == "object":
         rnd = randomize_only([p for g in OBJECT_TERM_GROUPS for p in TERM_GROUPS[g]], nominal_parameters(checkpoint))
-    d = dict(ck["dsr_config"])
-    d.update(num_envs=int(num_envs), seed=int(seed), threads=int(threads))
-    d["references"] = {**d["references"], **references}
-    d["sim"] = _eval_sim_overrides(d.get("sim", {}), {"randomization": rnd})
-    env, vec = make_env(rl_config_from_dict(d, "identifiability"), groups=ACTOR_GROUPS + ("priv", "student"))
+    env, vec = diagnostic_env(ck, references, {"randomization": rnd}, num_envs, seed, threads,
+                              ACTOR_GROUPS + ("priv", "student"), "identifiability")
     rows = {k: [] for k in _ROW_KEYS}
     try:
         policy = load_policy(checkpoint, vec)
@@ -151,6 +147,8 @@ def probe_windows(rows: dict, model: str = "gru", hidden: int = 128, epochs: int
                          f"{inst.shape}")
     if not 0.0 < held_out < 1.0:
         raise ValueError(f"probe_windows: held_out must be in (0, 1), got {held_out}")
+    if int(epochs) < 1 or int(hidden) < 1:
+        raise ValueError(f"probe_windows: expected epochs >= 1 and hidden >= 1, got {epochs} and {hidden}")
     ids = np.unique(inst)
     test_ids = ids[int(round((1.0 - held_out) * len(ids))):]
     test = np.isin(inst, test_ids)

@@ -77,7 +77,7 @@ def averaged_solref_sides(e_robot, e_obj, e_desk, timeconst=NOMINAL_TIMECONST) -
 
 __all__ = ["DomainRandomizer", "restitution_solref", "restitution_damping_ratio", "averaged_friction_sides",
            "averaged_solref_sides", "PARAM_NAMES", "INTRINSIC_NAMES", "ROBOT_PARAM_NAMES",
-           "intrinsics_of", "turn_com_below_axis"]
+           "intrinsics_of", "object_com_in_body", "turn_com_below_axis"]
 
 #: The object intrinsics e (8): mass, static/dynamic friction, restitution, COM offset (3), scale.
 INTRINSIC_NAMES = ("object_mass", "object_static_friction", "object_dynamic_friction", "object_restitution",
@@ -113,6 +113,12 @@ def turn_com_below_axis(quat_wxyz, com, axis) -> np.ndarray:
     angle[still] = 0.0
     turn = kernels.axis_angle_to_matrix(angle[:, None] * a).reshape(-1, 3, 3)
     return np.asarray(kernels.matrix_to_quat(R @ turn)).reshape(-1, 4)
+
+
+def object_com_in_body(nominal_ipos, scale, com_offset) -> np.ndarray:
+    """The object's COM in its body frame [m]: the nominal one (3,) scaled by ``scale`` (scalar or (M, 1)), plus
+    the drawn offset ((3,) or (M, 3)); what DomainRandomizer writes into body_ipos."""
+    return np.asarray(nominal_ipos) * scale + com_offset
 
 
 def intrinsics_of(params: dict, friction: str = "object", contact_combine: str = "mujoco") -> np.ndarray:
@@ -160,7 +166,8 @@ class DomainRandomizer:
         offset (as written into body_ipos)."""
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         p, ob = self.params, self.layout.object_body_id
-        return self.model.body_ipos[ob] * p["object_scale"][ids, None] + p["object_com_offset"][ids]
+        return object_com_in_body(self.model.body_ipos[ob], p["object_scale"][ids, None],
+                                  p["object_com_offset"][ids])
 
     def _refresh(self) -> None:
         p = self.params
@@ -263,7 +270,7 @@ class DomainRandomizer:
         mass_ratio = p["object_mass"] / max(nom.body_mass[ob], 1e-12)
         m.body_mass[ob] = p["object_mass"]
         m.body_inertia[ob] = nom.body_inertia[ob] * mass_ratio * scale ** 2
-        m.body_ipos[ob] = nom.body_ipos[ob] * scale + p["object_com_offset"]
+        m.body_ipos[ob] = object_com_in_body(nom.body_ipos[ob], scale, p["object_com_offset"])
         # the compiler marked the object's inertial frame as its body frame (body_sameframe) and MuJoCo then skips
         # body_ipos: clear the flags, or the CoM offset has no effect (found by the Warp backend's parity test)
         m.body_sameframe[ob] = 0
