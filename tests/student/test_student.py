@@ -167,6 +167,23 @@ def _tiny_rl(**kw):
     return load_rl_config("tiny", **base)
 
 
+def test_a_bank_replaces_the_teachers_and_a_missing_one_is_named(tmp_path):
+    from dsr.student.distill import env_config
+
+    gone = tmp_path / "trained_elsewhere.npz"
+    teacher_cfg = _tiny_rl(references={"source": "bank", "bank": str(gone)})
+    with pytest.raises(FileNotFoundError, match="--bank"):
+        env_config(teacher_cfg, load_student_config("tiny"))
+    here = tmp_path / "bowl.npz"
+    here.write_bytes(b"")
+    cfg = env_config(teacher_cfg, load_student_config("tiny", bank=str(here)))
+    assert cfg.references.source == "bank" and cfg.references.bank == str(here.resolve())
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        env_config(teacher_cfg, load_student_config("tiny", bank=str(tmp_path / "typo.npz")))
+    data_cfg = _tiny_rl(references={"source": "data"})
+    assert env_config(data_cfg, load_student_config("tiny")).references.source == "data"
+
+
 def test_histories_and_window_grus_reset_per_environment_at_episode_boundaries():
     from dsr.rl.train import make_env
 

@@ -9,7 +9,7 @@ def _distill_options(args) -> dict:
     """The keyword arguments of dsr.student.distill.distill_student from ``rl distill``'s options."""
     return {"teacher": list(args.teacher), "profile": args.profile, "out": args.out, "iterations": args.iterations,
             "num_envs": args.num_envs, "seed": args.seed, "threads": args.threads, "device": args.device,
-            "ablation": args.ablation, "resume": args.resume, "progress": not args.no_progress}
+            "ablation": args.ablation, "bank": args.bank, "resume": args.resume, "progress": not args.no_progress}
 
 
 def _distill(args) -> int:
@@ -49,6 +49,9 @@ def _add_distill_arguments(d) -> None:
     d.add_argument("--device", default=None)
     d.add_argument("--ablation", choices=("full", "no_contact", "no_dynamics"), default=None,
                    help="a check: the student's ablation is its teacher's")
+    d.add_argument("--bank", default=None,
+                   help="reference bank (dsr rl bank) to distill on in place of the teacher's; needed for a "
+                        "shipped teacher, whose bank was on the machine that trained it")
     d.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     d.add_argument("--no-progress", action="store_true")
 

@@ -73,6 +73,9 @@ class StudentConfig:
     distill: DistillConfig = field(default_factory=DistillConfig)
     #: overrides of the teacher's sim config (dsr.sim.config.SimConfig keys)
     sim: dict = field(default_factory=dict)
+    #: a reference bank (``dsr rl bank``) to distill on in place of the one the teacher was trained on (empty:
+    #: the teacher's): a shipped teacher records the path of a bank on the machine that trained it
+    bank: str = ""
 
 
 def _check(cfg: StudentConfig, where: str) -> StudentConfig:

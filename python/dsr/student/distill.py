@@ -105,8 +105,14 @@ def load_student(checkpoint, device: str = "cpu"):
 
 
 def env_config(teacher_cfg, cfg: StudentConfig, teacher_dir: Path | None = None):
-    """The environment's RlConfig: the teacher's, with the student run's num_envs, seed, threads, device and sim
-    overrides; a bank the teacher generated into its run folder is referenced by absolute path."""
+    """The environment's RlConfig: the teacher's, with the student run's num_envs, seed, threads, device, sim
+    overrides and bank (``cfg.bank``, in place of the teacher's); a bank the teacher generated into its run folder
+    is referenced by absolute path.
+
+    Raises:
+        FileNotFoundError: ``cfg.bank`` is not a file, or the teacher's bank is not on this machine and no
+            ``cfg.bank`` replaces it.
+    """
     from dsr.config_loader import deep_merge
     from dsr.rl.config import rl_config_from_dict, rl_config_to_dict
 
@@ -114,7 +120,15 @@ def env_config(teacher_cfg, cfg: StudentConfig, teacher_dir: Path | None = None)
     d.update(num_envs=cfg.num_envs, seed=cfg.seed, threads=cfg.threads, torch_threads=cfg.torch_threads,
              device=cfg.device)
     r = d["references"]
-    if r["source"] == "bank" and not r["bank"] and teacher_dir is not None:
+    if cfg.bank:
+        bank = Path(cfg.bank)
+        if not bank.is_file():
+            raise FileNotFoundError(f"bank: no such file {bank} (expected a reference bank of `dsr rl bank`)")
+        r.update(source="bank", bank=str(bank.resolve()))
+    elif r["source"] == "bank" and r["bank"] and not Path(r["bank"]).is_file():
+        raise FileNotFoundError(f"the teacher's reference bank {r['bank']} is not on this machine: pass --bank "
+                                f"with a bank of `dsr rl bank --task {d['task']}`")
+    elif r["source"] == "bank" and not r["bank"] and teacher_dir is not None:
         bank = Path(teacher_dir) / f"bank_{d['task']}.npz"
         if bank.is_file():
             r["bank"] = str(bank.resolve())
@@ -404,12 +418,14 @@ def distill(cfg: StudentConfig, run_dir, teacher=None, progress: bool = True) ->
 
 def distill_student(teacher, profile="cpu", out=None, iterations: int | None = None, num_envs: int | None = None,
                     seed: int | None = None, threads: int | None = None, device: str | None = None,
-                    ablation: str | None = None, resume: bool = False, progress: bool = True, log=print) -> Path:
+                    ablation: str | None = None, bank=None, resume: bool = False, progress: bool = True,
+                    log=print) -> Path:
     """``dsr rl distill``: a student run from the options (each None: the profile's value), distilled by
     ``distill``; returns the last checkpoint.
 
     ``teacher``: a teacher run folder or checkpoint, or several (the student imitates their mean action; the
-    first initializes it). ``ablation``, when given, must be the teacher's (a check). ``out`` defaults to
+    first initializes it). ``ablation``, when given, must be the teacher's (a check). ``bank``: a reference
+    bank in place of the teacher's (a shipped teacher's was on the machine that trained it). ``out`` defaults to
     ``runs/student/<task>_<ablation>_<profile>_s<seed>``. With ``resume``, a run folder holding a config and
     checkpoints continues with its saved config; without it, a folder that holds checkpoints is refused
     (ValueError).
@@ -433,7 +449,8 @@ def distill_student(teacher, profile="cpu", out=None, iterations: int | None = N
             raise ValueError(f"--out: {out} already holds checkpoints; pass --resume to continue it or choose "
                              "another folder")
         cfg = load_student_config(profile, seed=seed, num_envs=num_envs, iterations=iterations, threads=threads,
-                                  device=device, teacher_ensemble=[str(t) for t in teachers[1:]] or None)
+                                  device=device, teacher_ensemble=[str(t) for t in teachers[1:]] or None,
+                                  bank=str(bank) if bank is not None else None)
     t0 = time.perf_counter()
     ckpt = distill(cfg, out, teacher=first, progress=progress)
     log(f"distilled {tcfg.task} ({tablation}, {cfg.profile}, seed {cfg.seed}) in {time.perf_counter() - t0:.1f} s: "
