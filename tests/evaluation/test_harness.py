@@ -222,31 +222,37 @@ def test_the_shipped_teacher_seeds_table_is_what_its_results_give(tmp_path):
 
 
 NOMINAL_TITLE = "The same runs without randomization"
-#: docs/table3_randomization/ folders: (their results' glob, {randomization: (the table's title, its file)})
+#: docs/table3_randomization/ folders: (their results' glob, {randomization: (the table's title, its file)},
+#: the teacher ablations each of whose rows holds three seeds)
 SHIPPED_TABLE3 = {
     "finetune": ("*/*_{which}.json", {
         "on": ("Table 3 under Table 9 randomization: randomized fine-tunes of the shipped teachers (cpu_dr_finetune, "
                "200 iterations), held-out prior references, last checkpoints", "table3_finetune.md"),
-        "off": (NOMINAL_TITLE, "table3_finetune_nominal.md")}),
+        "off": (NOMINAL_TITLE, "table3_finetune_nominal.md")}, ("full", "no_dynamics")),
     "hammer_800": ("*_{which}.json", {
         "on": ("Table 3 under Table 9 randomization: hammer, held-out prior references, cpu_dr_prior_bowl (800 "
                "iterations), last checkpoints", "table3_hammer.md"),
-        "off": (NOMINAL_TITLE, "table3_hammer_nominal.md")}),
+        "off": (NOMINAL_TITLE, "table3_hammer_nominal.md")}, ("full", "no_dynamics")),
+    "book_800": ("*_{which}.json", {
+        "on": ("Table 3 under Table 9 randomization: book, held-out prior references, cpu_dr_prior_bowl (800 "
+               "iterations), last checkpoints", "table3_book.md"),
+        "off": (NOMINAL_TITLE, "table3_book_nominal.md")}, ("full",)),
 }
 
 
 @pytest.mark.parametrize("which", ["on", "off"])
 @pytest.mark.parametrize("name", list(SHIPPED_TABLE3))
 def test_a_shipped_table3_folder_is_what_its_results_give(tmp_path, name, which):
-    """docs/table3_randomization/{finetune,hammer_800}/: Full and w/o Dynamics on three seeds per task, each run
-    once, and the table write_table3 makes of them."""
+    """docs/table3_randomization/{finetune,hammer_800,book_800}/: each of the folder's teacher rows on three seeds
+    per task, each run once, and the table write_table3 makes of them."""
     from dsr.evaluation.harness import load_results, write_table3
 
-    pattern, tables = SHIPPED_TABLE3[name]
+    pattern, tables, ablations = SHIPPED_TABLE3[name]
     folder = Path(__file__).resolve().parents[2] / "docs" / "table3_randomization" / name
     results = load_results(sorted(folder.glob(pattern.format(which=which))))
+    assert results, folder
     for t in sorted({r.task for r in results}):
-        for ablation in ("full", "no_dynamics"):
+        for ablation in ablations:
             runs = [r.checkpoint for r in results if (r.task, r.stage, r.ablation, r.blind_intrinsics)
                     == (t, "teacher", ablation, False)]
             assert len(runs) == len(set(runs)) == 3, (t, ablation, runs)
