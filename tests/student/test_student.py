@@ -174,12 +174,17 @@ def test_a_bank_replaces_the_teachers_and_a_missing_one_is_named(tmp_path):
     teacher_cfg = _tiny_rl(references={"source": "bank", "bank": str(gone)})
     with pytest.raises(FileNotFoundError, match="--bank"):
         env_config(teacher_cfg, load_student_config("tiny"))
-    here = tmp_path / "bowl.npz"
-    here.write_bytes(b"")
+    from dsr.tasks.registry import task_spec
+
+    here, hammer = tmp_path / "bowl.npz", tmp_path / "hammer.npz"
+    np.savez(here, task_text=np.str_(task_spec("bowl").text))
+    np.savez(hammer, task_text=np.str_(task_spec("hammer").text))
     cfg = env_config(teacher_cfg, load_student_config("tiny", bank=str(here)))
     assert cfg.references.source == "bank" and cfg.references.bank == str(here.resolve())
     with pytest.raises(FileNotFoundError, match="no such file"):
         env_config(teacher_cfg, load_student_config("tiny", bank=str(tmp_path / "typo.npz")))
+    with pytest.raises(ValueError, match="not for the task 'bowl'"):
+        env_config(teacher_cfg, load_student_config("tiny", bank=str(hammer)))
     data_cfg = _tiny_rl(references={"source": "data"})
     assert env_config(data_cfg, load_student_config("tiny")).references.source == "data"
 
@@ -262,6 +267,20 @@ def test_distill_smoke_checkpoints_atomically_and_resumes(distilled):
     assert any(not torch.equal(before[k], after[k]) for k in before)
     with pytest.raises(ValueError, match="different config"):
         distill(load_student_config("tiny", num_envs=3, iterations=4, seed=3), run, teacher=teacher, progress=False)
+
+
+def test_distill_refuses_another_tasks_bank_before_making_the_run_folder(distilled, tmp_path):
+    from dsr.student.distill import distill
+    from dsr.tasks.registry import task_spec
+
+    _, teacher, _ = distilled
+    hammer = tmp_path / "hammer.npz"
+    np.savez(hammer, task_text=np.str_(task_spec("hammer").text))
+    run = tmp_path / "student"
+    with pytest.raises(ValueError, match="hammer"):
+        distill(load_student_config("tiny", num_envs=3, iterations=1, bank=str(hammer)), run, teacher=teacher,
+                progress=False)
+    assert not run.exists()
 
 
 def test_deployable_student_equals_the_training_path_and_exports(distilled, tmp_path):

@@ -7,7 +7,30 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["initial_o0", "generate_task_bank", "write_task_bank"]
+__all__ = ["check_bank_task", "initial_o0", "generate_task_bank", "write_task_bank"]
+
+
+def check_bank_task(path, task: str) -> Path:
+    """``path`` as a Path, once it is a file holding a bank of ``task``: its recorded ``task_text`` (where it has
+    one) is the task's text.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: the bank was sampled for another task (naming both texts).
+    """
+    from dsr.data.io import _open_npz
+    from dsr.tasks.registry import task_spec
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"bank: no such file {path} (expected a reference bank of `dsr rl bank --task {task}`)")
+    with _open_npz(path) as z:
+        text = str(z["task_text"]) if "task_text" in z.files else None
+    want = task_spec(task).text
+    if text is not None and text != want:
+        raise ValueError(f"bank: {path} holds references for {text!r}, not for the task {task!r} ({want!r}); "
+                         f"sample one with `dsr rl bank --task {task}`")
+    return path
 
 
 def initial_o0(task: str, rng: np.random.Generator, n: int) -> np.ndarray:

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from dsr.references.anchoring import task_object_radius
-from dsr.references.banks import generate_task_bank, initial_o0
+from dsr.references.banks import check_bank_task, generate_task_bank, initial_o0
 from dsr.references.filters import ReferenceRefiner
 
 __all__ = ["to_policy_rate", "BankSampler", "PriorSampler", "DataSampler", "make_reference_sampler"]
@@ -210,4 +210,4 @@ def make_reference_sampler(cfg, run_dir: Path | None = None, policy_dt: float = 
         if r.bank:
             raise FileNotFoundError(f"references.bank: no such file {path}")
         generate_task_bank(r.prior_checkpoint, path, cfg.task, r.bank_size, seed=cfg.seed, device=cfg.device)
-    return BankSampler(path, policy_dt, refiner=refiner)
+    return BankSampler(check_bank_task(path, cfg.task), policy_dt, refiner=refiner)

@@ -112,8 +112,10 @@ def env_config(teacher_cfg, cfg: StudentConfig, teacher_dir: Path | None = None)
     Raises:
         FileNotFoundError: ``cfg.bank`` is not a file, or the teacher's bank is not on this machine and no
             ``cfg.bank`` replaces it.
+        ValueError: ``cfg.bank`` holds another task's references.
     """
     from dsr.config_loader import deep_merge
+    from dsr.references.banks import check_bank_task
     from dsr.rl.config import rl_config_from_dict, rl_config_to_dict
 
     d = rl_config_to_dict(teacher_cfg)
@@ -121,10 +123,7 @@ def env_config(teacher_cfg, cfg: StudentConfig, teacher_dir: Path | None = None)
              device=cfg.device)
     r = d["references"]
     if cfg.bank:
-        bank = Path(cfg.bank)
-        if not bank.is_file():
-            raise FileNotFoundError(f"bank: no such file {bank} (expected a reference bank of `dsr rl bank`)")
-        r.update(source="bank", bank=str(bank.resolve()))
+        r.update(source="bank", bank=str(check_bank_task(cfg.bank, d["task"]).resolve()))
     elif r["source"] == "bank" and r["bank"] and not Path(r["bank"]).is_file():
         raise FileNotFoundError(f"the teacher's reference bank {r['bank']} is not on this machine: pass --bank "
                                 f"with a bank of `dsr rl bank --task {d['task']}`")
@@ -385,6 +384,8 @@ def distill(cfg: StudentConfig, run_dir, teacher=None, progress: bool = True) ->
         raise ValueError("teacher: give the teacher run folder or checkpoint (--teacher)")
     cfg = dataclasses.replace(cfg, teacher=str(resolve_teacher_checkpoint(src)),
                               teacher_ensemble=[str(resolve_teacher_checkpoint(p)) for p in cfg.teacher_ensemble])
+    # a bank that is missing or another task's is refused before the run folder is made
+    env_config(load_teacher(cfg.teacher)[1], cfg, Path(cfg.teacher).parent)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     last = latest_checkpoint(run_dir)
